@@ -1,0 +1,476 @@
+//! Configuration: the TOML files in `assets/`, merged with `--set file.key=value` overrides,
+//! validated with the file, the key and the allowed range named in every error.
+
+use anyhow::{Context, Result, anyhow, bail};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The arena (`arena.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Arena {
+    pub seed: u64,
+    pub size: f64,
+    pub grid_spacing: f64,
+    pub grid_line_width: f64,
+    pub profile: String,
+    pub target_count: u32,
+    pub obstacle_count: u32,
+    pub target_start_radius: f64,
+    pub obstacle_circle_radius: f64,
+}
+
+/// The vehicle (`vehicle.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Vehicle {
+    pub mass: f64,
+    pub arm_length: f64,
+    pub inertia: [f64; 3],
+    pub motor_max_thrust: f64,
+    pub motor_min_thrust: f64,
+    pub motor_time_constant: f64,
+    pub yaw_moment_coefficient: f64,
+    pub linear_drag: f64,
+    pub angular_drag: f64,
+}
+
+/// One camera (`cameras.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    pub rate: f64,
+    pub width: u32,
+    pub height: u32,
+    pub hfov: f64,
+    pub pixel_format: String,
+}
+
+/// The rig (`cameras.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cameras {
+    pub down: Camera,
+    pub front: Camera,
+    pub left: Camera,
+    pub right: Camera,
+    pub back: Camera,
+    pub stereo_left: Camera,
+    pub stereo_right: Camera,
+}
+
+/// The run (`mission.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mission {
+    pub duration: f64,
+    pub tick_rate: f64,
+    pub status_rate: f64,
+    pub log_profile: String,
+    pub log_compress: bool,
+}
+
+/// Everything, merged and validated.
+#[derive(Debug, Clone, Serialize)]
+pub struct Config {
+    pub arena: Arena,
+    pub vehicle: Vehicle,
+    pub cameras: Cameras,
+    pub mission: Mission,
+    #[serde(skip)]
+    pub dir: PathBuf,
+}
+
+const FILES: [&str; 4] = ["arena", "vehicle", "cameras", "mission"];
+
+/// The folder holding the TOML files: `--config-dir`, else `./assets`, else the source tree's.
+pub fn default_dir() -> PathBuf {
+    let local = PathBuf::from("assets");
+    if local.join("mission.toml").is_file() {
+        local
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
+    }
+}
+
+fn parse_value(s: &str) -> toml::Value {
+    match toml::from_str::<toml::Table>(&format!("v = {s}")) {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(s.into())),
+        Err(_) => toml::Value::String(s.to_string()),
+    }
+}
+
+/// Applies `file.key[.sub]=value` to the loaded tables; the key must exist in the file.
+fn apply_override(
+    tables: &mut BTreeMap<&'static str, toml::Table>,
+    dir: &Path,
+    spec: &str,
+) -> Result<()> {
+    let (path, value) = spec.split_once('=').ok_or_else(|| {
+        anyhow!("--set {spec}: expected FILE.KEY=VALUE, for example --set arena.seed=3")
+    })?;
+    let mut parts = path.trim().split('.');
+    let file = parts.next().unwrap_or_default();
+    let table = FILES
+        .iter()
+        .find(|f| **f == file)
+        .and_then(|f| tables.get_mut(f))
+        .ok_or_else(|| {
+            anyhow!(
+                "--set {spec}: unknown config file `{file}` (one of: {})",
+                FILES.join(", ")
+            )
+        })?;
+    let keys: Vec<&str> = parts.collect();
+    if keys.is_empty() {
+        bail!("--set {spec}: name a key inside {file}.toml, for example --set {file}.KEY=VALUE");
+    }
+    let file_path = dir.join(format!("{file}.toml"));
+    let mut t = table;
+    for (i, k) in keys.iter().enumerate() {
+        let known: Vec<String> = t.keys().cloned().collect();
+        if i + 1 == keys.len() {
+            let slot = t.get_mut(*k).ok_or_else(|| {
+                anyhow!(
+                    "--set {spec}: {} has no key `{}` (keys: {})",
+                    file_path.display(),
+                    keys[..=i].join("."),
+                    known.join(", ")
+                )
+            })?;
+            *slot = parse_value(value.trim());
+        } else {
+            t = t
+                .get_mut(*k)
+                .and_then(|v| v.as_table_mut())
+                .ok_or_else(|| {
+                    anyhow!(
+                        "--set {spec}: {} has no table `{}` (keys: {})",
+                        file_path.display(),
+                        keys[..=i].join("."),
+                        known.join(", ")
+                    )
+                })?;
+        }
+    }
+    Ok(())
+}
+
+struct Checker<'a> {
+    dir: &'a Path,
+    errors: Vec<String>,
+}
+
+impl Checker<'_> {
+    fn range(&mut self, file: &str, key: &str, v: f64, min: f64, max: f64, unit: &str) {
+        if !(v.is_finite() && v >= min && v <= max) {
+            self.errors.push(format!(
+                "{}: `{key}` = {v} is out of range: allowed {min} ..= {max} {unit}",
+                self.dir.join(format!("{file}.toml")).display()
+            ));
+        }
+    }
+    fn one_of(&mut self, file: &str, key: &str, v: &str, allowed: &[&str]) {
+        if !allowed.contains(&v) {
+            self.errors.push(format!(
+                "{}: `{key}` = \"{v}\" is not allowed: one of {}",
+                self.dir.join(format!("{file}.toml")).display(),
+                allowed
+                    .iter()
+                    .map(|a| format!("\"{a}\""))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+    }
+}
+
+impl Config {
+    /// Loads the four files from `dir`, applies `overrides`, checks every value.
+    pub fn load(dir: &Path, overrides: &[String]) -> Result<Config> {
+        let mut tables = BTreeMap::new();
+        for f in FILES {
+            let p = dir.join(format!("{f}.toml"));
+            let text = std::fs::read_to_string(&p).with_context(|| {
+                format!(
+                    "cannot read config file {} (use --config-dir to point at the assets folder)",
+                    p.display()
+                )
+            })?;
+            let table: toml::Table =
+                toml::from_str(&text).map_err(|e| anyhow!("{}: {e}", p.display()))?;
+            tables.insert(f, table);
+        }
+        for o in overrides {
+            apply_override(&mut tables, dir, o)?;
+        }
+        fn typed<T: serde::de::DeserializeOwned>(
+            dir: &Path,
+            name: &str,
+            t: &toml::Table,
+        ) -> Result<T> {
+            // Round-trip through text so errors carry the key (toml names unknown and missing keys).
+            let text = toml::to_string(t)
+                .map_err(|e| anyhow!("{}: {e}", dir.join(format!("{name}.toml")).display()))?;
+            toml::from_str(&text).map_err(|e| {
+                anyhow!(
+                    "{}: {}",
+                    dir.join(format!("{name}.toml")).display(),
+                    e.message()
+                )
+            })
+        }
+        let cfg = Config {
+            arena: typed(dir, "arena", &tables["arena"])?,
+            vehicle: typed(dir, "vehicle", &tables["vehicle"])?,
+            cameras: typed(dir, "cameras", &tables["cameras"])?,
+            mission: typed(dir, "mission", &tables["mission"])?,
+            dir: dir.to_path_buf(),
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    fn validate(&self) -> Result<()> {
+        let mut c = Checker {
+            dir: &self.dir,
+            errors: Vec::new(),
+        };
+        let a = &self.arena;
+        c.range("arena", "size", a.size, 1.0, 100.0, "m");
+        c.range("arena", "grid_spacing", a.grid_spacing, 0.1, 10.0, "m");
+        c.range(
+            "arena",
+            "grid_line_width",
+            a.grid_line_width,
+            0.001,
+            0.5,
+            "m",
+        );
+        c.one_of("arena", "profile", &a.profile, &["firmware", "paper"]);
+        c.range(
+            "arena",
+            "target_count",
+            a.target_count as f64,
+            0.0,
+            msgs::MAX_TARGETS as f64,
+            "",
+        );
+        c.range(
+            "arena",
+            "obstacle_count",
+            a.obstacle_count as f64,
+            0.0,
+            msgs::MAX_OBSTACLES as f64,
+            "",
+        );
+        c.range(
+            "arena",
+            "target_start_radius",
+            a.target_start_radius,
+            0.2,
+            a.size / 2.0,
+            "m",
+        );
+        c.range(
+            "arena",
+            "obstacle_circle_radius",
+            a.obstacle_circle_radius,
+            0.5,
+            a.size / 2.0,
+            "m",
+        );
+        let v = &self.vehicle;
+        c.range("vehicle", "mass", v.mass, 0.1, 50.0, "kg");
+        c.range("vehicle", "arm_length", v.arm_length, 0.05, 2.0, "m");
+        for (i, m) in v.inertia.iter().enumerate() {
+            c.range(
+                "vehicle",
+                &format!("inertia[{i}]"),
+                *m,
+                1e-4,
+                10.0,
+                "kg m^2",
+            );
+        }
+        c.range(
+            "vehicle",
+            "motor_max_thrust",
+            v.motor_max_thrust,
+            1.0,
+            200.0,
+            "N",
+        );
+        c.range(
+            "vehicle",
+            "motor_min_thrust",
+            v.motor_min_thrust,
+            0.0,
+            v.motor_max_thrust,
+            "N",
+        );
+        c.range(
+            "vehicle",
+            "motor_time_constant",
+            v.motor_time_constant,
+            0.0,
+            1.0,
+            "s",
+        );
+        c.range(
+            "vehicle",
+            "yaw_moment_coefficient",
+            v.yaw_moment_coefficient,
+            0.0,
+            1.0,
+            "m",
+        );
+        c.range("vehicle", "linear_drag", v.linear_drag, 0.0, 100.0, "N s/m");
+        c.range(
+            "vehicle",
+            "angular_drag",
+            v.angular_drag,
+            0.0,
+            10.0,
+            "N m s/rad",
+        );
+        let cams = &self.cameras;
+        for (name, cam) in [
+            ("down", &cams.down),
+            ("front", &cams.front),
+            ("left", &cams.left),
+            ("right", &cams.right),
+            ("back", &cams.back),
+            ("stereo_left", &cams.stereo_left),
+            ("stereo_right", &cams.stereo_right),
+        ] {
+            c.range(
+                "cameras",
+                &format!("{name}.rate"),
+                cam.rate,
+                1.0,
+                1000.0,
+                "Hz",
+            );
+            c.range(
+                "cameras",
+                &format!("{name}.width"),
+                cam.width as f64,
+                16.0,
+                4096.0,
+                "px",
+            );
+            c.range(
+                "cameras",
+                &format!("{name}.height"),
+                cam.height as f64,
+                16.0,
+                4096.0,
+                "px",
+            );
+            c.range(
+                "cameras",
+                &format!("{name}.hfov"),
+                cam.hfov,
+                10.0,
+                170.0,
+                "deg",
+            );
+            c.one_of(
+                "cameras",
+                &format!("{name}.pixel_format"),
+                &cam.pixel_format,
+                &["mono8", "rgb8"],
+            );
+        }
+        let m = &self.mission;
+        c.range("mission", "duration", m.duration, 0.0, 3600.0, "s");
+        c.range("mission", "tick_rate", m.tick_rate, 1.0, 2000.0, "Hz");
+        c.range(
+            "mission",
+            "status_rate",
+            m.status_rate,
+            0.1,
+            m.tick_rate,
+            "Hz",
+        );
+        c.one_of(
+            "mission",
+            "log_profile",
+            &m.log_profile,
+            &["default", "replay"],
+        );
+        if c.errors.is_empty() {
+            Ok(())
+        } else {
+            bail!("invalid configuration:\n  {}", c.errors.join("\n  "))
+        }
+    }
+
+    /// The merged configuration as TOML, one section per file.
+    pub fn to_toml(&self) -> Result<String> {
+        Ok(toml::to_string_pretty(self)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
+    }
+
+    #[test]
+    fn shipped_config_is_valid() {
+        let c = Config::load(&dir(), &[]).unwrap();
+        assert_eq!(c.arena.size, 20.0);
+        assert_eq!(c.vehicle.motor_max_thrust, 25.0);
+    }
+
+    #[test]
+    fn override_changes_value_and_unknown_key_is_named() {
+        let c = Config::load(
+            &dir(),
+            &["arena.seed=7".into(), "cameras.down.rate=100".into()],
+        )
+        .unwrap();
+        assert_eq!(c.arena.seed, 7);
+        assert_eq!(c.cameras.down.rate, 100.0);
+        let e = Config::load(&dir(), &["arena.sed=7".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("arena.toml") && e.contains("`sed`"), "{e}");
+        let e = Config::load(&dir(), &["mission.tick_rate=0".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("mission.toml") && e.contains("tick_rate") && e.contains("1 ..= 2000"),
+            "{e}"
+        );
+        let e = Config::load(&dir(), &["arena.profile=fast".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("\"firmware\", \"paper\""), "{e}");
+    }
+
+    #[test]
+    fn unknown_key_in_file_is_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        for f in FILES {
+            std::fs::copy(
+                dir().join(format!("{f}.toml")),
+                tmp.path().join(format!("{f}.toml")),
+            )
+            .unwrap();
+        }
+        let p = tmp.path().join("vehicle.toml");
+        let text = std::fs::read_to_string(&p).unwrap() + "\nmas = 3.0\n";
+        std::fs::write(&p, text).unwrap();
+        let e = Config::load(tmp.path(), &[]).unwrap_err().to_string();
+        assert!(e.contains("vehicle.toml") && e.contains("mas"), "{e}");
+    }
+}

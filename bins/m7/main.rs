@@ -1,0 +1,194 @@
+//! `m7`: the IARC Mission 7 flight stack, one binary.
+//!
+//! `m7` (or `m7 sim`) runs a simulated mission; `m7 fly` runs on the companion computer;
+//! `m7 replay`, `m7 info` work on MCAP logs; `m7 topics` attaches to a running stack.
+
+mod config;
+mod run;
+mod tools;
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(name = "m7", version, about = "IARC Mission 7 autonomous aerial herding stack", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// Options of `sim`, when no subcommand is given.
+    #[command(flatten)]
+    sim: RunArgs,
+}
+
+#[derive(Args, Debug, Clone, Default)]
+pub struct ConfigArgs {
+    /// Folder with arena.toml, vehicle.toml, cameras.toml, mission.toml [default: ./assets].
+    #[arg(long, global = true, value_name = "DIR")]
+    pub config_dir: Option<PathBuf>,
+    /// Override a config value: FILE.KEY=VALUE (e.g. --set arena.seed=3). Repeatable.
+    #[arg(long = "set", global = true, value_name = "FILE.KEY=VALUE")]
+    pub overrides: Vec<String>,
+}
+
+#[derive(Args, Debug, Clone, Default)]
+pub struct RunArgs {
+    /// MCAP log file [default: runs/<time>-seed<seed>.mcap].
+    #[arg(long, value_name = "PATH")]
+    pub log: Option<PathBuf>,
+    /// Write a machine-readable end-of-run summary (JSON) here.
+    #[arg(long, value_name = "PATH")]
+    pub summary_json: Option<PathBuf>,
+    /// Bus instance id; topics are m7/<instance>/<topic> [default: m7-<pid>].
+    #[arg(long)]
+    pub instance: Option<String>,
+    /// Free-running instead of lockstep (not reproducible; paced to wall-clock time).
+    #[arg(long)]
+    pub realtime: bool,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a simulated mission (the default).
+    Sim(RunArgs),
+    /// Fly the real vehicle from the companion computer.
+    Fly {
+        /// Autopilot link, e.g. udp://:14540 or serial:///dev/ttyTHS1:921600.
+        #[arg(long)]
+        mavlink: String,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Re-run the stack on the inputs recorded in a log (replay profile) and write a new log.
+    Replay {
+        /// The log to replay.
+        log_file: PathBuf,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Describe a log: channels, counts, duration, profile.
+    Info {
+        /// The log.
+        log_file: PathBuf,
+        /// Print as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Also print each channel's schema text.
+        #[arg(long)]
+        schemas: bool,
+    },
+    /// Attach to a running stack's topics.
+    Topics {
+        #[command(subcommand)]
+        cmd: TopicsCmd,
+    },
+    /// Show the configuration.
+    Config {
+        /// Print the merged configuration (files + --set) as TOML.
+        #[arg(long)]
+        print: bool,
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+pub enum TopicsCmd {
+    /// List the topics of a running instance (or, with --table, every topic m7 defines).
+    List {
+        #[arg(long)]
+        instance: Option<String>,
+        /// Print the static topic table (Markdown) instead.
+        #[arg(long)]
+        table: bool,
+    },
+    /// Print messages of a topic as they arrive.
+    Echo {
+        topic: String,
+        #[arg(long)]
+        instance: Option<String>,
+        /// Exit after this many messages.
+        #[arg(long)]
+        count: Option<u64>,
+        /// Give up after this many seconds without completing.
+        #[arg(long)]
+        timeout: Option<f64>,
+    },
+    /// Measure a topic's rate.
+    Hz {
+        topic: String,
+        #[arg(long)]
+        instance: Option<String>,
+        /// Measure for this many seconds, then exit.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
+}
+
+fn init_tracing() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_env("M7_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+fn main() -> std::process::ExitCode {
+    init_tracing();
+    bus::set_iceoryx2_log_level(iceoryx2_level());
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn iceoryx2_level() -> bus::LogLevel {
+    match std::env::var("M7_IOX2_LOG").as_deref() {
+        Ok("debug") => bus::LogLevel::Debug,
+        Ok("info") => bus::LogLevel::Info,
+        Ok("warn") => bus::LogLevel::Warn,
+        _ => bus::LogLevel::Error,
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
+    match cli.command {
+        None => run::sim(cli.sim),
+        Some(Command::Sim(args)) => run::sim(args),
+        Some(Command::Fly { mavlink, run: _ }) => anyhow::bail!(
+            "`m7 fly --mavlink {mavlink}` needs the MAVLink link to PX4, which is not built yet (issue 4: mavlink_link); \
+             use `m7 sim` meanwhile"
+        ),
+        Some(Command::Replay { log_file, run }) => run::replay(&log_file, run),
+        Some(Command::Info {
+            log_file,
+            json,
+            schemas,
+        }) => tools::info(&log_file, json, schemas),
+        Some(Command::Topics { cmd }) => tools::topics(cmd),
+        Some(Command::Config { print, config }) => {
+            let dir = config
+                .config_dir
+                .clone()
+                .unwrap_or_else(config::default_dir);
+            let cfg = config::Config::load(&dir, &config.overrides)?;
+            if print {
+                print!("{}", cfg.to_toml()?);
+            } else {
+                println!(
+                    "configuration in {} is valid (use --print to show it)",
+                    dir.display()
+                );
+            }
+            Ok(())
+        }
+    }
+}

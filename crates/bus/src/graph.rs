@@ -1,0 +1,663 @@
+//! Stages and the graph that runs them, one thread each.
+
+use crate::Clock;
+use crate::lockstep::{Control, Phase};
+use crate::ports::{Bus, BusError, ErasedSubscriber, ImagePublisher, Inbox, Publisher};
+use iceoryx2::prelude::*;
+use msgs::{FrameHeader, ImageTopic, Message, Topic, TopicInfo, TopicVisitor};
+use std::any::Any;
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// How the graph schedules its stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Bulk-synchronous rounds after every source tick: deterministic ([`crate::lockstep`]).
+    Lockstep,
+    /// Free running: each stage wakes on its inputs' notifications (iceoryx2 `WaitSet`).
+    Realtime,
+}
+
+/// Errors of a stage.
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    /// A bus operation failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// The stage published on a topic it did not declare as an output.
+    #[error("stage `{stage}` published on `{topic}`, which is not among its declared outputs")]
+    UndeclaredOutput {
+        /// Stage name.
+        stage: String,
+        /// Topic name.
+        topic: &'static str,
+    },
+    /// The stage's own failure.
+    #[error("{0}")]
+    Failed(String),
+    /// A stage (or the source) failed; names which.
+    #[error("stage `{stage}` failed: {message}")]
+    InStage {
+        /// Stage name.
+        stage: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// A stage thread panicked.
+    #[error("stage `{0}` panicked")]
+    Panicked(String),
+}
+
+/// A pure step of the stack: inputs in, outputs out. The runtime owns threads, ports and timing;
+/// the stage only sees an [`Inbox`] (in canonical order) and an [`Outbox`].
+pub trait Stage: Send + 'static {
+    /// Name (thread name, node name, log field).
+    fn name(&self) -> String;
+    /// Topics this stage reads; a new message on any of them wakes it.
+    fn inputs(&self) -> Vec<&'static TopicInfo>;
+    /// Topics this stage may publish.
+    fn outputs(&self) -> Vec<&'static TopicInfo>;
+    /// Handles the inputs that arrived since the last step.
+    fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError>;
+    /// Called once when the graph shuts down (flush files, publish final state).
+    fn finish(&mut self, _out: &mut Outbox) -> Result<(), StageError> {
+        Ok(())
+    }
+}
+
+/// What a stage did over the run.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct StageReport {
+    /// Stage name.
+    pub name: String,
+    /// Steps run.
+    pub steps: u64,
+    /// Inputs received.
+    pub received: u64,
+    /// Messages published.
+    pub published: u64,
+}
+
+/// The publishing side of a stage (or the source): only declared outputs.
+pub struct Outbox {
+    owner: String,
+    messages: BTreeMap<&'static str, Box<dyn Any>>,
+    images: BTreeMap<&'static str, ImagePublisher>,
+    clock: Arc<dyn Clock>,
+    published: u64,
+}
+
+impl std::fmt::Debug for Outbox {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Outbox")
+            .field("owner", &self.owner)
+            .field("messages", &self.messages.keys().collect::<Vec<_>>())
+            .field("images", &self.images.keys().collect::<Vec<_>>())
+            .field("published", &self.published)
+            .finish()
+    }
+}
+
+impl Outbox {
+    /// Creates publishers for `outputs` on `bus`.
+    pub fn new(
+        bus: &Bus,
+        owner: &str,
+        outputs: &[&'static TopicInfo],
+        clock: Arc<dyn Clock>,
+    ) -> Result<Outbox, BusError> {
+        struct Make<'a> {
+            bus: &'a Bus,
+            outputs: &'a [&'static TopicInfo],
+            messages: BTreeMap<&'static str, Box<dyn Any>>,
+            images: BTreeMap<&'static str, ImagePublisher>,
+            error: Option<BusError>,
+        }
+        impl TopicVisitor for Make<'_> {
+            fn message<T: Message>(&mut self, topic: Topic<T>) {
+                if self.error.is_none() && self.outputs.iter().any(|o| o.name == topic.name()) {
+                    match self.bus.publisher(topic) {
+                        Ok(p) => {
+                            self.messages.insert(topic.name(), Box::new(p));
+                        }
+                        Err(e) => self.error = Some(e),
+                    }
+                }
+            }
+            fn image(&mut self, topic: ImageTopic) {
+                if self.error.is_none() && self.outputs.iter().any(|o| o.name == topic.info.name) {
+                    match self.bus.image_publisher(topic, 752 * 480 * 3) {
+                        Ok(p) => {
+                            self.images.insert(topic.info.name, p);
+                        }
+                        Err(e) => self.error = Some(e),
+                    }
+                }
+            }
+        }
+        for o in outputs {
+            if msgs::topics::find(o.name).is_none() {
+                return Err(BusError::UnknownTopic(o.name.to_string()));
+            }
+        }
+        let mut m = Make {
+            bus,
+            outputs,
+            messages: BTreeMap::new(),
+            images: BTreeMap::new(),
+            error: None,
+        };
+        msgs::visit_topics(&mut m);
+        if let Some(e) = m.error {
+            return Err(e);
+        }
+        Ok(Outbox {
+            owner: owner.to_string(),
+            messages: m.messages,
+            images: m.images,
+            clock,
+            published: 0,
+        })
+    }
+
+    /// Publishes `value` on `topic` (its `seq` is set by the publisher).
+    pub fn publish<T: Message>(&mut self, topic: Topic<T>, value: &T) -> Result<(), StageError> {
+        let p = self
+            .messages
+            .get(topic.name())
+            .and_then(|p| p.downcast_ref::<Publisher<T>>())
+            .ok_or_else(|| StageError::UndeclaredOutput {
+                stage: self.owner.clone(),
+                topic: topic.name(),
+            })?;
+        p.publish(value)?;
+        self.published += 1;
+        Ok(())
+    }
+
+    /// Publishes a camera frame, letting `fill` write the pixels into shared memory in place.
+    pub fn publish_image(
+        &mut self,
+        topic: ImageTopic,
+        header: &FrameHeader,
+        fill: impl FnOnce(&mut [u8]),
+    ) -> Result<(), StageError> {
+        let p = self
+            .images
+            .get(topic.info.name)
+            .ok_or_else(|| StageError::UndeclaredOutput {
+                stage: self.owner.clone(),
+                topic: topic.info.name,
+            })?;
+        p.publish_with(header, fill)?;
+        self.published += 1;
+        Ok(())
+    }
+
+    /// Publishes raw payload bytes recorded earlier on a message topic (replay). The bytes must
+    /// be exactly one payload of the topic's type.
+    pub fn publish_bytes(
+        &mut self,
+        topic: &'static TopicInfo,
+        bytes: &[u8],
+    ) -> Result<(), StageError> {
+        struct Pub<'a> {
+            outbox: &'a mut Outbox,
+            name: &'static str,
+            bytes: &'a [u8],
+            result: Option<Result<(), StageError>>,
+        }
+        impl TopicVisitor for Pub<'_> {
+            fn message<T: Message>(&mut self, topic: Topic<T>) {
+                if topic.name() == self.name {
+                    self.result = Some(match T::from_bytes(self.bytes) {
+                        Some(v) => self.outbox.publish(topic, &v),
+                        None => Err(StageError::Failed(format!(
+                            "payload of `{}` has {} bytes, `{}` has {}",
+                            self.name,
+                            self.bytes.len(),
+                            T::TYPE_NAME,
+                            core::mem::size_of::<T>()
+                        ))),
+                    });
+                }
+            }
+            fn image(&mut self, _: ImageTopic) {}
+        }
+        let mut p = Pub {
+            outbox: self,
+            name: topic.name,
+            bytes,
+            result: None,
+        };
+        msgs::visit_topics(&mut p);
+        p.result.unwrap_or_else(|| {
+            Err(StageError::Failed(format!(
+                "`{}` is not a message topic",
+                topic.name
+            )))
+        })
+    }
+
+    /// The run's time now `[ns]` (simulated time in simulation).
+    pub fn now_ns(&self) -> u64 {
+        self.clock.now_ns()
+    }
+
+    /// Messages published so far.
+    pub fn published(&self) -> u64 {
+        self.published
+    }
+}
+
+/// Subscribers of a stage's inputs, drained into an [`Inbox`].
+struct Inputs {
+    subs: Vec<Box<dyn ErasedSubscriber>>,
+}
+
+impl Inputs {
+    fn new(bus: &Bus, inputs: &[&'static TopicInfo]) -> Result<Inputs, BusError> {
+        let subs = inputs
+            .iter()
+            .map(|t| bus.erased_subscriber(t.name))
+            .collect::<Result<_, _>>()?;
+        Ok(Inputs { subs })
+    }
+    fn drain(&self, inbox: &mut Inbox) -> Result<usize, BusError> {
+        let mut n = 0;
+        for s in &self.subs {
+            while let Some(r) = s.receive_erased()? {
+                inbox.push(r);
+                n += 1;
+            }
+        }
+        Ok(n)
+    }
+    fn clear_notifications(&self) {
+        for s in &self.subs {
+            let _ = s.wake_listener().try_wait(|_| {});
+        }
+    }
+}
+
+/// The graph's own publishing and receiving context on the calling thread: the simulator in
+/// `m7 sim`, the log reader in `m7 replay`, a test driver.
+pub struct Source {
+    outbox: Outbox,
+    inputs: Inputs,
+    // Dropped last: ports need their node.
+    _bus: Bus,
+}
+
+impl std::fmt::Debug for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Source")
+            .field("outbox", &self.outbox)
+            .finish()
+    }
+}
+
+impl Source {
+    /// Where to publish.
+    pub fn outbox(&mut self) -> &mut Outbox {
+        &mut self.outbox
+    }
+    /// Moves the source's pending inputs into `inbox` (sorted); call after [`Graph::settle`].
+    pub fn receive(&mut self, inbox: &mut Inbox) -> Result<usize, StageError> {
+        let n = self.inputs.drain(inbox)?;
+        inbox.sort();
+        Ok(n)
+    }
+}
+
+struct Worker {
+    name: String,
+    handle: JoinHandle<Result<StageReport, StageError>>,
+}
+
+/// Runs stages on threads, in lockstep or free running.
+pub struct Graph {
+    instance: String,
+    mode: Mode,
+    clock: Arc<dyn Clock>,
+    control: Arc<Control>,
+    stop: Arc<AtomicBool>,
+    workers: Vec<Worker>,
+    bus: Bus,
+    stop_notifier: Publisher<msgs::Clock>,
+}
+
+impl std::fmt::Debug for Graph {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Graph")
+            .field("instance", &self.instance)
+            .field("mode", &self.mode)
+            .field(
+                "stages",
+                &self.workers.iter().map(|w| &w.name).collect::<Vec<_>>(),
+            )
+            .finish()
+    }
+}
+
+/// The internal topic that wakes realtime stages for shutdown (never logged).
+static STOP_TOPIC: TopicInfo = TopicInfo {
+    name: "_graph/stop",
+    type_name: "m7_msgs/Clock",
+    kind: msgs::TopicKind::Message,
+    rate: "once",
+    producer: "graph",
+    consumers: "stages",
+    in_default_log: false,
+    replay_input: false,
+};
+
+impl Graph {
+    /// A graph on bus instance `instance`, stamping with `clock`.
+    pub fn new(instance: &str, mode: Mode, clock: Arc<dyn Clock>) -> Result<Graph, BusError> {
+        let bus = Bus::new(instance, "graph")?;
+        let stop_notifier = bus.publisher(msgs::Topic::<msgs::Clock>::internal(&STOP_TOPIC))?;
+        Ok(Graph {
+            instance: instance.to_string(),
+            mode,
+            clock,
+            control: Arc::new(Control::default()),
+            stop: Arc::new(AtomicBool::new(false)),
+            workers: Vec::new(),
+            bus,
+            stop_notifier,
+        })
+    }
+
+    /// The scheduling mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// The bus instance id.
+    pub fn instance(&self) -> &str {
+        &self.instance
+    }
+
+    /// The graph's clock.
+    pub fn clock(&self) -> Arc<dyn Clock> {
+        self.clock.clone()
+    }
+
+    /// A publishing context on the calling thread for `outputs`, receiving `inputs`.
+    pub fn source(
+        &self,
+        name: &str,
+        outputs: &[&'static TopicInfo],
+        inputs: &[&'static TopicInfo],
+    ) -> Result<Source, BusError> {
+        let bus = Bus::new(&self.instance, &sanitize(name))?;
+        let outbox = Outbox::new(&bus, name, outputs, self.clock.clone())?;
+        let inputs = Inputs::new(&bus, inputs)?;
+        Ok(Source {
+            outbox,
+            inputs,
+            _bus: bus,
+        })
+    }
+
+    /// Starts `stage` on its own thread; returns once its ports exist (so nothing published
+    /// afterwards is missed) or with the error that kept it from starting.
+    pub fn spawn(&mut self, stage: Box<dyn Stage>) -> Result<(), StageError> {
+        let name = stage.name();
+        let instance = self.instance.clone();
+        let clock = self.clock.clone();
+        let control = self.control.clone();
+        let stop = self.stop.clone();
+        let mode = self.mode;
+        let (ready_tx, ready_rx) = mpsc::channel::<Result<(), BusError>>();
+        if mode == Mode::Lockstep {
+            control.add_worker();
+        }
+        let thread_name = name.clone();
+        let handle = std::thread::Builder::new()
+            .name(thread_name.clone())
+            .spawn(move || run_worker(stage, &instance, clock, &control, &stop, mode, ready_tx))
+            .map_err(|e| {
+                StageError::Failed(format!("cannot start thread for stage `{name}`: {e}"))
+            })?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => {
+                self.workers.push(Worker { name, handle });
+                Ok(())
+            }
+            Ok(Err(e)) => {
+                if mode == Mode::Lockstep {
+                    self.control.remove_worker();
+                }
+                let _ = handle.join();
+                Err(StageError::InStage {
+                    stage: name,
+                    message: e.to_string(),
+                })
+            }
+            Err(_) => {
+                if mode == Mode::Lockstep {
+                    self.control.remove_worker();
+                }
+                let _ = handle.join();
+                Err(StageError::Panicked(name))
+            }
+        }
+    }
+
+    /// Lockstep: runs rounds until every published message has been consumed and every stage
+    /// has published its outputs ([`crate::lockstep`]); returns the rounds that did work.
+    /// Realtime: returns at once.
+    pub fn settle(&self) -> Result<usize, StageError> {
+        match self.mode {
+            Mode::Lockstep => self
+                .control
+                .settle()
+                .map_err(|(stage, message)| StageError::InStage { stage, message }),
+            Mode::Realtime => Ok(0),
+        }
+    }
+
+    /// Whether a realtime stage thread has exited (after an error).
+    pub fn any_stage_exited(&self) -> bool {
+        self.workers.iter().any(|w| w.handle.is_finished())
+    }
+
+    /// Stops every stage (each runs [`Stage::finish`]), joins the threads and returns their
+    /// reports, or the first error.
+    pub fn shutdown(self) -> Result<Vec<StageReport>, StageError> {
+        let mut first_error = None;
+        match self.mode {
+            Mode::Lockstep => {
+                if let Err(e) = self.settle() {
+                    first_error = Some(e);
+                }
+                if let Err((stage, message)) = self.control.run_phase(Phase::Stop) {
+                    first_error.get_or_insert(StageError::InStage { stage, message });
+                }
+            }
+            Mode::Realtime => {
+                self.stop.store(true, Ordering::SeqCst);
+                let _ = self.stop_notifier.notify();
+            }
+        }
+        let mut reports = Vec::new();
+        for w in self.workers {
+            match w.handle.join() {
+                Ok(Ok(r)) => reports.push(r),
+                Ok(Err(e)) => {
+                    first_error.get_or_insert(e);
+                }
+                Err(_) => {
+                    first_error.get_or_insert(StageError::Panicked(w.name));
+                }
+            }
+        }
+        drop(self.stop_notifier);
+        drop(self.bus);
+        match first_error {
+            Some(e) => Err(e),
+            None => Ok(reports),
+        }
+    }
+}
+
+fn sanitize(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn run_worker(
+    mut stage: Box<dyn Stage>,
+    instance: &str,
+    clock: Arc<dyn Clock>,
+    control: &Control,
+    stop: &AtomicBool,
+    mode: Mode,
+    ready: mpsc::Sender<Result<(), BusError>>,
+) -> Result<StageReport, StageError> {
+    let name = stage.name();
+    let setup = (|| {
+        let bus = Bus::new(instance, &sanitize(&name))?;
+        let outbox = Outbox::new(&bus, &name, &stage.outputs(), clock)?;
+        let inputs = Inputs::new(&bus, &stage.inputs())?;
+        let stop_sub = bus.subscriber(msgs::Topic::<msgs::Clock>::internal(&STOP_TOPIC))?;
+        Ok::<_, BusError>((bus, outbox, inputs, stop_sub))
+    })();
+    let (_bus, mut outbox, inputs, stop_sub) = match setup {
+        Ok(v) => {
+            let _ = ready.send(Ok(()));
+            v
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return Err(StageError::Failed("setup failed".into()));
+        }
+    };
+    let mut report = StageReport {
+        name: name.clone(),
+        ..Default::default()
+    };
+    let mut inbox = Inbox::default();
+    let fail = |e: StageError| (name.clone(), e.to_string());
+
+    match mode {
+        Mode::Lockstep => {
+            let mut seen = 0;
+            loop {
+                match control.wait_phase(&mut seen) {
+                    Phase::Idle => {}
+                    Phase::Receive => match inputs.drain(&mut inbox) {
+                        Ok(n) => {
+                            report.received += n as u64;
+                            control.finish_phase(n, None);
+                        }
+                        Err(e) => control.finish_phase(0, Some(fail(e.into()))),
+                    },
+                    Phase::Process => {
+                        let mut err = None;
+                        if !inbox.is_empty() {
+                            inbox.sort();
+                            report.steps += 1;
+                            if let Err(e) = stage.step(&inbox, &mut outbox) {
+                                err = Some(fail(e));
+                            }
+                            inbox.clear();
+                        }
+                        control.finish_phase(0, err);
+                    }
+                    Phase::Stop => {
+                        let err = stage.finish(&mut outbox).err().map(fail);
+                        report.published = outbox.published();
+                        let failed = err.clone();
+                        control.finish_phase(0, err);
+                        return match failed {
+                            Some((stage, message)) => Err(StageError::InStage { stage, message }),
+                            None => Ok(report),
+                        };
+                    }
+                }
+            }
+        }
+        Mode::Realtime => {
+            let waitset = WaitSetBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>()
+                .map_err(|e| {
+                    StageError::Failed(format!("stage `{name}`: cannot create WaitSet: {e:?}"))
+                })?;
+            let mut guards = Vec::new();
+            for s in inputs.subs.iter() {
+                guards.push(
+                    waitset
+                        .attach_notification(s.wake_listener())
+                        .map_err(|e| {
+                            StageError::Failed(format!("stage `{name}`: WaitSet attach: {e:?}"))
+                        })?,
+                );
+            }
+            guards.push(
+                waitset
+                    .attach_notification(stop_sub.listener())
+                    .map_err(|e| {
+                        StageError::Failed(format!("stage `{name}`: WaitSet attach: {e:?}"))
+                    })?,
+            );
+            let result = loop {
+                // Sleeps until an input (or the stop event) notifies; the timeout only guards
+                // against a notification lost to a full listener queue.
+                if let Err(e) = waitset.wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_millis(500),
+                ) {
+                    break Err(StageError::Failed(format!(
+                        "stage `{name}`: WaitSet: {e:?}"
+                    )));
+                }
+                inputs.clear_notifications();
+                let _ = stop_sub.listener().try_wait(|_| {});
+                match inputs.drain(&mut inbox) {
+                    Ok(n) => report.received += n as u64,
+                    Err(e) => break Err(e.into()),
+                }
+                if !inbox.is_empty() {
+                    inbox.sort();
+                    report.steps += 1;
+                    let r = stage.step(&inbox, &mut outbox);
+                    inbox.clear();
+                    if let Err(e) = r {
+                        tracing::error!(stage = %name, error = %e, "stage failed; stopping it");
+                        break Err(StageError::InStage {
+                            stage: name.clone(),
+                            message: e.to_string(),
+                        });
+                    }
+                }
+                if stop.load(Ordering::SeqCst) {
+                    break Ok(());
+                }
+            };
+            drop(guards);
+            let finish = stage.finish(&mut outbox);
+            report.published = outbox.published();
+            result?;
+            finish.map_err(|e| StageError::InStage {
+                stage: name,
+                message: e.to_string(),
+            })?;
+            Ok(report)
+        }
+    }
+}

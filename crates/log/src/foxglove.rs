@@ -1,0 +1,332 @@
+//! Foxglove well-known schemas (JSON encoding) for viewing a log: the JSON Schemas we register
+//! and the conversions from m7 payloads. Foxglove recognises a channel by its schema *name*
+//! (`foxglove.SceneUpdate`, ...) and message encoding `json`.
+
+use base64::Engine as _;
+use msgs::{FrameHeader, Truth, pixel_format, robot_kind, robot_mode};
+use serde_json::{Value, json};
+
+fn num() -> Value {
+    json!({"type": "number"})
+}
+fn int() -> Value {
+    json!({"type": "integer"})
+}
+fn string() -> Value {
+    json!({"type": "string"})
+}
+fn boolean() -> Value {
+    json!({"type": "boolean"})
+}
+fn obj(title: &str, props: Value) -> Value {
+    json!({"title": title, "type": "object", "properties": props})
+}
+fn array(items: Value) -> Value {
+    json!({"type": "array", "items": items})
+}
+fn time() -> Value {
+    obj("time", json!({"sec": int(), "nsec": int()}))
+}
+fn vector3() -> Value {
+    obj(
+        "foxglove.Vector3",
+        json!({"x": num(), "y": num(), "z": num()}),
+    )
+}
+fn quaternion() -> Value {
+    obj(
+        "foxglove.Quaternion",
+        json!({"x": num(), "y": num(), "z": num(), "w": num()}),
+    )
+}
+fn pose() -> Value {
+    obj(
+        "foxglove.Pose",
+        json!({"position": vector3(), "orientation": quaternion()}),
+    )
+}
+fn color() -> Value {
+    obj(
+        "foxglove.Color",
+        json!({"r": num(), "g": num(), "b": num(), "a": num()}),
+    )
+}
+
+/// JSON Schema of `foxglove.FrameTransform`.
+pub fn frame_transform_schema() -> Value {
+    obj(
+        "foxglove.FrameTransform",
+        json!({"timestamp": time(), "parent_frame_id": string(), "child_frame_id": string(),
+               "translation": vector3(), "rotation": quaternion()}),
+    )
+}
+
+/// JSON Schema of `foxglove.PoseInFrame`.
+pub fn pose_in_frame_schema() -> Value {
+    obj(
+        "foxglove.PoseInFrame",
+        json!({"timestamp": time(), "frame_id": string(), "pose": pose()}),
+    )
+}
+
+/// JSON Schema of `foxglove.RawImage`.
+pub fn raw_image_schema() -> Value {
+    obj(
+        "foxglove.RawImage",
+        json!({"timestamp": time(), "frame_id": string(), "width": int(), "height": int(),
+               "encoding": string(), "step": int(),
+               "data": {"type": "string", "contentEncoding": "base64"}}),
+    )
+}
+
+/// JSON Schema of `foxglove.SceneUpdate` (the primitives m7 uses, plus the empty lists).
+pub fn scene_update_schema() -> Value {
+    let cube = obj(
+        "foxglove.CubePrimitive",
+        json!({"pose": pose(), "size": vector3(), "color": color()}),
+    );
+    let sphere = obj(
+        "foxglove.SpherePrimitive",
+        json!({"pose": pose(), "size": vector3(), "color": color()}),
+    );
+    let cylinder = obj(
+        "foxglove.CylinderPrimitive",
+        json!({"pose": pose(), "size": vector3(), "bottom_scale": num(), "top_scale": num(), "color": color()}),
+    );
+    let point = obj(
+        "foxglove.Point3",
+        json!({"x": num(), "y": num(), "z": num()}),
+    );
+    let line = obj(
+        "foxglove.LinePrimitive",
+        json!({"type": int(), "pose": pose(), "thickness": num(), "scale_invariant": boolean(),
+               "points": array(point), "color": color(), "colors": array(color()), "indices": array(int())}),
+    );
+    let text = obj(
+        "foxglove.TextPrimitive",
+        json!({"pose": pose(), "billboard": boolean(), "font_size": num(), "scale_invariant": boolean(),
+               "color": color(), "text": string()}),
+    );
+    let kv = obj(
+        "foxglove.KeyValuePair",
+        json!({"key": string(), "value": string()}),
+    );
+    let entity = obj(
+        "foxglove.SceneEntity",
+        json!({"timestamp": time(), "frame_id": string(), "id": string(), "lifetime": time(),
+               "frame_locked": boolean(), "metadata": array(kv), "arrows": array(json!({"type": "object"})),
+               "cubes": array(cube), "spheres": array(sphere), "cylinders": array(cylinder),
+               "lines": array(line), "triangles": array(json!({"type": "object"})), "texts": array(text),
+               "models": array(json!({"type": "object"}))}),
+    );
+    let deletion = obj(
+        "foxglove.SceneEntityDeletion",
+        json!({"timestamp": time(), "type": int(), "id": string()}),
+    );
+    obj(
+        "foxglove.SceneUpdate",
+        json!({"deletions": array(deletion), "entities": array(entity)}),
+    )
+}
+
+/// `{sec, nsec}` of a stamp `[ns]`.
+pub fn stamp(ns: u64) -> Value {
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+fn v3(p: [f32; 3]) -> Value {
+    json!({"x": p[0], "y": p[1], "z": p[2]})
+}
+fn q4(q: [f32; 4]) -> Value {
+    json!({"x": q[0], "y": q[1], "z": q[2], "w": q[3]})
+}
+fn rgba(r: f32, g: f32, b: f32, a: f32) -> Value {
+    json!({"r": r, "g": g, "b": b, "a": a})
+}
+fn yaw_quat(yaw: f32) -> [f32; 4] {
+    [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()]
+}
+
+/// `foxglove.FrameTransform` `parent` → `child` from a pose in world ENU.
+pub fn frame_transform(
+    ns: u64,
+    parent: &str,
+    child: &str,
+    position: [f32; 3],
+    orientation: [f32; 4],
+) -> Value {
+    json!({"timestamp": stamp(ns), "parent_frame_id": parent, "child_frame_id": child,
+           "translation": v3(position), "rotation": q4(orientation)})
+}
+
+/// `foxglove.PoseInFrame` in `frame`.
+pub fn pose_in_frame(ns: u64, frame: &str, position: [f32; 3], orientation: [f32; 4]) -> Value {
+    json!({"timestamp": stamp(ns), "frame_id": frame,
+           "pose": {"position": v3(position), "orientation": q4(orientation)}})
+}
+
+fn entity(
+    ns: u64,
+    id: String,
+    cubes: Vec<Value>,
+    cylinders: Vec<Value>,
+    lines: Vec<Value>,
+) -> Value {
+    json!({"timestamp": stamp(ns), "frame_id": "world", "id": id, "lifetime": {"sec": 0, "nsec": 0},
+           "frame_locked": false, "metadata": [], "arrows": [], "cubes": cubes, "spheres": [],
+           "cylinders": cylinders, "lines": lines, "triangles": [], "texts": [], "models": []})
+}
+
+/// The robots of a [`Truth`] as a `foxglove.SceneUpdate`: targets as discs with their plate
+/// colour, obstacles grey with their pole; removed robots are deleted.
+pub fn truth_scene(t: &Truth) -> Value {
+    let ns = t.header.stamp_ns;
+    let mut entities = Vec::new();
+    let mut deletions = Vec::new();
+    for r in t.robots.iter().take(t.robot_count as usize) {
+        let id = format!("robot{}", r.id);
+        if r.mode == robot_mode::LEFT_FIELD {
+            deletions.push(json!({"timestamp": stamp(ns), "type": 0, "id": id}));
+            continue;
+        }
+        let q = yaw_quat(r.heading);
+        let [x, y, _] = r.position;
+        let mut cylinders = Vec::new();
+        let mut cubes = Vec::new();
+        if r.kind == robot_kind::OBSTACLE {
+            cylinders.push(json!({"pose": {"position": v3([x, y, 0.1]), "orientation": q4(q)},
+                "size": v3([0.34, 0.34, 0.2]), "bottom_scale": 1.0, "top_scale": 1.0, "color": rgba(0.5, 0.5, 0.5, 1.0)}));
+            let h = r.pole_height.max(0.0);
+            cylinders.push(json!({"pose": {"position": v3([x, y, h / 2.0]), "orientation": q4(q)},
+                "size": v3([0.05, 0.05, h]), "bottom_scale": 1.0, "top_scale": 1.0, "color": rgba(0.9, 0.9, 0.9, 1.0)}));
+        } else {
+            let c = if r.color == msgs::color::GREEN {
+                rgba(0.1, 0.8, 0.2, 1.0)
+            } else {
+                rgba(0.9, 0.1, 0.1, 1.0)
+            };
+            cylinders.push(
+                json!({"pose": {"position": v3([x, y, 0.05]), "orientation": q4(q)},
+                "size": v3([0.34, 0.34, 0.1]), "bottom_scale": 1.0, "top_scale": 1.0, "color": c}),
+            );
+            // A small cube at the front shows the heading.
+            let (s, co) = r.heading.sin_cos();
+            cubes.push(json!({"pose": {"position": v3([x + 0.15 * co, y + 0.15 * s, 0.11]), "orientation": q4(q)},
+                "size": v3([0.04, 0.1, 0.02]), "color": rgba(0.1, 0.1, 0.1, 1.0)}));
+        }
+        entities.push(entity(ns, id, cubes, cylinders, vec![]));
+    }
+    json!({"deletions": deletions, "entities": entities})
+}
+
+/// Tracker estimates as a `foxglove.SceneUpdate`: one translucent disc per track whose
+/// diameter is four standard deviations of its position (the larger axis).
+pub fn tracks_scene(t: &msgs::Tracks) -> Value {
+    let ns = t.header.stamp_ns;
+    let entities: Vec<Value> = t
+        .tracks
+        .iter()
+        .take(t.count as usize)
+        .map(|tr| {
+            let sd = tr.covariance[0].max(tr.covariance[4]).max(0.0).sqrt();
+            let d = (4.0 * sd).max(0.34);
+            let c = match tr.color {
+                msgs::color::GREEN => rgba(0.1, 0.8, 0.2, 0.4),
+                msgs::color::RED => rgba(0.9, 0.1, 0.1, 0.4),
+                _ => rgba(0.5, 0.5, 0.5, 0.4),
+            };
+            let cyl = json!({"pose": {"position": v3([tr.position[0], tr.position[1], 0.15]), "orientation": q4(yaw_quat(tr.heading))},
+                "size": v3([d, d, 0.02]), "bottom_scale": 1.0, "top_scale": 1.0, "color": c});
+            entity(ns, format!("track{}", tr.id), vec![], vec![cyl], vec![])
+        })
+        .collect();
+    json!({"deletions": [], "entities": entities})
+}
+
+/// The arena: 20 m × 20 m floor grid, green goal edge (y = 20) and red edge (y = 0).
+pub fn arena_scene(ns: u64, size: f32) -> Value {
+    let mut points = Vec::new();
+    let n = size.round() as i32;
+    for i in 0..=n {
+        let c = i as f32;
+        points.push(v3([c, 0.0, 0.0]));
+        points.push(v3([c, size, 0.0]));
+        points.push(v3([0.0, c, 0.0]));
+        points.push(v3([size, c, 0.0]));
+    }
+    let identity =
+        json!({"position": v3([0.0, 0.0, 0.0]), "orientation": q4([0.0, 0.0, 0.0, 1.0])});
+    let grid = json!({"type": 2, "pose": identity, "thickness": 0.05, "scale_invariant": false, "points": points,
+        "color": rgba(1.0, 1.0, 1.0, 1.0), "colors": [], "indices": []});
+    let green = json!({"type": 0, "pose": identity, "thickness": 0.1, "scale_invariant": false,
+        "points": [v3([0.0, size, 0.0]), v3([size, size, 0.0])], "color": rgba(0.1, 0.8, 0.2, 1.0), "colors": [], "indices": []});
+    let red = json!({"type": 0, "pose": identity, "thickness": 0.1, "scale_invariant": false,
+        "points": [v3([0.0, 0.0, 0.0]), v3([size, 0.0, 0.0])], "color": rgba(0.9, 0.1, 0.1, 1.0), "colors": [], "indices": []});
+    json!({"deletions": [], "entities": [entity(ns, "arena".into(), vec![], vec![], vec![grid, green, red])]})
+}
+
+/// A camera frame downscaled by an integer `factor` (box filter) as `foxglove.RawImage`.
+/// Returns `None` for an unknown pixel format or a buffer shorter than the header says.
+pub fn thumbnail(h: &FrameHeader, pixels: &[u8], factor: u32, frame_id: &str) -> Option<Value> {
+    let bpp = h.bytes_per_pixel()? as usize;
+    if pixels.len() < h.buffer_len() || factor == 0 {
+        return None;
+    }
+    let f = factor as usize;
+    let (w, ht) = (h.width as usize / f, h.height as usize / f);
+    let stride = h.stride as usize;
+    let mut out = Vec::with_capacity(w * ht * bpp);
+    for y in 0..ht {
+        for x in 0..w {
+            for c in 0..bpp {
+                let mut acc = 0u32;
+                for dy in 0..f {
+                    let row = (y * f + dy) * stride;
+                    for dx in 0..f {
+                        acc += pixels[row + (x * f + dx) * bpp + c] as u32;
+                    }
+                }
+                out.push((acc / (f * f) as u32) as u8);
+            }
+        }
+    }
+    let encoding = if h.pixel_format == pixel_format::RGB8 {
+        "rgb8"
+    } else {
+        "mono8"
+    };
+    Some(
+        json!({"timestamp": stamp(h.header.stamp_ns), "frame_id": frame_id, "width": w, "height": ht,
+        "encoding": encoding, "step": w * bpp,
+        "data": base64::engine::general_purpose::STANDARD.encode(&out)}),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thumbnail_averages_blocks() {
+        let h = FrameHeader {
+            width: 4,
+            height: 2,
+            stride: 4,
+            pixel_format: pixel_format::MONO8,
+            ..Default::default()
+        };
+        let px = [0u8, 2, 10, 20, 4, 6, 30, 40];
+        let t = thumbnail(&h, &px, 2, "cam").unwrap();
+        assert_eq!(t["width"], 2);
+        assert_eq!(t["height"], 1);
+        let data = base64::engine::general_purpose::STANDARD
+            .decode(t["data"].as_str().unwrap())
+            .unwrap();
+        assert_eq!(data, vec![3, 25]);
+    }
+
+    #[test]
+    fn stamps_split_seconds() {
+        assert_eq!(stamp(3_000_000_007), json!({"sec": 3, "nsec": 7}));
+    }
+}

@@ -1,0 +1,472 @@
+//! The MCAP recorder and its stage.
+
+use crate::{LogError, M7_ENCODING, Profile, RUN_METADATA, foxglove};
+use bus::{Inbox, Outbox, Received, Stage, StageError};
+use msgs::{Message, TopicInfo, TopicKind};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+/// How to record.
+#[derive(Debug, Clone)]
+pub struct RecorderConfig {
+    /// Output file.
+    pub path: PathBuf,
+    /// What to record.
+    pub profile: Profile,
+    /// lz4-compress chunks.
+    pub compress: bool,
+    /// Written as the `m7.run` metadata record (seed, instance, config, ...).
+    pub metadata: BTreeMap<String, String>,
+    /// Minimum spacing of camera thumbnails per camera `[ns]`.
+    pub thumbnail_period_ns: u64,
+    /// Downscale factor of thumbnails `[-]`.
+    pub thumbnail_factor: u32,
+    /// Minimum spacing of robot scene updates `[ns]`.
+    pub scene_period_ns: u64,
+    /// Side of the square arena `[m]`.
+    pub arena_size: f32,
+}
+
+impl RecorderConfig {
+    /// Defaults for `path` and `profile`: lz4, thumbnails 2 Hz at 1/4 size, scenes 10 Hz.
+    pub fn new(path: impl Into<PathBuf>, profile: Profile) -> Self {
+        RecorderConfig {
+            path: path.into(),
+            profile,
+            compress: true,
+            metadata: BTreeMap::new(),
+            thumbnail_period_ns: 500_000_000,
+            thumbnail_factor: 4,
+            scene_period_ns: 100_000_000,
+            arena_size: 20.0,
+        }
+    }
+}
+
+/// What a recording contained when it was finished.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RecordingSummary {
+    /// The file.
+    pub path: PathBuf,
+    /// Messages written, Foxglove channels included.
+    pub messages: u64,
+    /// Messages per channel topic.
+    pub per_channel: BTreeMap<String, u64>,
+    /// Bytes of message payload written.
+    pub payload_bytes: u64,
+}
+
+struct Viz {
+    tf: u16,
+    drone_truth: u16,
+    odometry: u16,
+    robots: u16,
+    tracks: u16,
+    arena: u16,
+    cameras: BTreeMap<&'static str, u16>,
+}
+
+/// Writes m7 messages into an MCAP file.
+pub struct McapRecorder<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    path: PathBuf,
+    cfg: RecorderConfig,
+    raw: BTreeMap<&'static str, u16>,
+    viz: Viz,
+    last_thumbnail: BTreeMap<&'static str, u64>,
+    last_scene: Option<u64>,
+    arena_written: bool,
+    summary: RecordingSummary,
+}
+
+impl McapRecorder<BufWriter<File>> {
+    /// Creates the file (and its parent folders) and registers every channel of the profile.
+    pub fn create(cfg: RecorderConfig) -> Result<Self, LogError> {
+        let path = cfg.path.clone();
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| LogError::Io {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+        }
+        let file = File::create(&path).map_err(|source| LogError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        McapRecorder::new(BufWriter::with_capacity(1 << 20, file), cfg)
+    }
+}
+
+fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> LogError + '_ {
+    move |e| LogError::Mcap {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+impl<W: Write + Seek> McapRecorder<W> {
+    /// Starts an MCAP stream on `w`.
+    pub fn new(w: W, cfg: RecorderConfig) -> Result<Self, LogError> {
+        let path = cfg.path.clone();
+        let e = mcap_err(&path);
+        let mut writer = mcap::WriteOptions::new()
+            .compression(cfg.compress.then_some(mcap::Compression::Lz4))
+            .profile("")
+            .library(concat!("m7 ", env!("CARGO_PKG_VERSION")))
+            .create(w)
+            .map_err(&e)?;
+        let mut metadata = cfg.metadata.clone();
+        metadata.insert("profile".into(), cfg.profile.name().into());
+        metadata.insert("m7_version".into(), env!("CARGO_PKG_VERSION").into());
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: RUN_METADATA.into(),
+                metadata,
+            })
+            .map_err(&e)?;
+
+        let mut raw = BTreeMap::new();
+        for t in msgs::TOPICS.iter().filter(|t| cfg.profile.records(t)) {
+            let schema = schema_of(t);
+            let sid = writer
+                .add_schema(t.type_name, M7_ENCODING, schema.as_bytes())
+                .map_err(&e)?;
+            let mut md = BTreeMap::new();
+            md.insert("rate".into(), t.rate.into());
+            md.insert("producer".into(), t.producer.into());
+            let cid = writer
+                .add_channel(sid, t.name, M7_ENCODING, &md)
+                .map_err(&e)?;
+            raw.insert(t.name, cid);
+        }
+
+        let json_channel = |w: &mut mcap::Writer<W>,
+                            topic: &str,
+                            name: &str,
+                            schema: Value|
+         -> Result<u16, LogError> {
+            let sid = w
+                .add_schema(name, "jsonschema", schema.to_string().as_bytes())
+                .map_err(&e)?;
+            w.add_channel(sid, topic, "json", &BTreeMap::new())
+                .map_err(&e)
+        };
+        let viz = Viz {
+            tf: json_channel(
+                &mut writer,
+                "/tf",
+                "foxglove.FrameTransform",
+                foxglove::frame_transform_schema(),
+            )?,
+            drone_truth: json_channel(
+                &mut writer,
+                "/viz/truth/drone",
+                "foxglove.PoseInFrame",
+                foxglove::pose_in_frame_schema(),
+            )?,
+            odometry: json_channel(
+                &mut writer,
+                "/viz/odometry",
+                "foxglove.PoseInFrame",
+                foxglove::pose_in_frame_schema(),
+            )?,
+            robots: json_channel(
+                &mut writer,
+                "/viz/truth/robots",
+                "foxglove.SceneUpdate",
+                foxglove::scene_update_schema(),
+            )?,
+            tracks: json_channel(
+                &mut writer,
+                "/viz/tracks",
+                "foxglove.SceneUpdate",
+                foxglove::scene_update_schema(),
+            )?,
+            arena: json_channel(
+                &mut writer,
+                "/viz/arena",
+                "foxglove.SceneUpdate",
+                foxglove::scene_update_schema(),
+            )?,
+            cameras: {
+                let mut m = BTreeMap::new();
+                for c in msgs::topics::CAMERAS {
+                    let topic = format!("/viz/{}", c.info.name);
+                    m.insert(
+                        c.info.name,
+                        json_channel(
+                            &mut writer,
+                            &topic,
+                            "foxglove.RawImage",
+                            foxglove::raw_image_schema(),
+                        )?,
+                    );
+                }
+                m
+            },
+        };
+        let cfg_path = path.clone();
+        Ok(McapRecorder {
+            writer,
+            path: cfg_path.clone(),
+            cfg,
+            raw,
+            viz,
+            last_thumbnail: BTreeMap::new(),
+            last_scene: None,
+            arena_written: false,
+            summary: RecordingSummary {
+                path: cfg_path,
+                ..Default::default()
+            },
+        })
+    }
+
+    fn write(
+        &mut self,
+        channel_id: u16,
+        topic: &str,
+        seq: u32,
+        ns: u64,
+        data: &[u8],
+    ) -> Result<(), LogError> {
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: seq,
+            log_time: ns,
+            publish_time: ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(mcap_err(&self.path))?;
+        self.summary.messages += 1;
+        self.summary.payload_bytes += data.len() as u64;
+        *self
+            .summary
+            .per_channel
+            .entry(topic.to_string())
+            .or_default() += 1;
+        Ok(())
+    }
+
+    fn write_json(
+        &mut self,
+        channel_id: u16,
+        topic: &str,
+        ns: u64,
+        v: &Value,
+    ) -> Result<(), LogError> {
+        self.write(channel_id, topic, 0, ns, v.to_string().as_bytes())
+    }
+
+    /// Records one received message or frame: its raw channel (if the profile has it) and its
+    /// Foxglove views.
+    pub fn record(&mut self, r: &Received) -> Result<(), LogError> {
+        let ns = r.stamp_ns;
+        if !self.arena_written {
+            self.arena_written = true;
+            let arena = foxglove::arena_scene(ns, self.cfg.arena_size);
+            self.write_json(self.viz.arena, "/viz/arena", ns, &arena)?;
+        }
+        if let Some(&cid) = self.raw.get(r.topic.name) {
+            match r.image() {
+                Some((h, px)) => {
+                    let mut buf =
+                        Vec::with_capacity(core::mem::size_of::<msgs::FrameHeader>() + px.len());
+                    buf.extend_from_slice(bytemuck::bytes_of(h));
+                    buf.extend_from_slice(px);
+                    self.write(cid, r.topic.name, r.seq, ns, &buf)?;
+                }
+                None => self.write(cid, r.topic.name, r.seq, ns, r.bytes())?,
+            }
+        }
+        self.record_views(r)
+    }
+
+    fn record_views(&mut self, r: &Received) -> Result<(), LogError> {
+        let ns = r.stamp_ns;
+        if let Some((h, px)) = r.image() {
+            let due = self
+                .last_thumbnail
+                .get(r.topic.name)
+                .is_none_or(|&last| ns >= last + self.cfg.thumbnail_period_ns);
+            if due && let Some(&cid) = self.viz.cameras.get(r.topic.name) {
+                self.last_thumbnail.insert(r.topic.name, ns);
+                let frame = r.topic.name.trim_start_matches("camera/");
+                if let Some(v) = foxglove::thumbnail(h, px, self.cfg.thumbnail_factor, frame) {
+                    let topic = format!("/viz/{}", r.topic.name);
+                    self.write_json(cid, &topic, ns, &v)?;
+                }
+            }
+            return Ok(());
+        }
+        if let Some(t) = r.get(msgs::topics::TRUTH) {
+            let d = &t.drone;
+            let tf = foxglove::frame_transform(
+                ns,
+                "world",
+                "base_link_truth",
+                d.position,
+                d.orientation,
+            );
+            self.write_json(self.viz.tf, "/tf", ns, &tf)?;
+            let pose = foxglove::pose_in_frame(ns, "world", d.position, d.orientation);
+            self.write_json(self.viz.drone_truth, "/viz/truth/drone", ns, &pose)?;
+            if self
+                .last_scene
+                .is_none_or(|last| ns >= last + self.cfg.scene_period_ns)
+            {
+                self.last_scene = Some(ns);
+                self.write_json(
+                    self.viz.robots,
+                    "/viz/truth/robots",
+                    ns,
+                    &foxglove::truth_scene(&t),
+                )?;
+            }
+        } else if let Some(o) = r.get(msgs::topics::ODOMETRY) {
+            let tf = foxglove::frame_transform(ns, "world", "base_link", o.position, o.orientation);
+            self.write_json(self.viz.tf, "/tf", ns, &tf)?;
+            let pose = foxglove::pose_in_frame(ns, "world", o.position, o.orientation);
+            self.write_json(self.viz.odometry, "/viz/odometry", ns, &pose)?;
+        } else if let Some(t) = r.get(msgs::topics::TRACKS) {
+            self.write_json(
+                self.viz.tracks,
+                "/viz/tracks",
+                ns,
+                &foxglove::tracks_scene(&t),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Writes a raw payload on a raw channel (used by tests and tools that bypass the bus).
+    pub fn record_message<T: Message>(
+        &mut self,
+        topic: msgs::Topic<T>,
+        value: &T,
+    ) -> Result<(), LogError> {
+        let r = Received::from_message_bytes(topic.info, value.as_bytes().to_vec()).ok_or_else(
+            || LogError::Decode {
+                topic: topic.name().into(),
+                reason: "not a known topic".into(),
+            },
+        )?;
+        self.record(&r)
+    }
+
+    /// Writes the summary section and the footer; returns what was written.
+    pub fn finish(mut self) -> Result<RecordingSummary, LogError> {
+        self.writer.finish().map_err(mcap_err(&self.path))?;
+        let mut inner = self.writer.into_inner();
+        inner.flush().map_err(|source| LogError::Io {
+            path: self.path.clone(),
+            source,
+        })?;
+        Ok(self.summary)
+    }
+
+    /// Flushes completed chunks to the file (a crash after this loses only the open chunk).
+    pub fn flush(&mut self) -> Result<(), LogError> {
+        self.writer.flush().map_err(mcap_err(&self.path))
+    }
+}
+
+/// The schema text stored for a topic's raw channel.
+pub fn schema_of(t: &TopicInfo) -> String {
+    struct Find<'a> {
+        name: &'a str,
+        out: Option<String>,
+    }
+    impl msgs::TopicVisitor for Find<'_> {
+        fn message<T: Message>(&mut self, topic: msgs::Topic<T>) {
+            if topic.name() == self.name {
+                self.out = Some(T::schema());
+            }
+        }
+        fn image(&mut self, topic: msgs::ImageTopic) {
+            if topic.info.name == self.name {
+                self.out = Some(msgs::FrameHeader::schema());
+            }
+        }
+    }
+    if t.kind == TopicKind::Image {
+        return msgs::FrameHeader::schema();
+    }
+    let mut f = Find {
+        name: t.name,
+        out: None,
+    };
+    msgs::visit_topics(&mut f);
+    f.out.unwrap_or_default()
+}
+
+/// The recorder as a stage of the graph: subscribes to its profile's topics and writes them in
+/// the canonical order it receives them.
+pub struct RecorderStage {
+    recorder: Option<McapRecorder<BufWriter<File>>>,
+    profile: Profile,
+    result: Arc<Mutex<Option<RecordingSummary>>>,
+    steps_since_flush: u32,
+}
+
+impl RecorderStage {
+    /// Creates the file. The returned handle holds the summary once the graph has shut down.
+    pub fn create(
+        cfg: RecorderConfig,
+    ) -> Result<(Self, Arc<Mutex<Option<RecordingSummary>>>), LogError> {
+        let profile = cfg.profile;
+        let recorder = McapRecorder::create(cfg)?;
+        let result = Arc::new(Mutex::new(None));
+        Ok((
+            RecorderStage {
+                recorder: Some(recorder),
+                profile,
+                result: result.clone(),
+                steps_since_flush: 0,
+            },
+            result,
+        ))
+    }
+}
+
+impl Stage for RecorderStage {
+    fn name(&self) -> String {
+        "log".into()
+    }
+    fn inputs(&self) -> Vec<&'static TopicInfo> {
+        self.profile.subscriptions()
+    }
+    fn outputs(&self) -> Vec<&'static TopicInfo> {
+        Vec::new()
+    }
+    fn step(&mut self, inbox: &Inbox, _out: &mut Outbox) -> Result<(), StageError> {
+        let rec = self
+            .recorder
+            .as_mut()
+            .ok_or_else(|| StageError::Failed("recorder already finished".into()))?;
+        for r in inbox {
+            rec.record(r)
+                .map_err(|e| StageError::Failed(e.to_string()))?;
+        }
+        self.steps_since_flush += 1;
+        if self.steps_since_flush >= 200 {
+            self.steps_since_flush = 0;
+            rec.flush().map_err(|e| StageError::Failed(e.to_string()))?;
+        }
+        Ok(())
+    }
+    fn finish(&mut self, _out: &mut Outbox) -> Result<(), StageError> {
+        if let Some(rec) = self.recorder.take() {
+            let summary = rec
+                .finish()
+                .map_err(|e| StageError::Failed(e.to_string()))?;
+            *self.result.lock().unwrap_or_else(|p| p.into_inner()) = Some(summary);
+        }
+        Ok(())
+    }
+}
