@@ -1,0 +1,333 @@
+//! The `m7` binary end to end: a simulated run, its log, replay, errors a person can act on,
+//! SIGTERM, and a second process attaching to a running stack.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn m7() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_m7"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("M7_LOG", "warn");
+    c
+}
+
+fn run_ok(c: &mut Command) -> Output {
+    let out = c.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{:?} failed:\nstdout: {}\nstderr: {}",
+        c,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn sim(dir: &Path, name: &str, extra: &[&str]) -> (PathBuf, serde_json::Value) {
+    let log = dir.join(format!("{name}.mcap"));
+    let summary = dir.join(format!("{name}.json"));
+    let mut c = m7();
+    c.args(["sim", "--set", "mission.duration=2", "--log"])
+        .arg(&log)
+        .arg("--summary-json")
+        .arg(&summary)
+        .args(extra);
+    let out = run_ok(&mut c);
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("log: {}", log.display())));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    (log, v)
+}
+
+fn raw_messages(log: &Path) -> Vec<(String, u64, Vec<u8>)> {
+    let r = log::LogReader::open(log).unwrap();
+    r.messages()
+        .map(|m| m.unwrap())
+        .filter(|m| m.is_m7())
+        .map(|m| (m.topic, m.log_time, m.data.into_owned()))
+        .collect()
+}
+
+#[test]
+fn sim_writes_a_log_that_info_describes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, summary) = sim(dir.path(), "a", &[]);
+    for key in ["log_path", "seed", "sim_seconds", "wall_seconds"] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
+    }
+    assert_eq!(summary["sim_seconds"], 2.0);
+    assert_eq!(summary["seed"], 1);
+    let out = run_ok(m7().arg("info").arg(&log).arg("--json"));
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(info["complete"], true);
+    assert_eq!(info["profile"], "default");
+    let clock = info["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "clock")
+        .unwrap();
+    // 2 s at the shipped 200 Hz tick rate, both ends included.
+    assert_eq!(clock["messages"], 401);
+    assert_eq!(info["duration_s"], 2.0);
+    let text = String::from_utf8(run_ok(m7().arg("info").arg(&log)).stdout).unwrap();
+    assert!(
+        text.contains("profile:   default") && text.contains("vehicle_status"),
+        "{text}"
+    );
+}
+
+#[test]
+fn same_seed_same_bytes_and_replay_reproduces_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, _) = sim(
+        dir.path(),
+        "a",
+        &[
+            "--set",
+            "mission.log_profile=replay",
+            "--set",
+            "arena.seed=5",
+        ],
+    );
+    let (b, _) = sim(
+        dir.path(),
+        "b",
+        &[
+            "--set",
+            "mission.log_profile=replay",
+            "--set",
+            "arena.seed=5",
+        ],
+    );
+    let ma = raw_messages(&a);
+    assert!(ma.len() > 400);
+    assert_eq!(ma, raw_messages(&b));
+    let replayed = dir.path().join("replayed.mcap");
+    let summary = dir.path().join("replay.json");
+    run_ok(
+        m7().arg("replay")
+            .arg(&a)
+            .arg("--log")
+            .arg(&replayed)
+            .arg("--summary-json")
+            .arg(&summary),
+    );
+    assert_eq!(
+        ma,
+        raw_messages(&replayed),
+        "replay must reproduce every recorded input byte for byte"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["seed"], 5);
+    assert_eq!(
+        s["details"]["replayed_messages"].as_u64().unwrap(),
+        ma.len() as u64
+    );
+}
+
+#[test]
+fn bad_config_names_file_key_and_range() {
+    let out = m7().args(["sim", "--set", "arena.sed=3"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("arena.toml") && err.contains("`sed`") && err.contains("seed"),
+        "{err}"
+    );
+    let out = m7()
+        .args(["config", "--set", "vehicle.mass=-1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("vehicle.toml") && err.contains("mass") && err.contains("0.1 ..= 50"),
+        "{err}"
+    );
+    let out = run_ok(m7().args(["config", "--print", "--set", "arena.seed=9"]));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("seed = 9"));
+}
+
+#[test]
+fn bad_logs_give_clear_errors_and_truncated_logs_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let txt = dir.path().join("x.mcap");
+    std::fs::write(&txt, "not a log").unwrap();
+    let out = m7().arg("info").arg(&txt).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("is not an MCAP file"));
+    let (log, _) = sim(dir.path(), "t", &["--set", "mission.duration=20"]);
+    let bytes = std::fs::read(&log).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let out = run_ok(m7().arg("info").arg(&cut));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("INCOMPLETE") && text.contains("recovered"),
+        "{text}"
+    );
+}
+
+#[test]
+fn sigterm_finishes_the_log_and_exits_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("long.mcap");
+    let mut child = m7()
+        .args([
+            "sim",
+            "--realtime",
+            "--set",
+            "mission.duration=600",
+            "--log",
+        ])
+        .arg(&log)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let ok = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0), "SIGTERM must end the run cleanly");
+    let r = log::LogReader::open(&log).unwrap();
+    assert!(r.info().complete, "the log must be finished properly");
+    assert!(r.info().messages > 10);
+}
+
+#[test]
+fn a_second_process_attaches_to_a_running_stack() {
+    let dir = tempfile::tempdir().unwrap();
+    let instance = format!("cli-attach-{}", std::process::id());
+    let mut stack = m7()
+        .args([
+            "sim",
+            "--realtime",
+            "--set",
+            "mission.duration=30",
+            "--instance",
+            &instance,
+            "--log",
+        ])
+        .arg(dir.path().join("x.mcap"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the topics exist.
+    let start = Instant::now();
+    loop {
+        let out = m7()
+            .args(["topics", "list", "--instance", &instance])
+            .output()
+            .unwrap();
+        if out.status.success() && String::from_utf8_lossy(&out.stdout).contains("clock") {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(15),
+            "stack never came up"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = run_ok(m7().args([
+        "topics",
+        "echo",
+        "clock",
+        "--instance",
+        &instance,
+        "--count",
+        "3",
+        "--timeout",
+        "10",
+    ]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        text.lines().filter(|l| l.contains("Clock {")).count(),
+        3,
+        "{text}"
+    );
+    let out = run_ok(m7().args([
+        "topics",
+        "hz",
+        "vehicle_status",
+        "--instance",
+        &instance,
+        "--duration",
+        "2.5",
+    ]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let rate: f64 = text
+        .lines()
+        .next()
+        .and_then(|l| l.split(": ").nth(1))
+        .and_then(|r| r.split(' ').next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(0.0);
+    assert!(
+        (5.0..15.0).contains(&rate),
+        "vehicle_status at 10 Hz, measured {rate}: {text}"
+    );
+    let _ = Command::new("kill")
+        .args(["-INT", &stack.id().to_string()])
+        .status();
+    assert!(stack.wait().unwrap().success());
+    let out = m7()
+        .args([
+            "topics",
+            "echo",
+            "clock",
+            "--instance",
+            "no-such-instance",
+            "--count",
+            "1",
+            "--timeout",
+            "0.3",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+}
+
+#[test]
+fn python_mcap_reads_the_log_and_lists_foxglove_schemas() {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, _) = sim(dir.path(), "py", &[]);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_log.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(&log)
+        .output()
+        .expect("python3 is needed for this test");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("No module named 'mcap'"),
+        "install the reference reader: pip install mcap"
+    );
+    assert!(
+        out.status.success(),
+        "python mcap reader failed: {stderr} {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let schemas: Vec<&str> = v["schemas"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|s| s.as_str())
+        .collect();
+    for s in [
+        "foxglove.FrameTransform",
+        "foxglove.PoseInFrame",
+        "foxglove.SceneUpdate",
+        "foxglove.RawImage",
+        "m7_msgs/Clock",
+    ] {
+        assert!(schemas.contains(&s), "{s} missing from {schemas:?}");
+    }
+    assert_eq!(v["counts"]["clock"], 401);
+}
