@@ -19,7 +19,7 @@ pub use clock::{Clock, MonotonicClock, SimClock};
 pub use graph::{Graph, Mode, Outbox, Source, Stage, StageError, StageReport};
 pub use iceoryx2::prelude::LogLevel;
 pub use ports::{
-    Bus, BusError, ErasedSubscriber, ImageLoan, ImagePublisher, ImageSubscriber, Inbox, Publisher,
+    Bus, BusError, ErasedSubscriber, ImageLoan, ImagePublisher, MessageLoan, ImageSubscriber, Inbox, Publisher,
     Received, Subscriber, TopicListEntry, list_instances, list_topics,
 };
 

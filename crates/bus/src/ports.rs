@@ -405,6 +405,13 @@ impl<T: Message> Publisher<T> {
         sample.write_payload(v).send().map_err(|e| self.transfer(e))
     }
 
+    /// Loans a zeroed payload in shared memory to be filled in place (large messages, or a
+    /// stamp taken just before sending); [`MessageLoan::send`] sends it.
+    pub fn loan(&self) -> Result<MessageLoan<'_, T>, BusError> {
+        let sample = self.publisher.loan_uninit().map_err(|e| self.transfer(e))?.write_payload(T::zeroed());
+        Ok(MessageLoan { publisher: self, sample })
+    }
+
     /// Wakes every listener of this topic.
     pub fn notify(&self) -> Result<(), BusError> {
         self.notifier
@@ -419,6 +426,33 @@ impl<T: Message> Publisher<T> {
             service: self.service_name.clone(),
             reason: err(e),
         }
+    }
+}
+
+/// A loaned message in shared memory, not yet sent.
+pub struct MessageLoan<'a, T: Message> {
+    publisher: &'a Publisher<T>,
+    sample: iceoryx2::sample_mut::SampleMut<Svc, T, ()>,
+}
+
+impl<T: Message> MessageLoan<'_, T> {
+    /// The payload, to be written in place.
+    pub fn payload_mut(&mut self) -> &mut T {
+        self.sample.payload_mut()
+    }
+    /// Sends it (with the next sequence number) and wakes waiting subscribers.
+    pub fn send(self) -> Result<usize, BusError> {
+        let p = self.publisher;
+        let n = self.send_without_notify()?;
+        p.notify()?;
+        Ok(n)
+    }
+    /// Sends it without the wake-up (for receivers that poll).
+    pub fn send_without_notify(mut self) -> Result<usize, BusError> {
+        let p = self.publisher;
+        self.sample.payload_mut().header_mut().seq = p.seq.get();
+        p.seq.set(p.seq.get().wrapping_add(1));
+        self.sample.send().map_err(|e| p.transfer(e))
     }
 }
 
@@ -530,6 +564,10 @@ pub struct ImageLoan<'a> {
 }
 
 impl ImageLoan<'_> {
+    /// The frame's header as it will be sent (e.g. to stamp it just before [`Self::send`]).
+    pub fn header_mut(&mut self) -> &mut FrameHeader {
+        self.sample.user_header_mut()
+    }
     /// The frame's pixels (`stride × height` bytes), to be written in place.
     pub fn pixels_mut(&mut self) -> &mut [u8] {
         self.sample.payload_mut()

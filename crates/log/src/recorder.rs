@@ -81,6 +81,7 @@ pub struct McapRecorder<W: Write + Seek> {
     last_scene: Option<u64>,
     arena_written: bool,
     summary: RecordingSummary,
+    frame_buf: Vec<u8>,
 }
 
 impl McapRecorder<BufWriter<File>> {
@@ -219,6 +220,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             last_thumbnail: BTreeMap::new(),
             last_scene: None,
             arena_written: false,
+            frame_buf: Vec::new(),
             summary: RecordingSummary {
                 path: cfg_path,
                 ..Default::default()
@@ -272,38 +274,49 @@ impl<W: Write + Seek> McapRecorder<W> {
             let arena = foxglove::arena_scene(ns, self.cfg.arena_size);
             self.write_json(self.viz.arena, "/viz/arena", ns, &arena)?;
         }
+        if let Some((h, px)) = r.image() {
+            return self.record_frame(r.topic, h, px);
+        }
         if let Some(&cid) = self.raw.get(r.topic.name) {
-            match r.image() {
-                Some((h, px)) => {
-                    let mut buf =
-                        Vec::with_capacity(core::mem::size_of::<msgs::FrameHeader>() + px.len());
-                    buf.extend_from_slice(bytemuck::bytes_of(h));
-                    buf.extend_from_slice(px);
-                    self.write(cid, r.topic.name, r.seq, ns, &buf)?;
-                }
-                None => self.write(cid, r.topic.name, r.seq, ns, r.bytes())?,
-            }
+            self.write(cid, r.topic.name, r.seq, ns, r.bytes())?;
         }
         self.record_views(r)
     }
 
+    /// Records one camera frame: the raw channel (replay profile) and the thumbnail view.
+    pub fn record_frame(
+        &mut self,
+        topic: &'static TopicInfo,
+        h: &msgs::FrameHeader,
+        px: &[u8],
+    ) -> Result<(), LogError> {
+        let ns = h.header.stamp_ns;
+        if let Some(&cid) = self.raw.get(topic.name) {
+            let mut buf = std::mem::take(&mut self.frame_buf);
+            buf.clear();
+            buf.extend_from_slice(bytemuck::bytes_of(h));
+            buf.extend_from_slice(px);
+            let written = self.write(cid, topic.name, h.header.seq, ns, &buf);
+            self.frame_buf = buf;
+            written?;
+        }
+        let due = self
+            .last_thumbnail
+            .get(topic.name)
+            .is_none_or(|&last| ns >= last + self.cfg.thumbnail_period_ns);
+        if due && let Some(&cid) = self.viz.cameras.get(topic.name) {
+            self.last_thumbnail.insert(topic.name, ns);
+            let frame = topic.name.trim_start_matches("camera/");
+            if let Some(v) = foxglove::thumbnail(h, px, self.cfg.thumbnail_factor, frame) {
+                let viz_topic = format!("/viz/{}", topic.name);
+                self.write_json(cid, &viz_topic, ns, &v)?;
+            }
+        }
+        Ok(())
+    }
+
     fn record_views(&mut self, r: &Received) -> Result<(), LogError> {
         let ns = r.stamp_ns;
-        if let Some((h, px)) = r.image() {
-            let due = self
-                .last_thumbnail
-                .get(r.topic.name)
-                .is_none_or(|&last| ns >= last + self.cfg.thumbnail_period_ns);
-            if due && let Some(&cid) = self.viz.cameras.get(r.topic.name) {
-                self.last_thumbnail.insert(r.topic.name, ns);
-                let frame = r.topic.name.trim_start_matches("camera/");
-                if let Some(v) = foxglove::thumbnail(h, px, self.cfg.thumbnail_factor, frame) {
-                    let topic = format!("/viz/{}", r.topic.name);
-                    self.write_json(cid, &topic, ns, &v)?;
-                }
-            }
-            return Ok(());
-        }
         if let Some(t) = r.get(msgs::topics::TRUTH) {
             let d = &t.drone;
             let tf = foxglove::frame_transform(
