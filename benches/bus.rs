@@ -80,14 +80,19 @@ fn latencies(instance: &str, image: bool, wake: Wake, n: usize) -> Vec<u64> {
     let receiver = std::thread::spawn(move || {
         let bus = Bus::new(&inst, "rx").unwrap();
         let mut out = Vec::with_capacity(n);
-        let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>().unwrap();
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
         if image {
             let sub = bus.image_subscriber(msgs::topics::CAMERA_FRONT).unwrap();
             let _g = waitset.attach_notification(sub.listener()).unwrap();
             r2.store(true, Ordering::SeqCst);
             while out.len() < n {
                 if wake == Wake::Event {
-                    waitset.wait_and_process_once(|_| CallbackProgression::Continue).unwrap();
+                    waitset
+                        .wait_and_process_once(|_| CallbackProgression::Continue)
+                        .unwrap();
                     let _ = sub.listener().try_wait(|_| {});
                 }
                 while let Some(s) = sub.receive().unwrap() {
@@ -103,7 +108,9 @@ fn latencies(instance: &str, image: bool, wake: Wake, n: usize) -> Vec<u64> {
             r2.store(true, Ordering::SeqCst);
             while out.len() < n {
                 if wake == Wake::Event {
-                    waitset.wait_and_process_once(|_| CallbackProgression::Continue).unwrap();
+                    waitset
+                        .wait_and_process_once(|_| CallbackProgression::Continue)
+                        .unwrap();
                     let _ = sub.listener().try_wait(|_| {});
                 }
                 while let Some(s) = sub.receive().unwrap() {
@@ -125,13 +132,25 @@ fn latencies(instance: &str, image: bool, wake: Wake, n: usize) -> Vec<u64> {
         }
     };
     if image {
-        let p = bus.image_publisher(msgs::topics::CAMERA_FRONT, IMAGE_BYTES).unwrap();
-        let h = msgs::FrameHeader { width: W as u32, height: H as u32, stride: (W * 3) as u32, pixel_format: msgs::pixel_format::RGB8, ..Default::default() };
+        let p = bus
+            .image_publisher(msgs::topics::CAMERA_FRONT, IMAGE_BYTES)
+            .unwrap();
+        let h = msgs::FrameHeader {
+            width: W as u32,
+            height: H as u32,
+            stride: (W * 3) as u32,
+            pixel_format: msgs::pixel_format::RGB8,
+            ..Default::default()
+        };
         for i in 0..n as u64 {
             let mut loan = p.loan(&h).unwrap();
             loan.pixels_mut()[(i as usize * 4099) % IMAGE_BYTES] = i as u8;
             loan.header_mut().header.stamp_ns = now_ns(base);
-            if wake == Wake::Event { loan.send().unwrap() } else { loan.send_without_notify().unwrap() };
+            if wake == Wake::Event {
+                loan.send().unwrap()
+            } else {
+                loan.send_without_notify().unwrap()
+            };
             wait_ack(i + 1);
         }
     } else {
@@ -140,7 +159,11 @@ fn latencies(instance: &str, image: bool, wake: Wake, n: usize) -> Vec<u64> {
             let mut loan = p.loan().unwrap();
             loan.payload_mut().data[(i % 1008) as usize] = i as u8;
             loan.payload_mut().header.stamp_ns = now_ns(base);
-            if wake == Wake::Event { loan.send().unwrap() } else { loan.send_without_notify().unwrap() };
+            if wake == Wake::Event {
+                loan.send().unwrap()
+            } else {
+                loan.send_without_notify().unwrap()
+            };
             wait_ack(i + 1);
         }
     }
@@ -168,22 +191,49 @@ fn latency_report(c: &mut Criterion) {
     let mut rows = Vec::new();
     for (image, label, n) in [(false, "1 KiB", 20_000), (true, "640x480x3 image", 5_000)] {
         for (wake, wl) in [(Wake::Poll, "polling"), (Wake::Event, "event-driven")] {
-            let l = latencies(&format!("bench-lat-{pid}-{}-{}", image as u8, wl), image, wake, n);
+            let l = latencies(
+                &format!("bench-lat-{pid}-{}-{}", image as u8, wl),
+                image,
+                wake,
+                n,
+            );
             let (med, p99) = stats(l);
-            println!("  {:<28} {:>9.2} {:>9.2}", format!("{label}, {wl}"), med, p99);
+            println!(
+                "  {:<28} {:>9.2} {:>9.2}",
+                format!("{label}, {wl}"),
+                med,
+                p99
+            );
             rows.push((image, wake, med));
         }
     }
-    println!("  {:<28} {:>9.2} {:>9.2}", "memcpy of the image", mc_med, mc_p99);
-    let poll_img = rows.iter().find(|r| r.0 && r.1 == Wake::Poll).map(|r| r.2).unwrap_or(f64::NAN);
-    let poll_kib = rows.iter().find(|r| !r.0 && r.1 == Wake::Poll).map(|r| r.2).unwrap_or(f64::NAN);
-    println!("  image/1 KiB polling latency ratio {:.2}; memcpy/image polling latency ratio {:.1}\n", poll_img / poll_kib, mc_med / poll_img);
+    println!(
+        "  {:<28} {:>9.2} {:>9.2}",
+        "memcpy of the image", mc_med, mc_p99
+    );
+    let poll_img = rows
+        .iter()
+        .find(|r| r.0 && r.1 == Wake::Poll)
+        .map(|r| r.2)
+        .unwrap_or(f64::NAN);
+    let poll_kib = rows
+        .iter()
+        .find(|r| !r.0 && r.1 == Wake::Poll)
+        .map(|r| r.2)
+        .unwrap_or(f64::NAN);
+    println!(
+        "  image/1 KiB polling latency ratio {:.2}; memcpy/image polling latency ratio {:.1}\n",
+        poll_img / poll_kib,
+        mc_med / poll_img
+    );
 
     let mut g = c.benchmark_group("memcpy");
     g.throughput(Throughput::Bytes(IMAGE_BYTES as u64));
     let src: Vec<u8> = (0..IMAGE_BYTES).map(|i| i as u8).collect();
     let mut dst = vec![0u8; IMAGE_BYTES];
-    g.bench_function("640x480x3", |b| b.iter(|| dst.copy_from_slice(black_box(&src))));
+    g.bench_function("640x480x3", |b| {
+        b.iter(|| dst.copy_from_slice(black_box(&src)))
+    });
     g.finish();
 }
 
@@ -217,13 +267,48 @@ impl<I: Message, O: Message> Stage for Relay<I, O> {
 fn lockstep(c: &mut Criterion) {
     use msgs::topics::*;
     let clock = Arc::new(SimClock::new());
-    let mut g = Graph::new(&format!("bench-ls-{}", std::process::id()), Mode::Lockstep, clock.clone()).unwrap();
-    g.spawn(Box::new(Relay { name: "s1", input: IMU, output: ODOMETRY })).unwrap();
-    g.spawn(Box::new(Relay { name: "s2", input: ODOMETRY, output: GRID_FIX })).unwrap();
-    g.spawn(Box::new(Relay { name: "s3", input: GRID_FIX, output: TARGETS })).unwrap();
-    g.spawn(Box::new(Relay { name: "s4", input: TARGETS, output: TRACKS })).unwrap();
-    g.spawn(Box::new(Relay { name: "s5", input: TRACKS, output: DECISION })).unwrap();
-    g.spawn(Box::new(Relay { name: "s6", input: DECISION, output: SETPOINT })).unwrap();
+    let mut g = Graph::new(
+        &format!("bench-ls-{}", std::process::id()),
+        Mode::Lockstep,
+        clock.clone(),
+    )
+    .unwrap();
+    g.spawn(Box::new(Relay {
+        name: "s1",
+        input: IMU,
+        output: ODOMETRY,
+    }))
+    .unwrap();
+    g.spawn(Box::new(Relay {
+        name: "s2",
+        input: ODOMETRY,
+        output: GRID_FIX,
+    }))
+    .unwrap();
+    g.spawn(Box::new(Relay {
+        name: "s3",
+        input: GRID_FIX,
+        output: TARGETS,
+    }))
+    .unwrap();
+    g.spawn(Box::new(Relay {
+        name: "s4",
+        input: TARGETS,
+        output: TRACKS,
+    }))
+    .unwrap();
+    g.spawn(Box::new(Relay {
+        name: "s5",
+        input: TRACKS,
+        output: DECISION,
+    }))
+    .unwrap();
+    g.spawn(Box::new(Relay {
+        name: "s6",
+        input: DECISION,
+        output: SETPOINT,
+    }))
+    .unwrap();
     let mut src = g.source("bench", &[IMU.info], &[SETPOINT.info]).unwrap();
     let mut inbox = Inbox::default();
     let mut t = 0u64;
@@ -233,7 +318,18 @@ fn lockstep(c: &mut Criterion) {
         b.iter(|| {
             t += 5_000_000;
             clock.set_ns(t);
-            src.outbox().publish(IMU, &msgs::Imu { header: Header { stamp_ns: t, ..Default::default() }, ..Default::default() }).unwrap();
+            src.outbox()
+                .publish(
+                    IMU,
+                    &msgs::Imu {
+                        header: Header {
+                            stamp_ns: t,
+                            ..Default::default()
+                        },
+                        ..Default::default()
+                    },
+                )
+                .unwrap();
             let rounds = g.settle().unwrap();
             src.receive(&mut inbox).unwrap();
             assert_eq!((rounds, inbox.len()), (6, 1));
@@ -241,7 +337,9 @@ fn lockstep(c: &mut Criterion) {
         })
     });
     // The floor: one round trip through an empty barrier (no messages anywhere).
-    group.bench_function("settle with nothing in flight", |b| b.iter(|| g.settle().unwrap()));
+    group.bench_function("settle with nothing in flight", |b| {
+        b.iter(|| g.settle().unwrap())
+    });
     group.finish();
     g.shutdown().unwrap();
     drop(src);

@@ -30,13 +30,24 @@ fn throughput(c: &mut Criterion) {
     g.throughput(Throughput::Bytes(pixels.len() as u64));
     g.sample_size(20);
     for compress in [false, true] {
-        let name = if compress { "640x480x3 frame, lz4" } else { "640x480x3 frame, uncompressed" };
+        let name = if compress {
+            "640x480x3 frame, lz4"
+        } else {
+            "640x480x3 frame, uncompressed"
+        };
         g.bench_function(name, |b| {
             let mut cfg = RecorderConfig::new("bench.mcap", Profile::Replay);
             cfg.compress = compress;
             cfg.thumbnail_period_ns = u64::MAX; // raw channel only
-            let mut rec = McapRecorder::new(Cursor::new(Vec::with_capacity(256 << 20)), cfg).unwrap();
-            let mut h = msgs::FrameHeader { width: W, height: H, stride: W * 3, pixel_format: msgs::pixel_format::RGB8, ..Default::default() };
+            let mut rec =
+                McapRecorder::new(Cursor::new(Vec::with_capacity(256 << 20)), cfg).unwrap();
+            let mut h = msgs::FrameHeader {
+                width: W,
+                height: H,
+                stride: W * 3,
+                pixel_format: msgs::pixel_format::RGB8,
+                ..Default::default()
+            };
             let mut n = 0u64;
             b.iter(|| {
                 n += 1;
@@ -48,7 +59,10 @@ fn throughput(c: &mut Criterion) {
                     let mut cfg = RecorderConfig::new("bench.mcap", Profile::Replay);
                     cfg.compress = compress;
                     cfg.thumbnail_period_ns = u64::MAX;
-                    let old = std::mem::replace(&mut rec, McapRecorder::new(Cursor::new(Vec::with_capacity(256 << 20)), cfg).unwrap());
+                    let old = std::mem::replace(
+                        &mut rec,
+                        McapRecorder::new(Cursor::new(Vec::with_capacity(256 << 20)), cfg).unwrap(),
+                    );
                     old.finish().unwrap();
                 }
             })

@@ -1,7 +1,7 @@
 //! Stages and the graph that runs them, one thread each.
 
 use crate::Clock;
-use crate::lockstep::{Control, Phase};
+use crate::lockstep::{Control, Work};
 use crate::ports::{Bus, BusError, ErasedSubscriber, ImagePublisher, Inbox, Publisher};
 use iceoryx2::prelude::*;
 use msgs::{FrameHeader, ImageTopic, Message, Topic, TopicInfo, TopicVisitor};
@@ -89,6 +89,8 @@ pub struct Outbox {
     images: BTreeMap<&'static str, ImagePublisher>,
     clock: Arc<dyn Clock>,
     published: u64,
+    /// Lockstep bookkeeping: every publication is counted and marks its readers.
+    tap: Option<Arc<Control>>,
 }
 
 impl std::fmt::Debug for Outbox {
@@ -161,6 +163,7 @@ impl Outbox {
             images: m.images,
             clock,
             published: 0,
+            tap: None,
         })
     }
 
@@ -175,7 +178,7 @@ impl Outbox {
                 topic: topic.name(),
             })?;
         p.publish(value)?;
-        self.published += 1;
+        self.count(topic.info);
         Ok(())
     }
 
@@ -194,7 +197,7 @@ impl Outbox {
                 topic: topic.info.name,
             })?;
         p.publish_with(header, fill)?;
-        self.published += 1;
+        self.count(topic.info);
         Ok(())
     }
 
@@ -243,6 +246,13 @@ impl Outbox {
         })
     }
 
+    fn count(&mut self, topic: &'static TopicInfo) {
+        self.published += 1;
+        if let Some(tap) = &self.tap {
+            tap.published(crate::ports::topic_index(topic));
+        }
+    }
+
     /// The run's time now `[ns]` (simulated time in simulation).
     pub fn now_ns(&self) -> u64 {
         self.clock.now_ns()
@@ -257,16 +267,32 @@ impl Outbox {
 /// Subscribers of a stage's inputs, drained into an [`Inbox`].
 struct Inputs {
     subs: Vec<Box<dyn ErasedSubscriber>>,
+    /// [`msgs::TOPICS`] index of each input.
+    index: Vec<usize>,
+    /// Messages received so far on each input (lockstep bookkeeping).
+    consumed: Vec<u64>,
+    owner: String,
 }
 
 impl Inputs {
-    fn new(bus: &Bus, inputs: &[&'static TopicInfo]) -> Result<Inputs, BusError> {
-        let subs = inputs
+    fn new(bus: &Bus, owner: &str, inputs: &[&'static TopicInfo]) -> Result<Inputs, BusError> {
+        let subs: Vec<_> = inputs
             .iter()
             .map(|t| bus.erased_subscriber(t.name))
             .collect::<Result<_, _>>()?;
-        Ok(Inputs { subs })
+        let index = inputs
+            .iter()
+            .map(|t| crate::ports::topic_index(t))
+            .collect();
+        Ok(Inputs {
+            consumed: vec![0; subs.len()],
+            subs,
+            index,
+            owner: owner.to_string(),
+        })
     }
+
+    /// Everything waiting (realtime stages and the source; no lockstep bookkeeping).
     fn drain(&self, inbox: &mut Inbox) -> Result<usize, BusError> {
         let mut n = 0;
         for s in &self.subs {
@@ -277,6 +303,36 @@ impl Inputs {
         }
         Ok(n)
     }
+
+    /// Up to `snapshot[topic]` messages in total per input (one lockstep round).
+    fn drain_until(&mut self, inbox: &mut Inbox, snapshot: &[u64]) -> Result<usize, BusError> {
+        let mut n = 0;
+        for (i, s) in self.subs.iter().enumerate() {
+            let limit = snapshot.get(self.index[i]).copied().unwrap_or(0);
+            while self.consumed[i] < limit {
+                match s.receive_erased()? {
+                    Some(r) => {
+                        inbox.push(r);
+                        self.consumed[i] += 1;
+                        n += 1;
+                    }
+                    None => {
+                        // Counted but never delivered: the subscriber's queue overflowed (more
+                        // than its depth in one round). Resynchronise and say so.
+                        tracing::error!(
+                            stage = %self.owner,
+                            topic = s.info().name,
+                            lost = limit - self.consumed[i],
+                            "lockstep: messages lost to a full subscriber queue; this run is no longer reproducible"
+                        );
+                        self.consumed[i] = limit;
+                    }
+                }
+            }
+        }
+        Ok(n)
+    }
+
     fn clear_notifications(&self) {
         for s in &self.subs {
             let _ = s.wake_listener().try_wait(|_| {});
@@ -327,6 +383,8 @@ pub struct Graph {
     control: Arc<Control>,
     stop: Arc<AtomicBool>,
     workers: Vec<Worker>,
+    /// Topic → the member that publishes it (one publisher per topic in a graph).
+    writers: BTreeMap<&'static str, String>,
     bus: Bus,
     stop_notifier: Publisher<msgs::Clock>,
 }
@@ -368,6 +426,7 @@ impl Graph {
             control: Arc::new(Control::default()),
             stop: Arc::new(AtomicBool::new(false)),
             workers: Vec::new(),
+            writers: BTreeMap::new(),
             bus,
             stop_notifier,
         })
@@ -388,16 +447,44 @@ impl Graph {
         self.clock.clone()
     }
 
+    fn claim_outputs(
+        &mut self,
+        member: &str,
+        outputs: &[&'static TopicInfo],
+    ) -> Result<(), StageError> {
+        for o in outputs {
+            if let Some(other) = self.writers.get(o.name) {
+                return Err(StageError::InStage {
+                    stage: member.to_string(),
+                    message: format!(
+                        "topic `{}` already has a publisher in this graph (`{other}`); a topic has one writer",
+                        o.name
+                    ),
+                });
+            }
+        }
+        for o in outputs {
+            self.writers.insert(o.name, member.to_string());
+        }
+        Ok(())
+    }
+
+    fn tap(&self) -> Option<Arc<Control>> {
+        (self.mode == Mode::Lockstep).then(|| self.control.clone())
+    }
+
     /// A publishing context on the calling thread for `outputs`, receiving `inputs`.
     pub fn source(
-        &self,
+        &mut self,
         name: &str,
         outputs: &[&'static TopicInfo],
         inputs: &[&'static TopicInfo],
-    ) -> Result<Source, BusError> {
+    ) -> Result<Source, StageError> {
+        self.claim_outputs(name, outputs)?;
         let bus = Bus::new(&self.instance, &sanitize(name))?;
-        let outbox = Outbox::new(&bus, name, outputs, self.clock.clone())?;
-        let inputs = Inputs::new(&bus, inputs)?;
+        let mut outbox = Outbox::new(&bus, name, outputs, self.clock.clone())?;
+        outbox.tap = self.tap();
+        let inputs = Inputs::new(&bus, name, inputs)?;
         Ok(Source {
             outbox,
             inputs,
@@ -409,19 +496,15 @@ impl Graph {
     /// afterwards is missed) or with the error that kept it from starting.
     pub fn spawn(&mut self, stage: Box<dyn Stage>) -> Result<(), StageError> {
         let name = stage.name();
+        self.claim_outputs(&name, &stage.outputs())?;
         let instance = self.instance.clone();
         let clock = self.clock.clone();
-        let control = self.control.clone();
+        let tap = self.tap();
         let stop = self.stop.clone();
-        let mode = self.mode;
         let (ready_tx, ready_rx) = mpsc::channel::<Result<(), BusError>>();
-        if mode == Mode::Lockstep {
-            control.add_worker();
-        }
-        let thread_name = name.clone();
         let handle = std::thread::Builder::new()
-            .name(thread_name.clone())
-            .spawn(move || run_worker(stage, &instance, clock, &control, &stop, mode, ready_tx))
+            .name(name.clone())
+            .spawn(move || run_worker(stage, &instance, clock, tap, &stop, ready_tx))
             .map_err(|e| {
                 StageError::Failed(format!("cannot start thread for stage `{name}`: {e}"))
             })?;
@@ -431,9 +514,6 @@ impl Graph {
                 Ok(())
             }
             Ok(Err(e)) => {
-                if mode == Mode::Lockstep {
-                    self.control.remove_worker();
-                }
                 let _ = handle.join();
                 Err(StageError::InStage {
                     stage: name,
@@ -441,9 +521,6 @@ impl Graph {
                 })
             }
             Err(_) => {
-                if mode == Mode::Lockstep {
-                    self.control.remove_worker();
-                }
                 let _ = handle.join();
                 Err(StageError::Panicked(name))
             }
@@ -451,7 +528,7 @@ impl Graph {
     }
 
     /// Lockstep: runs rounds until every published message has been consumed and every stage
-    /// has published its outputs ([`crate::lockstep`]); returns the rounds that did work.
+    /// has published its outputs ([`crate::lockstep`]); returns the number of rounds.
     /// Realtime: returns at once.
     pub fn settle(&self) -> Result<usize, StageError> {
         match self.mode {
@@ -463,7 +540,7 @@ impl Graph {
         }
     }
 
-    /// Whether a realtime stage thread has exited (after an error).
+    /// Whether a stage thread has exited (after an error).
     pub fn any_stage_exited(&self) -> bool {
         self.workers.iter().any(|w| w.handle.is_finished())
     }
@@ -477,7 +554,7 @@ impl Graph {
                 if let Err(e) = self.settle() {
                     first_error = Some(e);
                 }
-                if let Err((stage, message)) = self.control.run_phase(Phase::Stop) {
+                if let Err((stage, message)) = self.control.stop() {
                     first_error.get_or_insert(StageError::InStage { stage, message });
                 }
             }
@@ -523,24 +600,21 @@ fn run_worker(
     mut stage: Box<dyn Stage>,
     instance: &str,
     clock: Arc<dyn Clock>,
-    control: &Control,
+    tap: Option<Arc<Control>>,
     stop: &AtomicBool,
-    mode: Mode,
     ready: mpsc::Sender<Result<(), BusError>>,
 ) -> Result<StageReport, StageError> {
     let name = stage.name();
     let setup = (|| {
         let bus = Bus::new(instance, &sanitize(&name))?;
-        let outbox = Outbox::new(&bus, &name, &stage.outputs(), clock)?;
-        let inputs = Inputs::new(&bus, &stage.inputs())?;
+        let mut outbox = Outbox::new(&bus, &name, &stage.outputs(), clock)?;
+        outbox.tap = tap.clone();
+        let inputs = Inputs::new(&bus, &name, &stage.inputs())?;
         let stop_sub = bus.subscriber(msgs::Topic::<msgs::Clock>::internal(&STOP_TOPIC))?;
         Ok::<_, BusError>((bus, outbox, inputs, stop_sub))
     })();
-    let (_bus, mut outbox, inputs, stop_sub) = match setup {
-        Ok(v) => {
-            let _ = ready.send(Ok(()));
-            v
-        }
+    let (_bus, mut outbox, mut inputs, stop_sub) = match setup {
+        Ok(v) => v,
         Err(e) => {
             let _ = ready.send(Err(e));
             return Err(StageError::Failed("setup failed".into()));
@@ -551,113 +625,104 @@ fn run_worker(
         ..Default::default()
     };
     let mut inbox = Inbox::default();
-    let fail = |e: StageError| (name.clone(), e.to_string());
 
-    match mode {
-        Mode::Lockstep => {
-            let mut seen = 0;
-            loop {
-                match control.wait_phase(&mut seen) {
-                    Phase::Idle => {}
-                    Phase::Receive => match inputs.drain(&mut inbox) {
-                        Ok(n) => {
-                            report.received += n as u64;
-                            control.finish_phase(n, None);
-                        }
-                        Err(e) => control.finish_phase(0, Some(fail(e.into()))),
-                    },
-                    Phase::Process => {
-                        let mut err = None;
-                        if !inbox.is_empty() {
-                            inbox.sort();
-                            report.steps += 1;
-                            if let Err(e) = stage.step(&inbox, &mut outbox) {
-                                err = Some(fail(e));
-                            }
-                            inbox.clear();
-                        }
-                        control.finish_phase(0, err);
+    if let Some(control) = tap {
+        // Lockstep: registered before `ready`, so the first round already includes this stage.
+        let (id, start) = control.add_worker(&inputs.index);
+        inputs.consumed = start;
+        let _ = ready.send(Ok(()));
+        let fail = |e: StageError| (name.clone(), e.to_string());
+        let mut seen = 0;
+        loop {
+            match control.wait(id, &mut seen) {
+                Work::Round { snapshot } => {
+                    let mut err = None;
+                    match inputs.drain_until(&mut inbox, &snapshot) {
+                        Ok(n) => report.received += n as u64,
+                        Err(e) => err = Some(fail(e.into())),
                     }
-                    Phase::Stop => {
-                        let err = stage.finish(&mut outbox).err().map(fail);
-                        report.published = outbox.published();
-                        let failed = err.clone();
-                        control.finish_phase(0, err);
-                        return match failed {
-                            Some((stage, message)) => Err(StageError::InStage { stage, message }),
-                            None => Ok(report),
-                        };
+                    if err.is_none() && !inbox.is_empty() {
+                        inbox.sort();
+                        report.steps += 1;
+                        err = stage.step(&inbox, &mut outbox).err().map(fail);
                     }
-                }
-            }
-        }
-        Mode::Realtime => {
-            let waitset = WaitSetBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .map_err(|e| {
-                    StageError::Failed(format!("stage `{name}`: cannot create WaitSet: {e:?}"))
-                })?;
-            let mut guards = Vec::new();
-            for s in inputs.subs.iter() {
-                guards.push(
-                    waitset
-                        .attach_notification(s.wake_listener())
-                        .map_err(|e| {
-                            StageError::Failed(format!("stage `{name}`: WaitSet attach: {e:?}"))
-                        })?,
-                );
-            }
-            guards.push(
-                waitset
-                    .attach_notification(stop_sub.listener())
-                    .map_err(|e| {
-                        StageError::Failed(format!("stage `{name}`: WaitSet attach: {e:?}"))
-                    })?,
-            );
-            let result = loop {
-                // Sleeps until an input (or the stop event) notifies; the timeout only guards
-                // against a notification lost to a full listener queue.
-                if let Err(e) = waitset.wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    Duration::from_millis(500),
-                ) {
-                    break Err(StageError::Failed(format!(
-                        "stage `{name}`: WaitSet: {e:?}"
-                    )));
-                }
-                inputs.clear_notifications();
-                let _ = stop_sub.listener().try_wait(|_| {});
-                match inputs.drain(&mut inbox) {
-                    Ok(n) => report.received += n as u64,
-                    Err(e) => break Err(e.into()),
-                }
-                if !inbox.is_empty() {
-                    inbox.sort();
-                    report.steps += 1;
-                    let r = stage.step(&inbox, &mut outbox);
                     inbox.clear();
-                    if let Err(e) = r {
-                        tracing::error!(stage = %name, error = %e, "stage failed; stopping it");
-                        break Err(StageError::InStage {
-                            stage: name.clone(),
-                            message: e.to_string(),
-                        });
-                    }
+                    control.finish(err);
                 }
-                if stop.load(Ordering::SeqCst) {
-                    break Ok(());
+                Work::Stop => {
+                    let err = stage.finish(&mut outbox).err().map(fail);
+                    report.published = outbox.published();
+                    control.finish(err.clone());
+                    return match err {
+                        Some((stage, message)) => Err(StageError::InStage { stage, message }),
+                        None => Ok(report),
+                    };
                 }
-            };
-            drop(guards);
-            let finish = stage.finish(&mut outbox);
-            report.published = outbox.published();
-            result?;
-            finish.map_err(|e| StageError::InStage {
-                stage: name,
-                message: e.to_string(),
-            })?;
-            Ok(report)
+            }
         }
     }
+
+    // Realtime: sleep until an input (or the stop event) notifies.
+    let _ = ready.send(Ok(()));
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| StageError::Failed(format!("stage `{name}`: cannot create WaitSet: {e:?}")))?;
+    let mut guards = Vec::new();
+    for s in inputs.subs.iter() {
+        guards.push(
+            waitset
+                .attach_notification(s.wake_listener())
+                .map_err(|e| {
+                    StageError::Failed(format!("stage `{name}`: WaitSet attach: {e:?}"))
+                })?,
+        );
+    }
+    guards.push(
+        waitset
+            .attach_notification(stop_sub.listener())
+            .map_err(|e| StageError::Failed(format!("stage `{name}`: WaitSet attach: {e:?}")))?,
+    );
+    let result = loop {
+        // The timeout only guards against a notification lost to a full listener queue.
+        if let Err(e) = waitset.wait_and_process_once_with_timeout(
+            |_| CallbackProgression::Continue,
+            Duration::from_millis(500),
+        ) {
+            break Err(StageError::Failed(format!(
+                "stage `{name}`: WaitSet: {e:?}"
+            )));
+        }
+        inputs.clear_notifications();
+        let _ = stop_sub.listener().try_wait(|_| {});
+        match inputs.drain(&mut inbox) {
+            Ok(n) => report.received += n as u64,
+            Err(e) => break Err(e.into()),
+        }
+        if !inbox.is_empty() {
+            inbox.sort();
+            report.steps += 1;
+            let r = stage.step(&inbox, &mut outbox);
+            inbox.clear();
+            if let Err(e) = r {
+                tracing::error!(stage = %name, error = %e, "stage failed; stopping it");
+                break Err(StageError::InStage {
+                    stage: name.clone(),
+                    message: e.to_string(),
+                });
+            }
+        }
+        if stop.load(Ordering::SeqCst) {
+            break Ok(());
+        }
+    };
+    drop(guards);
+    let finish = stage.finish(&mut outbox);
+    report.published = outbox.published();
+    result?;
+    finish.map_err(|e| StageError::InStage {
+        stage: name,
+        message: e.to_string(),
+    })?;
+    Ok(report)
 }

@@ -19,8 +19,8 @@ pub use clock::{Clock, MonotonicClock, SimClock};
 pub use graph::{Graph, Mode, Outbox, Source, Stage, StageError, StageReport};
 pub use iceoryx2::prelude::LogLevel;
 pub use ports::{
-    Bus, BusError, ErasedSubscriber, ImageLoan, ImagePublisher, MessageLoan, ImageSubscriber, Inbox, Publisher,
-    Received, Subscriber, TopicListEntry, list_instances, list_topics,
+    Bus, BusError, ErasedSubscriber, ImageLoan, ImagePublisher, ImageSubscriber, Inbox,
+    MessageLoan, Publisher, Received, Subscriber, TopicListEntry, list_instances, list_topics,
 };
 
 /// Silences iceoryx2's own logging below `level` (it logs through `tracing`).

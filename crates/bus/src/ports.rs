@@ -408,8 +408,15 @@ impl<T: Message> Publisher<T> {
     /// Loans a zeroed payload in shared memory to be filled in place (large messages, or a
     /// stamp taken just before sending); [`MessageLoan::send`] sends it.
     pub fn loan(&self) -> Result<MessageLoan<'_, T>, BusError> {
-        let sample = self.publisher.loan_uninit().map_err(|e| self.transfer(e))?.write_payload(T::zeroed());
-        Ok(MessageLoan { publisher: self, sample })
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.transfer(e))?
+            .write_payload(T::zeroed());
+        Ok(MessageLoan {
+            publisher: self,
+            sample,
+        })
     }
 
     /// Wakes every listener of this topic.
@@ -749,7 +756,7 @@ pub trait ErasedSubscriber {
     fn wake_listener(&self) -> &Listener<Svc>;
 }
 
-fn topic_index(info: &TopicInfo) -> usize {
+pub(crate) fn topic_index(info: &TopicInfo) -> usize {
     msgs::TOPICS
         .iter()
         .position(|t| t.name == info.name)
