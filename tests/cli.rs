@@ -51,8 +51,9 @@ fn raw_messages(log: &Path) -> Vec<(String, u64, Vec<u8>)> {
 
 #[test]
 fn sim_writes_a_log_that_info_describes() {
-    let dir = tempfile::tempdir().unwrap();
-    let (log, summary) = sim(dir.path(), "a", &[]);
+    // Kept under target/tmp so a person can run `m7 info` on it afterwards (see README).
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let (log, summary) = sim(dir, "sim-seed1", &[]);
     for key in ["log_path", "seed", "sim_seconds", "wall_seconds"] {
         assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
     }
@@ -330,4 +331,51 @@ fn python_mcap_reads_the_log_and_lists_foxglove_schemas() {
         assert!(schemas.contains(&s), "{s} missing from {schemas:?}");
     }
     assert_eq!(v["counts"]["clock"], 401);
+}
+
+#[test]
+fn a_killed_run_leaves_a_readable_log_and_its_stale_resources_are_cleaned() {
+    let dir = tempfile::tempdir().unwrap();
+    let instance = format!("cli-kill-{}", std::process::id());
+    let log = dir.path().join("killed.mcap");
+    let mut victim = m7()
+        .args([
+            "sim",
+            "--realtime",
+            "--set",
+            "mission.duration=60",
+            "--instance",
+            &instance,
+            "--log",
+        ])
+        .arg(&log)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(3000));
+    victim.kill().unwrap(); // SIGKILL: no cleanup, no summary
+    victim.wait().unwrap();
+    let r = log::LogReader::open(&log).unwrap();
+    assert!(!r.info().complete);
+    assert!(
+        r.info().messages > 0,
+        "completed chunks must survive SIGKILL"
+    );
+    let text = String::from_utf8(run_ok(m7().arg("info").arg(&log)).stdout).unwrap();
+    assert!(text.contains("INCOMPLETE"), "{text}");
+    // The same instance starts again; the dead nodes' resources are removed, with a log line.
+    let out = run_ok(
+        m7().env("M7_LOG", "info")
+            .args([
+                "sim",
+                "--set",
+                "mission.duration=1",
+                "--instance",
+                &instance,
+                "--log",
+            ])
+            .arg(dir.path().join("after.mcap")),
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("removed stale iceoryx2 resources"), "{err}");
 }

@@ -98,7 +98,11 @@ impl Bus {
             node: node_name.clone(),
             reason: err(e),
         })?;
+        // iceoryx2 would clean dead nodes silently at creation; do it ourselves to say so.
+        let mut config = Config::global_config().clone();
+        config.global.node.cleanup_dead_nodes_on_creation = false;
         let node = NodeBuilder::new()
+            .config(&config)
             .name(&name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
