@@ -114,6 +114,19 @@ fn finish(args: &RunArgs, instance: &str, mode: Mode, f: Finished) -> Result<()>
     Ok(())
 }
 
+/// Stops the stages, then the source, and collects the recording's summary.
+fn wrap_up(
+    graph: Graph,
+    source: bus::Source,
+    rec: &std::sync::Mutex<Option<RecordingSummary>>,
+) -> Result<(Vec<StageReport>, Option<RecordingSummary>)> {
+    // Shut the stages down before the source's publishers go: iceoryx2 drops the unread
+    // samples of a publisher that is gone.
+    let stages = graph.shutdown()?;
+    drop(source);
+    Ok((stages, rec.lock().unwrap_or_else(|p| p.into_inner()).take()))
+}
+
 fn recorder(
     graph: &mut Graph,
     path: &Path,
@@ -244,11 +257,7 @@ pub fn sim(args: RunArgs) -> Result<()> {
         tick += 1;
     }
     pb.finish_and_clear();
-    // Shut the stages down before the source's publishers go: iceoryx2 drops the unread
-    // samples of a publisher that is gone.
-    let stages = graph.shutdown()?;
-    drop(source);
-    let recording = rec.lock().unwrap_or_else(|p| p.into_inner()).take();
+    let (stages, recording) = wrap_up(graph, source, &rec)?;
     finish(
         &args,
         &instance,
@@ -390,11 +399,7 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
     }
     graph.settle()?;
     pb.finish_and_clear();
-    // Shut the stages down before the source's publishers go: iceoryx2 drops the unread
-    // samples of a publisher that is gone.
-    let stages = graph.shutdown()?;
-    drop(source);
-    let recording = rec.lock().unwrap_or_else(|p| p.into_inner()).take();
+    let (stages, recording) = wrap_up(graph, source, &rec)?;
     finish(
         &args,
         &instance,

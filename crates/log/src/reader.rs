@@ -98,25 +98,27 @@ impl LoggedMessage<'_> {
         self.message_encoding == M7_ENCODING
     }
 
+    /// Checks that the logged schema is `expected` (this build's layout of `type_name`).
+    fn check_schema(&self, expected: &str, type_name: &str) -> Result<(), LogError> {
+        if self.schema.as_ref() == expected.as_bytes() {
+            return Ok(());
+        }
+        let first = |t: &str| t.lines().next().unwrap_or_default().to_string();
+        let same_name = if self.schema_name == type_name {
+            " (same name, different layout)"
+        } else {
+            ""
+        };
+        Err(LogError::SchemaMismatch {
+            topic: self.topic.clone(),
+            expected: first(expected),
+            found: first(&String::from_utf8_lossy(&self.schema)) + same_name,
+        })
+    }
+
     /// Decodes the payload as `T`, checking that the log's schema is this build's schema.
     pub fn decode<T: Message>(&self) -> Result<T, LogError> {
-        let expected = T::schema();
-        if self.schema.as_ref() != expected.as_bytes() {
-            return Err(LogError::SchemaMismatch {
-                topic: self.topic.clone(),
-                expected: expected.lines().next().unwrap_or_default().to_string(),
-                found: String::from_utf8_lossy(&self.schema)
-                    .lines()
-                    .next()
-                    .unwrap_or_default()
-                    .to_string()
-                    + if self.schema_name == T::TYPE_NAME {
-                        " (same name, different layout)"
-                    } else {
-                        ""
-                    },
-            });
-        }
+        self.check_schema(&T::schema(), T::TYPE_NAME)?;
         T::from_bytes(&self.data).ok_or_else(|| LogError::Decode {
             topic: self.topic.clone(),
             reason: format!(
@@ -135,18 +137,7 @@ impl LoggedMessage<'_> {
 
     /// Splits a raw camera frame into its header and pixels, checking the schema.
     pub fn image(&self) -> Result<(FrameHeader, &[u8]), LogError> {
-        let expected = FrameHeader::schema();
-        if self.schema.as_ref() != expected.as_bytes() {
-            return Err(LogError::SchemaMismatch {
-                topic: self.topic.clone(),
-                expected: expected.lines().next().unwrap_or_default().into(),
-                found: String::from_utf8_lossy(&self.schema)
-                    .lines()
-                    .next()
-                    .unwrap_or_default()
-                    .into(),
-            });
-        }
+        self.check_schema(&FrameHeader::schema(), "m7_msgs/Image")?;
         let n = core::mem::size_of::<FrameHeader>();
         let err = |reason: String| LogError::Decode {
             topic: self.topic.clone(),
