@@ -54,7 +54,7 @@ fn throughput(c: &mut Criterion) {
                 h.header.stamp_ns = n * 33_333_333;
                 h.header.seq = n as u32;
                 rec.record_frame(topic, &h, &pixels).unwrap();
-                if n % 200 == 0 {
+                if n.is_multiple_of(200) {
                     // Keep memory bounded: start a fresh in-memory file.
                     let mut cfg = RecorderConfig::new("bench.mcap", Profile::Replay);
                     cfg.compress = compress;

@@ -228,7 +228,7 @@ pub fn sim(args: RunArgs) -> Result<()> {
                 reserved: 0,
             },
         )?;
-        if tick % status_every == 0 {
+        if tick.is_multiple_of(status_every) {
             let status = VehicleStatus {
                 header,
                 last_heartbeat_ns: 0,
@@ -250,7 +250,7 @@ pub fn sim(args: RunArgs) -> Result<()> {
                 break;
             }
         }
-        if tick % 200 == 0 {
+        if tick.is_multiple_of(200) {
             pb.set_position(t / 1_000_000);
             pb.set_message(format!("{:.1} s", t as f64 * 1e-9));
         }

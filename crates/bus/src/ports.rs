@@ -863,10 +863,10 @@ pub fn list_topics(instance: &str) -> Result<Vec<TopicListEntry>, BusError> {
 pub fn list_instances() -> Result<Vec<String>, BusError> {
     let mut found = std::collections::BTreeSet::new();
     for_each_pubsub_service(|name| {
-        if let Some(rest) = name.strip_prefix("m7/") {
-            if let Some((inst, _)) = rest.split_once('/') {
-                found.insert(inst.to_string());
-            }
+        if let Some(rest) = name.strip_prefix("m7/")
+            && let Some((inst, _)) = rest.split_once('/')
+        {
+            found.insert(inst.to_string());
         }
     })?;
     Ok(found.into_iter().collect())

@@ -16,7 +16,7 @@ mod reader;
 mod recorder;
 
 pub use reader::{ChannelSummary, LogInfo, LogReader, LoggedMessage};
-pub use recorder::{McapRecorder, RecorderConfig, RecorderStage, RecordingSummary};
+pub use recorder::{McapRecorder, RecorderConfig, RecorderStage, RecordingSummary, SummaryHandle};
 
 use std::path::PathBuf;
 

@@ -418,20 +418,21 @@ pub fn schema_of(t: &TopicInfo) -> String {
     f.out.unwrap_or_default()
 }
 
+/// Where a [`RecorderStage`] leaves its summary when the graph shuts down.
+pub type SummaryHandle = Arc<Mutex<Option<RecordingSummary>>>;
+
 /// The recorder as a stage of the graph: subscribes to its profile's topics and writes them in
 /// the canonical order it receives them.
 pub struct RecorderStage {
     recorder: Option<McapRecorder<BufWriter<File>>>,
     profile: Profile,
-    result: Arc<Mutex<Option<RecordingSummary>>>,
+    result: SummaryHandle,
     steps_since_flush: u32,
 }
 
 impl RecorderStage {
     /// Creates the file. The returned handle holds the summary once the graph has shut down.
-    pub fn create(
-        cfg: RecorderConfig,
-    ) -> Result<(Self, Arc<Mutex<Option<RecordingSummary>>>), LogError> {
+    pub fn create(cfg: RecorderConfig) -> Result<(Self, SummaryHandle), LogError> {
         let profile = cfg.profile;
         let recorder = McapRecorder::create(cfg)?;
         let result = Arc::new(Mutex::new(None));
