@@ -1,0 +1,32 @@
+//! # arena_sim: the IARC Mission 7 world
+//!
+//! **Partly built.** This crate has, so far, the ground robots' firmware at the wheel level
+//! ([`firmware`]: targets and obstacles, `firmware` and `paper` profiles), their start layout
+//! ([`layout`]) and the exact differential-drive motion ([`firmware::drive`]), tested against
+//! the rules' numbers. Not yet: the rapier world (robots as bodies that push each other,
+//! bumper and top-switch contacts), the quadrotor, IMU and rangefinder, removal and scoring,
+//! and the `m7 sim` stage that publishes `truth` and `events` (issue 3 stays open for them).
+#![warn(missing_docs)]
+
+pub mod firmware;
+pub mod layout;
+
+pub use firmware::{
+    ObstacleFirmware, Pose2, Profile, Switches, TargetFirmware, TargetMode, WheelSpeeds, drive,
+};
+
+/// A per-robot random generator derived from the run's seed (independent streams per robot,
+/// so adding a robot does not change the others' noise).
+pub fn robot_rng(seed: u64, robot_id: u32) -> rand_pcg::Pcg64Mcg {
+    // SplitMix64 of (seed, id) gives well-spread 128-bit seeds.
+    let mut z = seed ^ (u64::from(robot_id).wrapping_add(1)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let mut next = || {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut x = z;
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^ (x >> 31)
+    };
+    let s = (u128::from(next()) << 64) | u128::from(next());
+    rand_pcg::Pcg64Mcg::new(s | 1)
+}
