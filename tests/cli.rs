@@ -54,7 +54,19 @@ fn sim_writes_a_log_that_info_describes() {
     // Kept under target/tmp so a person can run `m7 info` on it afterwards (see README).
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
     let (log, summary) = sim(dir, "sim-seed1", &[]);
-    for key in ["log_path", "seed", "sim_seconds", "wall_seconds"] {
+    for key in [
+        "log_path",
+        "seed",
+        "sim_seconds",
+        "wall_seconds",
+        "realtime_factor",
+        "targets_over_green",
+        "targets_lost",
+        "targets_remaining",
+        "top_touches",
+        "blocks",
+        "drone_crashed",
+    ] {
         assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
     }
     assert_eq!(summary["sim_seconds"], 2.0);
@@ -105,6 +117,13 @@ fn same_seed_same_bytes_and_replay_reproduces_inputs() {
     let ma = raw_messages(&a);
     assert!(ma.len() > 400);
     assert_eq!(ma, raw_messages(&b));
+    // Replay re-runs the stack on the recorded inputs (the simulator is not part of it).
+    let inputs = |v: Vec<(String, u64, Vec<u8>)>| -> Vec<(String, u64, Vec<u8>)> {
+        v.into_iter()
+            .filter(|m| msgs::topics::find(&m.0).is_some_and(|t| t.replay_input))
+            .collect()
+    };
+    let ma = inputs(ma);
     let replayed = dir.path().join("replayed.mcap");
     let summary = dir.path().join("replay.json");
     run_ok(
@@ -123,10 +142,7 @@ fn same_seed_same_bytes_and_replay_reproduces_inputs() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["seed"], 5);
-    assert_eq!(
-        s["details"]["replayed_messages"].as_u64().unwrap(),
-        ma.len() as u64
-    );
+    assert_eq!(s["replayed_messages"].as_u64().unwrap(), ma.len() as u64);
 }
 
 #[test]

@@ -3,9 +3,10 @@
 use crate::RunArgs;
 use crate::config::{self, Config};
 use anyhow::{Context, Result, bail};
+use arena_sim::{Arena, ArenaConfig};
 use bus::{Graph, Inbox, Mode, SimClock, StageReport};
 use log::{LogReader, Profile, RecorderConfig, RecorderStage, RecordingSummary};
-use msgs::topics::{CLOCK, VEHICLE_STATUS};
+use msgs::topics::{CLOCK, EVENTS, TRUTH, VEHICLE_STATUS};
 use msgs::{Header, TopicKind, VehicleStatus, flight_mode, link_state};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -25,6 +26,26 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
     })
     .context("cannot install the Ctrl-C/SIGTERM handler")?;
     Ok(stop)
+}
+
+/// Rate of the `truth` topic `[Hz]`.
+const TRUTH_RATE: f64 = 50.0;
+
+/// The arena's parameters from the configuration, at a tick of `tick_ns`.
+fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
+    let a = &cfg.arena;
+    Ok(ArenaConfig {
+        seed: a.seed,
+        size: a.size,
+        profile: arena_sim::Profile::parse(&a.profile)
+            .with_context(|| format!("arena.profile = {:?}", a.profile))?,
+        target_count: a.target_count,
+        obstacle_count: a.obstacle_count,
+        target_start_radius: a.target_start_radius,
+        obstacle_circle_radius: a.obstacle_circle_radius,
+        tick_ns,
+        drone_on_pad: true,
+    })
 }
 
 fn load_config(args: &RunArgs) -> Result<Config> {
@@ -94,8 +115,26 @@ fn finish(args: &RunArgs, instance: &str, mode: Mode, f: Finished) -> Result<()>
         "mode": if mode == Mode::Lockstep { "lockstep" } else { "realtime" },
         "logged_messages": f.recording.as_ref().map(|r| r.messages),
         "stages": f.stages.iter().map(|s| json!({"name": s.name, "steps": s.steps, "received": s.received, "published": s.published})).collect::<Vec<_>>(),
-        "details": f.extra,
+        "realtime_factor": f.sim_ns as f64 * 1e-9 / f.wall.as_secs_f64().max(1e-9),
     });
+    let mut summary = summary;
+    if let (Some(obj), Some(extra)) = (summary.as_object_mut(), f.extra.as_object()) {
+        for (k, v) in extra {
+            obj.insert(k.clone(), v.clone());
+        }
+    }
+    if let Some(g) = f.extra.get("targets_over_green") {
+        println!(
+            "game: {g} over green, {} lost, {} remaining, {} top touches, {} blocks, crashed: {} ({:.1} s simulated in {:.2} s wall)",
+            f.extra["targets_lost"],
+            f.extra["targets_remaining"],
+            f.extra["top_touches"],
+            f.extra["blocks"],
+            f.extra["drone_crashed"],
+            f.sim_ns as f64 * 1e-9,
+            f.wall.as_secs_f64()
+        );
+    }
     if let Some(p) = &args.summary_json {
         if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
@@ -180,13 +219,19 @@ pub fn sim(args: RunArgs) -> Result<()> {
             ("config", cfg.to_toml()?),
         ],
     )?;
-    let mut source = graph.source("arena_sim", &[CLOCK.info, VEHICLE_STATUS.info], &[])?;
+    let mut source = graph.source(
+        "arena_sim",
+        &[CLOCK.info, VEHICLE_STATUS.info, TRUTH.info, EVENTS.info],
+        &[],
+    )?;
+    let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
+    let mut arena = Arena::new(arena_config(&cfg, dt_ns)?);
     tracing::info!(%instance, log = %log_path.display(), "simulating {:.0} s (attach with `m7 topics list --instance {instance}`)", cfg.mission.duration);
     tracing::warn!(
-        "the arena world (issue 3) is not built yet: this run simulates only the clock and a disarmed drone's status"
+        "the quadrotor, its autopilot and sensors are not simulated yet (issue 3 continues): the drone stays parked on its pad"
     );
+    let truth_every = (cfg.mission.tick_rate / TRUTH_RATE).round().max(1.0) as u64;
 
-    let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let total_ns = (cfg.mission.duration * 1e9).round() as u64;
     let status_every = (cfg.mission.tick_rate / cfg.mission.status_rate)
         .round()
@@ -210,6 +255,12 @@ pub fn sim(args: RunArgs) -> Result<()> {
         sim_ns = t;
         source.receive(&mut inbox)?;
         inbox.clear();
+        let new_events = if tick > 0 {
+            arena.step().events
+        } else {
+            Vec::new()
+        };
+        debug_assert_eq!(arena.time_ns(), t);
         let rtf = if mode == Mode::Realtime {
             t as f32 * 1e-9 / wall.elapsed().as_secs_f32().max(1e-9)
         } else {
@@ -228,6 +279,12 @@ pub fn sim(args: RunArgs) -> Result<()> {
                 reserved: 0,
             },
         )?;
+        for e in arena.events_messages(&new_events) {
+            source.outbox().publish(EVENTS, &e)?;
+        }
+        if tick.is_multiple_of(truth_every) {
+            source.outbox().publish(TRUTH, &arena.truth())?;
+        }
         if tick.is_multiple_of(status_every) {
             let status = VehicleStatus {
                 header,
@@ -252,7 +309,13 @@ pub fn sim(args: RunArgs) -> Result<()> {
         }
         if tick.is_multiple_of(200) {
             pb.set_position(t / 1_000_000);
-            pb.set_message(format!("{:.1} s", t as f64 * 1e-9));
+            let sc = arena.score();
+            pb.set_message(format!(
+                "{:.1} s, {} over green, {} lost",
+                t as f64 * 1e-9,
+                sc.over_green,
+                sc.lost
+            ));
         }
         tick += 1;
     }
@@ -270,7 +333,18 @@ pub fn sim(args: RunArgs) -> Result<()> {
             interrupted,
             recording,
             stages,
-            extra: json!({"ticks": tick}),
+            extra: {
+                let sc = arena.score();
+                json!({
+                    "ticks": tick,
+                    "targets_over_green": sc.over_green,
+                    "targets_lost": sc.lost,
+                    "targets_remaining": arena.targets_remaining(),
+                    "top_touches": sc.top_touches,
+                    "blocks": sc.blocks,
+                    "drone_crashed": sc.crashes > 0,
+                })
+            },
         },
     )
 }

@@ -1,19 +1,21 @@
 //! # arena_sim: the IARC Mission 7 world
 //!
-//! **Partly built.** This crate has, so far, the ground robots' firmware at the wheel level
-//! ([`firmware`]: targets and obstacles, `firmware` and `paper` profiles), their start layout
-//! ([`layout`]) and the exact differential-drive motion ([`firmware::drive`]), tested against
-//! the rules' numbers. Not yet: the rapier world (robots as bodies that push each other,
-//! bumper and top-switch contacts), the quadrotor, IMU and rangefinder, removal and scoring,
-//! and the `m7 sim` stage that publishes `truth` and `events` (issue 3 stays open for them).
+//! **Partly built.** So far: the ground robots' firmware at the wheel level ([`firmware`]:
+//! targets and obstacles, `firmware` and `paper` profiles), their start layout ([`layout`]),
+//! and the rapier world ([`world`]): robots as bodies that push each other, front bumpers
+//! from contact normals, removal at the edges and scoring over green, `truth` and `events`.
+//! Not yet (issue 3 stays open): the quadrotor body with its motors (the drone is a fixed box
+//! on its pad), top touches, crashes, the IMU and the rangefinder.
 #![warn(missing_docs)]
 
 pub mod firmware;
 pub mod layout;
+pub mod world;
 
 pub use firmware::{
     ObstacleFirmware, Pose2, Profile, Switches, TargetFirmware, TargetMode, WheelSpeeds, drive,
 };
+pub use world::{Arena, ArenaConfig, Score, TickOutput};
 
 /// A per-robot random generator derived from the run's seed (independent streams per robot,
 /// so adding a robot does not change the others' noise).

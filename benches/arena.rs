@@ -1,0 +1,50 @@
+//! Headless physics of the full arena (10 targets + 4 obstacles + the parked drone, renderer
+//! off) at the 200 Hz tick: the real-time factor on one core. `cargo bench --bench arena`.
+//!
+//! The drone's own dynamics, IMU and rangefinder are not simulated yet (issue 3 continues),
+//! so this measures robots, contacts and truth only.
+
+use arena_sim::{Arena, ArenaConfig};
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::time::Instant;
+
+fn realtime_factor(c: &mut Criterion) {
+    let mut g = c.benchmark_group("arena");
+    g.sample_size(10);
+    // One simulated minute per iteration, truth built at 50 Hz as `m7 sim` does.
+    g.bench_function("60 s of game, 200 Hz tick", |b| {
+        b.iter(|| {
+            let mut a = Arena::new(ArenaConfig::mission7(1));
+            for k in 0..12_000u32 {
+                a.step();
+                if k % 4 == 0 {
+                    std::hint::black_box(a.truth());
+                }
+            }
+            a.score()
+        })
+    });
+    g.finish();
+    // The same as a real-time factor over full 10-minute games (median of 5).
+    let mut rtf: Vec<f64> = (0..5)
+        .map(|seed| {
+            let mut a = Arena::new(ArenaConfig::mission7(seed));
+            let t = Instant::now();
+            for k in 0..120_000u32 {
+                a.step();
+                if k % 4 == 0 {
+                    std::hint::black_box(a.truth());
+                }
+            }
+            600.0 / t.elapsed().as_secs_f64()
+        })
+        .collect();
+    rtf.sort_by(f64::total_cmp);
+    println!(
+        "arena real-time factor, 10-minute games, median of 5: {:.0}x (min {:.0}x, max {:.0}x)",
+        rtf[2], rtf[0], rtf[4]
+    );
+}
+
+criterion_group!(benches, realtime_factor);
+criterion_main!(benches);

@@ -1,0 +1,187 @@
+//! The rapier arena: robots move by their firmware, push and bump each other, leave the field
+//! and score; a seeded game is bit-for-bit reproducible.
+
+use arena_sim::layout::Start;
+use arena_sim::{Arena, ArenaConfig, Pose2};
+use msgs::{event_kind, robot_mode};
+use std::f64::consts::{FRAC_PI_2, PI};
+
+fn target(x: f64, y: f64, heading: f64) -> Start {
+    Start {
+        pose: Pose2 { x, y, heading },
+        color: msgs::color::RED,
+        pole_height: 0.0,
+    }
+}
+
+fn cfg() -> ArenaConfig {
+    ArenaConfig {
+        drone_on_pad: false,
+        ..ArenaConfig::mission7(1)
+    }
+}
+
+fn run(arena: &mut Arena, seconds: f64) -> Vec<msgs::GameEvent> {
+    let ticks = (seconds * 200.0) as usize;
+    (0..ticks).flat_map(|_| arena.step().events).collect()
+}
+
+#[test]
+fn each_edge_removes_and_only_green_scores_once() {
+    // North (green, y = 20), south (red), east, west: 0.5 m inside, facing out.
+    let starts = [
+        target(10.0, 19.5, FRAC_PI_2),
+        target(10.0, 0.5, -FRAC_PI_2),
+        target(19.5, 10.0, 0.0),
+        target(0.5, 10.0, PI),
+    ];
+    let mut a = Arena::with_starts(cfg(), &starts, &[]);
+    let events = run(&mut a, 4.0);
+    let scored: Vec<u32> = events
+        .iter()
+        .filter(|e| e.kind == event_kind::SCORED)
+        .map(|e| e.robot_id)
+        .collect();
+    let lost: Vec<u32> = events
+        .iter()
+        .filter(|e| e.kind == event_kind::LOST)
+        .map(|e| e.robot_id)
+        .collect();
+    assert_eq!(scored, vec![0]);
+    let mut lost_sorted = lost.clone();
+    lost_sorted.sort();
+    assert_eq!(lost_sorted, vec![1, 2, 3]);
+    // Removed once fully off: (0.5 + 0.17) m at 0.33 m/s ≈ 2.03 s.
+    let t = events
+        .iter()
+        .find(|e| e.kind == event_kind::SCORED)
+        .unwrap()
+        .stamp_ns as f64
+        * 1e-9;
+    assert!((t - 0.67 / 0.33).abs() < 0.05, "left at {t} s");
+    let s = a.score();
+    assert_eq!((s.over_green, s.lost), (1, 3));
+    assert_eq!(a.targets_remaining(), 0);
+    assert_eq!(a.robot_mode(0), Some(robot_mode::LEFT_FIELD));
+    run(&mut a, 30.0);
+    assert_eq!(a.score().over_green, 1, "scores once");
+    let truth = a.truth();
+    assert_eq!(truth.robots[0].mode, robot_mode::LEFT_FIELD);
+    assert!(truth.robots[0].position[1] > 20.17);
+}
+
+#[test]
+fn head_on_targets_both_bump_and_turn_around() {
+    let mut a = Arena::with_starts(cfg(), &[target(5.0, 10.0, 0.0), target(6.0, 10.0, PI)], &[]);
+    let events = run(&mut a, 1.5);
+    let bumped: Vec<u32> = events
+        .iter()
+        .filter(|e| e.kind == event_kind::BUMPER)
+        .map(|e| e.robot_id)
+        .collect();
+    assert!(bumped.contains(&0) && bumped.contains(&1), "{bumped:?}");
+    // They met after (1 − 0.34) / 0.66 ≈ 1.0 s.
+    let t = events[0].stamp_ns as f64 * 1e-9;
+    assert!((t - 0.66 / 0.66).abs() < 0.05, "met at {t} s");
+    assert_eq!(a.robot_mode(0), Some(robot_mode::SPIN_BUMP));
+    run(&mut a, 3.0);
+    // After the 180° spin each drives back the way it came.
+    let (p0, p1) = (a.robot_pose(0).unwrap(), a.robot_pose(1).unwrap());
+    assert!(p0.x < 5.4 && p1.x > 5.6, "{p0:?} {p1:?}");
+    assert!(
+        (p0.heading.rem_euclid(2.0 * PI) - PI).abs() < 0.06,
+        "heading {}",
+        p0.heading
+    );
+}
+
+#[test]
+fn a_follower_at_equal_speed_never_presses_a_bumper() {
+    let mut a = Arena::with_starts(
+        cfg(),
+        &[target(5.0, 10.0, 0.0), target(5.5, 10.0, 0.0)],
+        &[],
+    );
+    // Same heading, same speed: they never touch.
+    let events = run(&mut a, 4.0);
+    assert!(
+        events.iter().all(|e| e.kind != event_kind::BUMPER),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn obstacle_stops_while_a_robot_blocks_its_front() {
+    // Obstacle at the bottom of its circle heading west (clockwise about (10,10) at (10,5)),
+    // a target 0.4 m ahead of it facing it.
+    let obstacle = Start {
+        pose: Pose2 {
+            x: 10.0,
+            y: 5.0,
+            heading: PI,
+        },
+        color: msgs::color::UNKNOWN,
+        pole_height: 1.5,
+    };
+    let mut a = Arena::with_starts(cfg(), &[target(9.55, 5.0, 0.0)], &[obstacle]);
+    let mut stopped = 0;
+    for _ in 0..200 {
+        a.step();
+        if a.robot_mode(1) == Some(robot_mode::STOPPED) {
+            stopped += 1;
+        }
+    }
+    assert!(
+        stopped > 0,
+        "the obstacle must stop while its front bumper is pressed"
+    );
+}
+
+fn truth_bits(seed: u64, seconds: f64) -> Vec<u8> {
+    let mut a = Arena::new(ArenaConfig::mission7(seed));
+    let mut out = Vec::new();
+    for k in 0..(seconds * 200.0) as usize {
+        a.step();
+        if k % 4 == 0 {
+            out.extend_from_slice(bytemuck::bytes_of(&a.truth()));
+        }
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_truth_bits_even_under_load_different_seed_differs() {
+    let a = truth_bits(3, 90.0);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s = stop.clone();
+    let burner = std::thread::spawn(move || {
+        let mut x = 1u64;
+        while !s.load(std::sync::atomic::Ordering::Relaxed) {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+    });
+    let b = truth_bits(3, 90.0);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    burner.join().unwrap();
+    assert!(a == b, "same seed must give identical truth bytes");
+    assert!(
+        truth_bits(4, 90.0) != a,
+        "different seeds give different games"
+    );
+}
+
+#[test]
+fn standard_game_moves_every_robot() {
+    let mut a = Arena::new(ArenaConfig::mission7(1));
+    let before: Vec<Pose2> = (0..14).map(|i| a.robot_pose(i).unwrap()).collect();
+    run(&mut a, 10.0);
+    for (i, b) in before.iter().enumerate() {
+        if let Some(p) = a.robot_pose(i as u32) {
+            assert!((p.x - b.x).hypot(p.y - b.y) > 1.0, "robot {i} barely moved");
+        }
+    }
+    let t = a.truth();
+    assert_eq!(t.robot_count, 14);
+    assert_eq!(t.robots[10].kind, msgs::robot_kind::OBSTACLE);
+    assert!((1.0..=2.0).contains(&t.robots[12].pole_height));
+}
