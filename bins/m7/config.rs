@@ -34,6 +34,32 @@ pub struct Vehicle {
     pub yaw_moment_coefficient: f64,
     pub linear_drag: f64,
     pub angular_drag: f64,
+    pub imu: ImuConfig,
+    pub rangefinder: RangefinderConfig,
+}
+
+/// The IMU (`vehicle.toml` `[imu]`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuConfig {
+    pub rate: f64,
+    pub accel_noise_density: f64,
+    pub gyro_noise_density: f64,
+    pub accel_random_walk: f64,
+    pub gyro_random_walk: f64,
+    pub accel_bias: f64,
+    pub gyro_bias: f64,
+    pub scale_error: f64,
+}
+
+/// The rangefinder (`vehicle.toml` `[rangefinder]`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangefinderConfig {
+    pub rate: f64,
+    pub sigma: f64,
+    pub max_range: f64,
+    pub min_range: f64,
 }
 
 /// One camera (`cameras.toml`).

@@ -3,10 +3,12 @@
 use crate::RunArgs;
 use crate::config::{self, Config};
 use anyhow::{Context, Result, bail};
+use arena_sim::sensors::{ImuParams, RangefinderParams};
+use arena_sim::vehicle::VehicleParams;
 use arena_sim::{Arena, ArenaConfig};
 use bus::{Graph, Inbox, Mode, SimClock, StageReport};
 use log::{LogReader, Profile, RecorderConfig, RecorderStage, RecordingSummary};
-use msgs::topics::{CLOCK, EVENTS, TRUTH, VEHICLE_STATUS};
+use msgs::topics::{CLOCK, EVENTS, IMU, RANGE, TRUTH, VEHICLE_STATUS};
 use msgs::{Header, TopicKind, VehicleStatus, flight_mode, link_state};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -33,7 +35,7 @@ const TRUTH_RATE: f64 = 50.0;
 
 /// The arena's parameters from the configuration, at a tick of `tick_ns`.
 fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
-    let a = &cfg.arena;
+    let (a, v) = (&cfg.arena, &cfg.vehicle);
     Ok(ArenaConfig {
         seed: a.seed,
         size: a.size,
@@ -44,7 +46,34 @@ fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
         target_start_radius: a.target_start_radius,
         obstacle_circle_radius: a.obstacle_circle_radius,
         tick_ns,
-        drone_on_pad: true,
+        drone: true,
+        vehicle: VehicleParams {
+            mass: v.mass,
+            arm_length: v.arm_length,
+            inertia: v.inertia,
+            motor_max_thrust: v.motor_max_thrust,
+            motor_min_thrust: v.motor_min_thrust,
+            motor_time_constant: v.motor_time_constant,
+            yaw_moment_coefficient: v.yaw_moment_coefficient,
+            linear_drag: v.linear_drag,
+            angular_drag: v.angular_drag,
+        },
+        imu: ImuParams {
+            rate: v.imu.rate,
+            accel_noise_density: v.imu.accel_noise_density,
+            gyro_noise_density: v.imu.gyro_noise_density,
+            accel_random_walk: v.imu.accel_random_walk,
+            gyro_random_walk: v.imu.gyro_random_walk,
+            accel_bias: v.imu.accel_bias,
+            gyro_bias: v.imu.gyro_bias,
+            scale_error: v.imu.scale_error,
+        },
+        rangefinder: RangefinderParams {
+            rate: v.rangefinder.rate,
+            sigma: v.rangefinder.sigma,
+            max_range: v.rangefinder.max_range,
+            min_range: v.rangefinder.min_range,
+        },
     })
 }
 
@@ -221,15 +250,20 @@ pub fn sim(args: RunArgs) -> Result<()> {
     )?;
     let mut source = graph.source(
         "arena_sim",
-        &[CLOCK.info, VEHICLE_STATUS.info, TRUTH.info, EVENTS.info],
+        &[
+            CLOCK.info,
+            IMU.info,
+            RANGE.info,
+            VEHICLE_STATUS.info,
+            TRUTH.info,
+            EVENTS.info,
+        ],
         &[],
     )?;
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let mut arena = Arena::new(arena_config(&cfg, dt_ns)?);
     tracing::info!(%instance, log = %log_path.display(), "simulating {:.0} s (attach with `m7 topics list --instance {instance}`)", cfg.mission.duration);
-    tracing::warn!(
-        "the quadrotor, its autopilot and sensors are not simulated yet (issue 3 continues): the drone stays parked on its pad"
-    );
+    tracing::warn!("no autopilot yet (issue 4): the drone stays disarmed on its pad");
     let truth_every = (cfg.mission.tick_rate / TRUTH_RATE).round().max(1.0) as u64;
 
     let total_ns = (cfg.mission.duration * 1e9).round() as u64;
@@ -255,11 +289,18 @@ pub fn sim(args: RunArgs) -> Result<()> {
         sim_ns = t;
         source.receive(&mut inbox)?;
         inbox.clear();
-        let new_events = if tick > 0 {
-            arena.step().events
+        let step = if tick > 0 {
+            arena.step()
         } else {
-            Vec::new()
+            Default::default()
         };
+        let new_events = step.events;
+        if let Some(imu) = &step.imu {
+            source.outbox().publish(IMU, imu)?;
+        }
+        if let Some(range) = &step.range {
+            source.outbox().publish(RANGE, range)?;
+        }
         debug_assert_eq!(arena.time_ns(), t);
         let rtf = if mode == Mode::Realtime {
             t as f32 * 1e-9 / wall.elapsed().as_secs_f32().max(1e-9)

@@ -10,6 +10,8 @@
 
 pub mod firmware;
 pub mod layout;
+pub mod sensors;
+pub mod vehicle;
 pub mod world;
 
 pub use firmware::{

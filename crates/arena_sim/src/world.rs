@@ -8,28 +8,53 @@
 //! robot's circular footprint, and sphere–sphere contacts are rapier's cheapest. A contact
 //! whose normal points into a robot's front half presses that robot's front bumper.
 //!
-//! **The drone is not simulated yet** (issue 3 continues): it is a fixed box on its start pad,
-//! which robots bump into. No flight, no top touches, no IMU or rangefinder until the
-//! quadrotor lands; `truth.drone` reports that static pad pose.
+//! The drone is a dynamic body under gravity with four lagged motors ([`crate::vehicle`]),
+//! linear and angular drag, standing on the floor until its motors lift it. Its contacts: the
+//! floor; a target from above (a top touch: the target's top switch) or from the side (its
+//! bumper, a block when in the target's front half); an obstacle or its pole (a crash). It
+//! carries the IMU and the downward rangefinder ([`crate::sensors`]). Until the autopilot
+//! lands (issue 4) nothing commands the motors: the drone stays disarmed on its pad.
+//!
+//! Collision groups keep the work small: robots touch robots and the drone; the floor and the
+//! poles touch only the drone. A robot's sphere is centred 7 cm below the floor so that its
+//! top is the plate at 10 cm and its footprint where robots meet is the robot's radius.
 //!
 //! rapier's math is glam (`f32`); conversions to the `msgs` arrays and to the firmware's
-//! `f64` poses happen in [`Arena::robot_pose`] and [`Arena::truth`] only.
+//! `f64` poses happen in this file only.
 
 use crate::firmware::{ObstacleFirmware, Pose2, Profile, Switches, TargetFirmware, WheelSpeeds};
 use crate::layout::{self, Start};
+use crate::sensors::{ImuModel, ImuParams, RangefinderParams};
+use crate::vehicle::{Motors, VehicleParams};
 use msgs::{
-    Events, GameEvent, Header, MAX_EVENTS, RobotTruth, Truth, event_kind, robot_kind, robot_mode,
+    Events, GameEvent, Header, Imu, MAX_EVENTS, Range, RobotTruth, Truth, event_kind, robot_kind,
+    robot_mode,
 };
 use rapier3d::prelude::*;
 
 /// Radius of a ground robot's footprint (iRobot Create class) `[m]`.
 pub const ROBOT_RADIUS: f32 = 0.17;
-/// Height of a robot's bumper centre above the floor `[m]`.
-pub const BUMPER_HEIGHT: f32 = 0.05;
+/// Height of a robot's sphere centre (below the floor, so its top is the plate) `[m]`.
+pub const ROBOT_CENTER_Z: f32 = -0.07;
+/// Height of a target's top plate above the floor `[m]`.
+pub const ROBOT_TOP: f32 = ROBOT_CENTER_Z + ROBOT_RADIUS;
 /// Mass of a ground robot `[kg]`.
 pub const ROBOT_MASS: f32 = 3.0;
-/// Half extents of the parked drone's box (frame and legs) `[m]`.
+/// Radius of an obstacle's pole `[m]`.
+pub const POLE_RADIUS: f32 = 0.05;
+/// Half extents of the drone's collision box (frame and legs) `[m]`.
 pub const DRONE_HALF_EXTENTS: [f32; 3] = [0.35, 0.35, 0.15];
+/// Standard gravity `[m/s^2]`.
+pub const GRAVITY: f64 = 9.81;
+
+const FLOOR: Group = Group::GROUP_1;
+const ROBOTS: Group = Group::GROUP_2;
+const DRONE: Group = Group::GROUP_3;
+const POLES: Group = Group::GROUP_4;
+
+fn groups(member: Group, filter: Group) -> InteractionGroups {
+    InteractionGroups::new(member, filter, InteractionTestMode::And)
+}
 
 /// What the arena needs from `arena.toml` and `mission.toml`.
 #[derive(Debug, Clone)]
@@ -50,8 +75,14 @@ pub struct ArenaConfig {
     pub obstacle_circle_radius: f64,
     /// Simulation tick `[ns]`.
     pub tick_ns: u64,
-    /// Whether the parked drone is an obstacle on its pad.
-    pub drone_on_pad: bool,
+    /// Simulate the drone (on its pad at the centre).
+    pub drone: bool,
+    /// The vehicle.
+    pub vehicle: VehicleParams,
+    /// The IMU.
+    pub imu: ImuParams,
+    /// The rangefinder.
+    pub rangefinder: RangefinderParams,
 }
 
 impl ArenaConfig {
@@ -66,7 +97,10 @@ impl ArenaConfig {
             target_start_radius: 1.0,
             obstacle_circle_radius: 5.0,
             tick_ns: 5_000_000,
-            drone_on_pad: true,
+            drone: true,
+            vehicle: VehicleParams::default_m7(),
+            imu: ImuParams::default_m7(),
+            rangefinder: RangefinderParams::default_m7(),
         }
     }
 }
@@ -81,6 +115,7 @@ struct Robot {
     brain: Brain,
     body: Option<RigidBodyHandle>,
     collider: Option<ColliderHandle>,
+    pole: Option<ColliderHandle>,
     color: u32,
     pole_height: f32,
     rng: rand_pcg::Pcg64Mcg,
@@ -90,6 +125,23 @@ struct Robot {
     wheels: WheelSpeeds,
     /// Where it left the field, once it has.
     left_at: Option<[f32; 2]>,
+    /// The drone touched it during the previous tick (events fire on the first contact).
+    drone_contact: bool,
+}
+
+/// The simulated quadrotor.
+struct Drone {
+    body: RigidBodyHandle,
+    collider: ColliderHandle,
+    motors: Motors,
+    imu: ImuModel,
+    rng: rand_pcg::Pcg64Mcg,
+    /// World velocity before the last step, for the accelerometer `[m/s]`.
+    last_velocity: Vector,
+    /// Specific force over the last tick, body FLU `[m/s^2]`.
+    specific_force: [f64; 3],
+    /// In contact with an obstacle during the previous tick.
+    crashing: bool,
 }
 
 /// Running totals of the game.
@@ -112,6 +164,10 @@ pub struct Score {
 pub struct TickOutput {
     /// Events of this tick (scores, losses, bumper presses, ...).
     pub events: Vec<GameEvent>,
+    /// An IMU sample, when one is due this tick.
+    pub imu: Option<Imu>,
+    /// A rangefinder sample, when one is due this tick.
+    pub range: Option<Range>,
 }
 
 /// The Mission 7 arena.
@@ -119,8 +175,9 @@ pub struct Arena {
     cfg: ArenaConfig,
     world: PhysicsWorld,
     robots: Vec<Robot>,
-    drone: Option<ColliderHandle>,
+    drone: Option<Drone>,
     t_ns: u64,
+    tick: u64,
     score: Score,
 }
 
@@ -143,8 +200,21 @@ impl Arena {
     /// A custom start (tests): target ids 0.., obstacle ids follow.
     pub fn with_starts(cfg: ArenaConfig, targets: &[Start], obstacles: &[Start]) -> Arena {
         let mut world = PhysicsWorld::new();
-        world.gravity = Vector::ZERO;
+        world.gravity = Vector::new(0.0, 0.0, -GRAVITY as f32);
         world.integration_parameters.dt = cfg.tick_ns as f32 * 1e-9;
+        let size = cfg.size as f32;
+        // The floor: top face at z = 0, a margin around the field.
+        let floor = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(
+            size / 2.0,
+            size / 2.0,
+            -0.5,
+        )));
+        world.insert_collider(
+            ColliderBuilder::cuboid(size / 2.0 + 5.0, size / 2.0 + 5.0, 0.5)
+                .friction(0.8)
+                .collision_groups(groups(FLOOR, DRONE)),
+            Some(floor),
+        );
         let mut robots = Vec::new();
         let all = targets
             .iter()
@@ -153,7 +223,11 @@ impl Arena {
         for (i, (is_target, s)) in all.enumerate() {
             let id = i as u32;
             let body = RigidBodyBuilder::dynamic()
-                .translation(Vector::new(s.pose.x as f32, s.pose.y as f32, BUMPER_HEIGHT))
+                .translation(Vector::new(
+                    s.pose.x as f32,
+                    s.pose.y as f32,
+                    ROBOT_CENTER_Z,
+                ))
                 .rotation(Vector::new(0.0, 0.0, s.pose.heading as f32))
                 .locked_axes(
                     LockedAxes::TRANSLATION_LOCKED_Z
@@ -165,8 +239,18 @@ impl Arena {
             let collider = ColliderBuilder::ball(ROBOT_RADIUS)
                 .mass(ROBOT_MASS)
                 .friction(0.0)
-                .restitution(0.0);
+                .restitution(0.0)
+                .collision_groups(groups(ROBOTS, ROBOTS | DRONE));
             let (bh, ch) = world.insert(body, collider);
+            let pole = (!is_target && s.pole_height > 0.0).then(|| {
+                let h = s.pole_height as f32;
+                let c = ColliderBuilder::cylinder(h / 2.0, POLE_RADIUS)
+                    .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                    .translation(Vector::new(0.0, 0.0, h / 2.0 - ROBOT_CENTER_Z))
+                    .density(0.0)
+                    .collision_groups(groups(POLES, DRONE));
+                world.insert_collider(c, Some(bh))
+            });
             let brain = if is_target {
                 Brain::Target(TargetFirmware::new(cfg.profile))
             } else {
@@ -180,6 +264,7 @@ impl Arena {
                 brain,
                 body: Some(bh),
                 collider: Some(ch),
+                pole,
                 color: s.color,
                 pole_height: s.pole_height as f32,
                 rng: crate::robot_rng(cfg.seed, id),
@@ -187,16 +272,42 @@ impl Arena {
                 was_pressed: false,
                 wheels: WheelSpeeds::default(),
                 left_at: None,
+                drone_contact: false,
             });
         }
-        let drone = cfg.drone_on_pad.then(|| {
+        let drone = cfg.drone.then(|| {
+            let v = &cfg.vehicle;
             let [hx, hy, hz] = DRONE_HALF_EXTENTS;
-            let pad = RigidBodyBuilder::fixed().translation(Vector::new(
-                (cfg.size / 2.0) as f32,
-                (cfg.size / 2.0) as f32,
-                hz,
-            ));
-            world.insert(pad, ColliderBuilder::cuboid(hx, hy, hz)).1
+            let mass = MassProperties::new(
+                Vector::ZERO,
+                v.mass as f32,
+                Vector::new(
+                    v.inertia[0] as f32,
+                    v.inertia[1] as f32,
+                    v.inertia[2] as f32,
+                ),
+            );
+            let body = RigidBodyBuilder::dynamic()
+                .translation(Vector::new(size / 2.0, size / 2.0, hz))
+                .additional_mass_properties(mass)
+                .ccd_enabled(true);
+            let collider = ColliderBuilder::cuboid(hx, hy, hz)
+                .density(0.0)
+                .friction(0.8)
+                .collision_groups(groups(DRONE, FLOOR | ROBOTS | POLES));
+            let (body, collider) = world.insert(body, collider);
+            let mut rng = crate::robot_rng(cfg.seed, 1_000);
+            let imu = ImuModel::new(cfg.imu.clone(), &mut rng);
+            Drone {
+                body,
+                collider,
+                motors: Motors::default(),
+                imu,
+                rng,
+                last_velocity: Vector::ZERO,
+                specific_force: [0.0, 0.0, GRAVITY],
+                crashing: false,
+            }
         });
         Arena {
             cfg,
@@ -204,8 +315,58 @@ impl Arena {
             robots,
             drone,
             t_ns: 0,
+            tick: 0,
             score: Score::default(),
         }
+    }
+
+    /// Arms or disarms the motors (disarmed: thrust decays to 0).
+    pub fn set_armed(&mut self, armed: bool) {
+        if let Some(d) = &mut self.drone {
+            d.motors.armed = armed;
+        }
+    }
+
+    /// Sets the four normalised motor commands in [0, 1] (PX4 quad-X order).
+    pub fn set_motor_commands(&mut self, command: [f64; 4]) {
+        if let Some(d) = &mut self.drone {
+            d.motors.command = command;
+        }
+    }
+
+    /// The motors' actual thrust `[N]`.
+    pub fn motor_thrust(&self) -> [f64; 4] {
+        self.drone.as_ref().map_or([0.0; 4], |d| d.motors.thrust)
+    }
+
+    /// The drone's position, world ENU `[m]`, and velocity `[m/s]`.
+    pub fn drone_state(&self) -> Option<([f64; 3], [f64; 3])> {
+        let d = self.drone.as_ref()?;
+        let b = &self.world.bodies[d.body];
+        let (p, v) = (b.translation(), b.linvel());
+        Some((
+            [p.x as f64, p.y as f64, p.z as f64],
+            [v.x as f64, v.y as f64, v.z as f64],
+        ))
+    }
+
+    /// Places the drone (tests): position world ENU `[m]`, at rest, level.
+    pub fn place_drone(&mut self, position: [f64; 3]) {
+        if let Some(d) = &self.drone {
+            let b = &mut self.world.bodies[d.body];
+            b.set_translation(
+                Vector::new(position[0] as f32, position[1] as f32, position[2] as f32),
+                true,
+            );
+            b.set_rotation(Rotation::IDENTITY, true);
+            b.set_linvel(Vector::ZERO, true);
+            b.set_angvel(Vector::ZERO, true);
+        }
+    }
+
+    /// The IMU's turn-on biases (accelerometer, gyroscope), for tests.
+    pub fn imu_constant_bias(&self) -> Option<([f64; 3], [f64; 3])> {
+        self.drone.as_ref().map(|d| d.imu.constant_bias())
     }
 
     /// Simulated time since the start signal `[ns]`.
@@ -257,10 +418,11 @@ impl Arena {
         })
     }
 
-    /// Advances the world by one tick: firmware, physics, bumpers, removal.
+    /// Advances the world by one tick: firmware, motors, physics, contacts, removal, sensors.
     pub fn step(&mut self) -> TickOutput {
         let mut out = TickOutput::default();
         let t = self.t_ns;
+        let dt = self.cfg.tick_ns as f64 * 1e-9;
         // 1. Firmware: wheel speeds from the switches read during the last tick.
         for r in self.robots.iter_mut().filter(|r| r.left_at.is_none()) {
             let sw = std::mem::take(&mut r.switches);
@@ -278,14 +440,38 @@ impl Arena {
             );
             b.set_angvel(Vector::new(0.0, 0.0, r.wheels.yaw_rate() as f32), true);
         }
-        // 2. Physics.
+        // 2. Motors and drag act on the drone over the step.
+        if let Some(d) = &mut self.drone {
+            let p = &self.cfg.vehicle;
+            d.motors.advance(p, dt);
+            let (collective, tau) = p.wrench(d.motors.thrust);
+            let b = &mut self.world.bodies[d.body];
+            let q = *b.rotation();
+            let wake = d.motors.armed || collective > 0.0;
+            let force =
+                q * Vector::new(0.0, 0.0, collective as f32) - b.linvel() * p.linear_drag as f32;
+            let torque = q * Vector::new(tau[0] as f32, tau[1] as f32, tau[2] as f32)
+                - b.angvel() * p.angular_drag as f32;
+            b.reset_forces(false);
+            b.reset_torques(false);
+            b.add_force(force, wake);
+            b.add_torque(torque, wake);
+            d.last_velocity = b.linvel();
+        }
+        // 3. Physics.
         self.world.step();
         self.t_ns += self.cfg.tick_ns;
-        // 3. Bumpers: a contact whose normal points into a robot's front half.
-        let index_of = |ch: ColliderHandle, robots: &[Robot]| {
-            robots.iter().position(|r| r.collider == Some(ch))
+        self.tick += 1;
+        // 4. Contacts: bumpers (a normal into a robot's front half), the drone's touches,
+        //    blocks and crashes.
+        let drone_collider = self.drone.as_ref().map(|d| d.collider);
+        let robot_of = |ch: ColliderHandle, robots: &[Robot]| {
+            robots
+                .iter()
+                .position(|r| r.collider == Some(ch) || r.pole == Some(ch))
         };
         let mut presses: Vec<(usize, bool)> = Vec::new();
+        let mut drone_touching: Vec<(usize, bool)> = Vec::new(); // (robot, from above)
         for pair in self.world.narrow_phase.contact_pairs() {
             if !pair.has_any_active_contact() {
                 continue;
@@ -298,15 +484,28 @@ impl Arena {
                 (pair.collider1, 1.0f32, pair.collider2),
                 (pair.collider2, -1.0, pair.collider1),
             ] {
-                if let Some(i) = index_of(ch, &self.robots) {
-                    let Some(bh) = self.robots[i].body else {
+                let Some(i) = robot_of(ch, &self.robots) else {
+                    continue;
+                };
+                let by_drone = Some(other) == drone_collider;
+                let towards_other = n * sign;
+                if by_drone {
+                    // The drone is above when the normal from the robot to it points up.
+                    drone_touching.push((i, towards_other.z > 0.7));
+                    if towards_other.z > 0.7 {
                         continue;
-                    };
-                    let h = yaw_of(self.world.bodies[bh].rotation());
-                    let forward = Vector::new(h.cos() as f32, h.sin() as f32, 0.0);
-                    if (n * sign).dot(forward) > 0.0 {
-                        presses.push((i, Some(other) == self.drone));
                     }
+                }
+                if Some(ch) != self.robots[i].collider {
+                    continue; // a pole has no bumper
+                }
+                let Some(bh) = self.robots[i].body else {
+                    continue;
+                };
+                let h = yaw_of(self.world.bodies[bh].rotation());
+                let forward = Vector::new(h.cos() as f32, h.sin() as f32, 0.0);
+                if towards_other.dot(forward) > 0.0 {
+                    presses.push((i, by_drone));
                 }
             }
         }
@@ -331,7 +530,51 @@ impl Arena {
         for r in self.robots.iter_mut() {
             r.was_pressed = r.switches.front_bump;
         }
-        // 4. Removal once fully off the field; targets over green (y > size) score.
+        let mut crashing = false;
+        let mut touched = vec![false; self.robots.len()];
+        for &(i, from_above) in &drone_touching {
+            touched[i] = true;
+            let r = &mut self.robots[i];
+            let first = !r.drone_contact;
+            let p = r
+                .body
+                .map(|bh| self.world.bodies[bh].translation())
+                .unwrap_or(Vector::ZERO);
+            match r.brain {
+                Brain::Obstacle(_) => {
+                    crashing = true;
+                    if first {
+                        self.score.crashes += 1;
+                        out.events.push(GameEvent {
+                            stamp_ns: self.t_ns,
+                            kind: event_kind::CRASH,
+                            robot_id: r.id,
+                            position: [p.x, p.y],
+                        });
+                    }
+                }
+                Brain::Target(ref fw) if from_above => {
+                    r.switches.top_touch = true;
+                    if first && !fw.mode().is_spinning() {
+                        self.score.top_touches += 1;
+                        out.events.push(GameEvent {
+                            stamp_ns: self.t_ns,
+                            kind: event_kind::TOP_TOUCH,
+                            robot_id: r.id,
+                            position: [p.x, p.y],
+                        });
+                    }
+                }
+                Brain::Target(_) => {}
+            }
+        }
+        for (r, &t) in self.robots.iter_mut().zip(&touched) {
+            r.drone_contact = t;
+        }
+        if let Some(d) = &mut self.drone {
+            d.crashing = crashing;
+        }
+        // 5. Removal once fully off the field; targets over green (y > size) score.
         let size = self.cfg.size as f32;
         for r in self.robots.iter_mut().filter(|r| r.left_at.is_none()) {
             let Some(bh) = r.body else { continue };
@@ -362,9 +605,68 @@ impl Arena {
                 self.world.remove_body_with_colliders(bh, true);
                 r.body = None;
                 r.collider = None;
+                r.pole = None;
             }
         }
+        // 6. Sensors, stamped at the end of the tick.
+        self.sample_sensors(dt, &mut out);
         out
+    }
+
+    fn every(&self, rate: f64) -> bool {
+        let n = ((1e9 / self.cfg.tick_ns as f64) / rate).round().max(1.0) as u64;
+        self.tick.is_multiple_of(n)
+    }
+
+    fn sample_sensors(&mut self, dt: f64, out: &mut TickOutput) {
+        let imu_due = self.every(self.cfg.imu.rate);
+        let range_due = self.every(self.cfg.rangefinder.rate);
+        let Some(d) = &mut self.drone else { return };
+        let b = &self.world.bodies[d.body];
+        let q = *b.rotation();
+        let inv = q.inverse();
+        // Specific force: acceleration over the tick minus gravity, in the body frame.
+        let a = (b.linvel() - d.last_velocity) / dt as f32 - Vector::new(0.0, 0.0, -GRAVITY as f32);
+        let f = inv * a;
+        d.specific_force = [f.x as f64, f.y as f64, f.z as f64];
+        let header = Header {
+            stamp_ns: self.t_ns,
+            ..Default::default()
+        };
+        if imu_due {
+            let w = inv * b.angvel();
+            let (acc, gyro) = d.imu.sample(
+                d.specific_force,
+                [w.x as f64, w.y as f64, w.z as f64],
+                &mut d.rng,
+            );
+            out.imu = Some(Imu {
+                header,
+                accel: acc.map(|x| x as f32),
+                gyro: gyro.map(|x| x as f32),
+                temperature: f32::NAN,
+                reserved: 0,
+            });
+        }
+        if range_due {
+            // The sensor sits at the bottom centre of the frame and looks along body −z.
+            let down = q * Vector::new(0.0, 0.0, -1.0);
+            let origin = b.translation() + down * (DRONE_HALF_EXTENTS[2] + 1e-3);
+            let ray = Ray::new(origin, down);
+            let rf = &self.cfg.rangefinder;
+            let filter = QueryFilter::default().exclude_rigid_body(d.body);
+            let hit = self
+                .world
+                .cast_ray(&ray, rf.max_range as f32, true, filter)
+                .map(|(_, toi)| toi as f64 + 1e-3);
+            out.range = Some(Range {
+                header,
+                distance: rf.reading(hit, &mut d.rng),
+                min_distance: rf.min_range as f32,
+                max_distance: rf.max_range as f32,
+                sigma: rf.sigma as f32,
+            });
+        }
     }
 
     /// Ground truth now.
@@ -378,9 +680,16 @@ impl Arena {
             robot_count: self.robots.len().min(msgs::MAX_ROBOTS) as u32,
             ..Default::default()
         };
-        let c = (self.cfg.size / 2.0) as f32;
-        t.drone.position = [c, c, 0.0];
-        t.drone.orientation = [0.0, 0.0, 0.0, 1.0];
+        if let Some(d) = &self.drone {
+            let b = &self.world.bodies[d.body];
+            let (p, q, v) = (b.translation(), *b.rotation(), b.linvel());
+            let w = q.inverse() * b.angvel();
+            t.drone.position = [p.x, p.y, p.z];
+            t.drone.orientation = [q.x, q.y, q.z, q.w];
+            t.drone.velocity = [v.x, v.y, v.z];
+            t.drone.angular_velocity = [w.x, w.y, w.z];
+            t.drone.motor_thrust = d.motors.thrust.map(|x| x as f32);
+        }
         for (slot, r) in t.robots.iter_mut().zip(&self.robots) {
             let (kind, timer_phase, time_in_mode) = match &r.brain {
                 Brain::Target(fw) => (

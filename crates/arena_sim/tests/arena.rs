@@ -16,7 +16,7 @@ fn target(x: f64, y: f64, heading: f64) -> Start {
 
 fn cfg() -> ArenaConfig {
     ArenaConfig {
-        drone_on_pad: false,
+        drone: false,
         ..ArenaConfig::mission7(1)
     }
 }
