@@ -45,6 +45,15 @@ pub struct RunArgs {
     /// Free-running instead of lockstep (not reproducible; paced to wall-clock time).
     #[arg(long)]
     pub realtime: bool,
+    /// Seed of the run (same as --set arena.seed=N).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Game length in seconds (same as --set mission.duration=S).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Do not render camera frames (the renderer is not built yet: frames are never rendered).
+    #[arg(long)]
+    pub no_render: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }

@@ -83,7 +83,14 @@ fn load_config(args: &RunArgs) -> Result<Config> {
         .config_dir
         .clone()
         .unwrap_or_else(config::default_dir);
-    Config::load(&dir, &args.config.overrides)
+    let mut overrides = args.config.overrides.clone();
+    if let Some(seed) = args.seed {
+        overrides.push(format!("arena.seed={seed}"));
+    }
+    if let Some(d) = args.duration {
+        overrides.push(format!("mission.duration={d:?}"));
+    }
+    Config::load(&dir, &overrides)
 }
 
 fn default_log_path(seed: u64, what: &str) -> PathBuf {
