@@ -147,22 +147,67 @@ fn yaw_quat(yaw: f32) -> [f32; 4] {
     [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()]
 }
 
-/// `foxglove.FrameTransform` `parent` → `child` from a pose in world ENU.
+/// A JSON number, `null` for NaN or infinity (JSON has neither).
+fn jnum(x: f32) -> String {
+    if x.is_finite() {
+        format!("{x:?}") // Debug keeps a ".0" or an exponent: it reads back as a float
+    } else {
+        "null".into()
+    }
+}
+
+fn jstamp(ns: u64) -> String {
+    format!(
+        "{{\"sec\":{},\"nsec\":{}}}",
+        ns / 1_000_000_000,
+        ns % 1_000_000_000
+    )
+}
+
+fn jv3(p: [f32; 3]) -> String {
+    format!(
+        "{{\"x\":{},\"y\":{},\"z\":{}}}",
+        jnum(p[0]),
+        jnum(p[1]),
+        jnum(p[2])
+    )
+}
+
+fn jq4(q: [f32; 4]) -> String {
+    format!(
+        "{{\"x\":{},\"y\":{},\"z\":{},\"w\":{}}}",
+        jnum(q[0]),
+        jnum(q[1]),
+        jnum(q[2]),
+        jnum(q[3])
+    )
+}
+
+/// `foxglove.FrameTransform` `parent` → `child` from a pose in world ENU, as JSON text
+/// (formatted directly: this runs at the truth rate). Frame ids must not need escaping.
 pub fn frame_transform(
     ns: u64,
     parent: &str,
     child: &str,
     position: [f32; 3],
     orientation: [f32; 4],
-) -> Value {
-    json!({"timestamp": stamp(ns), "parent_frame_id": parent, "child_frame_id": child,
-           "translation": v3(position), "rotation": q4(orientation)})
+) -> String {
+    format!(
+        "{{\"timestamp\":{},\"parent_frame_id\":\"{parent}\",\"child_frame_id\":\"{child}\",\"translation\":{},\"rotation\":{}}}",
+        jstamp(ns),
+        jv3(position),
+        jq4(orientation)
+    )
 }
 
-/// `foxglove.PoseInFrame` in `frame`.
-pub fn pose_in_frame(ns: u64, frame: &str, position: [f32; 3], orientation: [f32; 4]) -> Value {
-    json!({"timestamp": stamp(ns), "frame_id": frame,
-           "pose": {"position": v3(position), "orientation": q4(orientation)}})
+/// `foxglove.PoseInFrame` in `frame`, as JSON text.
+pub fn pose_in_frame(ns: u64, frame: &str, position: [f32; 3], orientation: [f32; 4]) -> String {
+    format!(
+        "{{\"timestamp\":{},\"frame_id\":\"{frame}\",\"pose\":{{\"position\":{},\"orientation\":{}}}}}",
+        jstamp(ns),
+        jv3(position),
+        jq4(orientation)
+    )
 }
 
 fn entity(
@@ -323,6 +368,33 @@ mod tests {
             .decode(t["data"].as_str().unwrap())
             .unwrap();
         assert_eq!(data, vec![3, 25]);
+    }
+
+    #[test]
+    fn hand_formatted_views_are_the_json_the_value_builders_would_write() {
+        let tf: Value = serde_json::from_str(&frame_transform(
+            3_000_000_007,
+            "world",
+            "base_link",
+            [1.5, -2.0, 0.25],
+            [0.0, 0.0, 0.5, f32::NAN],
+        ))
+        .unwrap();
+        assert_eq!(
+            tf,
+            json!({"timestamp": {"sec": 3, "nsec": 7}, "parent_frame_id": "world", "child_frame_id": "base_link",
+                   "translation": {"x": 1.5, "y": -2.0, "z": 0.25}, "rotation": {"x": 0.0, "y": 0.0, "z": 0.5, "w": null}})
+        );
+        let p: Value = serde_json::from_str(&pose_in_frame(
+            12,
+            "world",
+            [1e-7, 3.0, 1e9],
+            [0.0, 0.0, 0.0, 1.0],
+        ))
+        .unwrap();
+        assert_eq!(p["pose"]["position"]["x"].as_f64().unwrap() as f32, 1e-7);
+        assert_eq!(p["pose"]["position"]["z"].as_f64().unwrap(), 1e9);
+        assert_eq!(p["timestamp"], json!({"sec": 0, "nsec": 12}));
     }
 
     #[test]

@@ -247,11 +247,12 @@ impl<W: Write + Seek> McapRecorder<W> {
             .map_err(mcap_err(&self.path))?;
         self.summary.messages += 1;
         self.summary.payload_bytes += data.len() as u64;
-        *self
-            .summary
-            .per_channel
-            .entry(topic.to_string())
-            .or_default() += 1;
+        match self.summary.per_channel.get_mut(topic) {
+            Some(n) => *n += 1,
+            None => {
+                self.summary.per_channel.insert(topic.to_string(), 1);
+            }
+        }
         Ok(())
     }
 
@@ -263,6 +264,16 @@ impl<W: Write + Seek> McapRecorder<W> {
         v: &Value,
     ) -> Result<(), LogError> {
         self.write(channel_id, topic, 0, ns, v.to_string().as_bytes())
+    }
+
+    fn write_json_text(
+        &mut self,
+        channel_id: u16,
+        topic: &str,
+        ns: u64,
+        text: &str,
+    ) -> Result<(), LogError> {
+        self.write(channel_id, topic, 0, ns, text.as_bytes())
     }
 
     /// Records one received message or frame: its raw channel (if the profile has it) and its
@@ -326,9 +337,9 @@ impl<W: Write + Seek> McapRecorder<W> {
                 d.position,
                 d.orientation,
             );
-            self.write_json(self.viz.tf, "/tf", ns, &tf)?;
+            self.write_json_text(self.viz.tf, "/tf", ns, &tf)?;
             let pose = foxglove::pose_in_frame(ns, "world", d.position, d.orientation);
-            self.write_json(self.viz.drone_truth, "/viz/truth/drone", ns, &pose)?;
+            self.write_json_text(self.viz.drone_truth, "/viz/truth/drone", ns, &pose)?;
             if self
                 .last_scene
                 .is_none_or(|last| ns >= last + self.cfg.scene_period_ns)
@@ -343,9 +354,9 @@ impl<W: Write + Seek> McapRecorder<W> {
             }
         } else if let Some(o) = r.get(msgs::topics::ODOMETRY) {
             let tf = foxglove::frame_transform(ns, "world", "base_link", o.position, o.orientation);
-            self.write_json(self.viz.tf, "/tf", ns, &tf)?;
+            self.write_json_text(self.viz.tf, "/tf", ns, &tf)?;
             let pose = foxglove::pose_in_frame(ns, "world", o.position, o.orientation);
-            self.write_json(self.viz.odometry, "/viz/odometry", ns, &pose)?;
+            self.write_json_text(self.viz.odometry, "/viz/odometry", ns, &pose)?;
         } else if let Some(t) = r.get(msgs::topics::TRACKS) {
             self.write_json(
                 self.viz.tracks,
