@@ -79,10 +79,10 @@ fn sim_writes_a_log_that_info_describes() {
         .as_array()
         .unwrap()
         .iter()
-        .find(|c| c["topic"] == "clock")
+        .find(|c| c["topic"] == "truth")
         .unwrap();
-    // 2 s at the shipped 200 Hz tick rate, both ends included.
-    assert_eq!(clock["messages"], 401);
+    // 2 s of truth at 50 Hz, both ends included.
+    assert_eq!(clock["messages"], 101);
     assert_eq!(info["duration_s"], 2.0);
     let text = String::from_utf8(run_ok(m7().arg("info").arg(&log)).stdout).unwrap();
     assert!(
@@ -342,11 +342,11 @@ fn python_mcap_reads_the_log_and_lists_foxglove_schemas() {
         "foxglove.PoseInFrame",
         "foxglove.SceneUpdate",
         "foxglove.RawImage",
-        "m7_msgs/Clock",
+        "m7_msgs/Truth",
     ] {
         assert!(schemas.contains(&s), "{s} missing from {schemas:?}");
     }
-    assert_eq!(v["counts"]["clock"], 401);
+    assert_eq!(v["counts"]["truth"], 101);
 }
 
 #[test]

@@ -438,7 +438,7 @@ pub struct RecorderStage {
     recorder: Option<McapRecorder<BufWriter<File>>>,
     profile: Profile,
     result: SummaryHandle,
-    steps_since_flush: u32,
+    last_flush_ns: u64,
 }
 
 impl RecorderStage {
@@ -452,7 +452,7 @@ impl RecorderStage {
                 recorder: Some(recorder),
                 profile,
                 result: result.clone(),
-                steps_since_flush: 0,
+                last_flush_ns: 0,
             },
             result,
         ))
@@ -478,9 +478,11 @@ impl Stage for RecorderStage {
             rec.record(r)
                 .map_err(|e| StageError::Failed(e.to_string()))?;
         }
-        self.steps_since_flush += 1;
-        if self.steps_since_flush >= 200 {
-            self.steps_since_flush = 0;
+        // Close a chunk every second of log time, so a killed run loses at most about a second.
+        if let Some(last) = inbox.iter().map(|r| r.stamp_ns).max()
+            && last >= self.last_flush_ns + 1_000_000_000
+        {
+            self.last_flush_ns = last;
             rec.flush().map_err(|e| StageError::Failed(e.to_string()))?;
         }
         Ok(())

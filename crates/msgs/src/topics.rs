@@ -123,7 +123,7 @@ macro_rules! topic_table {
 topic_table! {
     messages {
         /// Simulation clock, one per lockstep tick.
-        CLOCK: Clock = "clock", "tick rate (sim)", "arena_sim", "log, tools", default=true, input=true;
+        CLOCK: Clock = "clock", "tick rate (sim)", "arena_sim", "log (replay profile), tools", default=false, input=true;
         /// IMU samples.
         IMU: Imu = "imu", "200 Hz (≤ 1 kHz)", "arena_sim / mavlink_link", "vio, log", default=false, input=true;
         /// Downward rangefinder.
