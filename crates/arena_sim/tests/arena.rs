@@ -185,3 +185,53 @@ fn standard_game_moves_every_robot() {
     assert_eq!(t.robots[10].kind, msgs::robot_kind::OBSTACLE);
     assert!((1.0..=2.0).contains(&t.robots[12].pole_height));
 }
+
+#[test]
+fn in_the_physics_world_obstacles_keep_their_circle_and_targets_their_spins() {
+    // Obstacles alone (no targets to meet): 10 minutes on the 5 m circle at 0.33 m/s.
+    let mut rng = arena_sim::robot_rng(1, 99);
+    let obstacles = arena_sim::layout::obstacles((10.0, 10.0), 5.0, 4, &mut rng);
+    let mut a = Arena::with_starts(cfg(), &[], &obstacles);
+    let start: Vec<Pose2> = (0..4).map(|i| a.robot_pose(i).unwrap()).collect();
+    let mut path = [0.0f64; 4];
+    let mut last = start.clone();
+    for _ in 0..120_000 {
+        a.step();
+        for (i, l) in last.iter_mut().enumerate() {
+            let p = a.robot_pose(i as u32).unwrap();
+            let r = (p.x - 10.0).hypot(p.y - 10.0);
+            assert!(
+                (r - 5.0).abs() <= 0.1,
+                "obstacle {i} off its circle: r = {r}"
+            );
+            path[i] += (p.x - l.x).hypot(p.y - l.y);
+            *l = p;
+        }
+    }
+    for d in path {
+        assert!((d / 600.0 - 0.33).abs() < 0.005, "speed {}", d / 600.0);
+    }
+    // A lone target in the world: cruise 330 mm/s and a 180° ± 2° reversal at 20 s.
+    let mut b = Arena::with_starts(cfg(), &[target(10.0, 10.0, 0.0)], &[]);
+    for _ in 0..(4.9 * 200.0) as usize {
+        b.step();
+    }
+    let p = b.robot_pose(0).unwrap();
+    assert!(
+        ((p.x - 10.0).hypot(p.y - 10.0) / 4.9 - 0.330).abs() < 0.005,
+        "cruise in the world"
+    );
+    while b.time_ns() < 20_000_000_000 {
+        b.step();
+    }
+    let before = b.robot_pose(0).unwrap().heading;
+    for _ in 0..(2.6 * 200.0) as usize {
+        b.step();
+    }
+    let turned = (b.robot_pose(0).unwrap().heading - before + PI).rem_euclid(2.0 * PI) - PI;
+    assert!(
+        (turned.abs().to_degrees() - 180.0).abs() <= 2.0,
+        "reversal turned {}°",
+        turned.to_degrees()
+    );
+}
