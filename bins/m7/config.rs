@@ -21,46 +21,9 @@ pub struct Arena {
     pub obstacle_circle_radius: f64,
 }
 
-/// The vehicle (`vehicle.toml`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Vehicle {
-    pub mass: f64,
-    pub arm_length: f64,
-    pub inertia: [f64; 3],
-    pub motor_max_thrust: f64,
-    pub motor_min_thrust: f64,
-    pub motor_time_constant: f64,
-    pub yaw_moment_coefficient: f64,
-    pub linear_drag: f64,
-    pub angular_drag: f64,
-    pub imu: ImuConfig,
-    pub rangefinder: RangefinderConfig,
-}
-
-/// The IMU (`vehicle.toml` `[imu]`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ImuConfig {
-    pub rate: f64,
-    pub accel_noise_density: f64,
-    pub gyro_noise_density: f64,
-    pub accel_random_walk: f64,
-    pub gyro_random_walk: f64,
-    pub accel_bias: f64,
-    pub gyro_bias: f64,
-    pub scale_error: f64,
-}
-
-/// The rangefinder (`vehicle.toml` `[rangefinder]`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RangefinderConfig {
-    pub rate: f64,
-    pub sigma: f64,
-    pub max_range: f64,
-    pub min_range: f64,
-}
+/// The vehicle (`vehicle.toml`): the simulator's own parameter type, so the file and the
+/// simulator cannot disagree.
+pub use arena_sim::vehicle::VehicleParams as Vehicle;
 
 /// One camera (`cameras.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -363,6 +326,77 @@ impl Config {
             10.0,
             "N m s/rad",
         );
+        let i = &v.imu;
+        let tick = self.mission.tick_rate;
+        c.range(
+            "vehicle",
+            "imu.rate",
+            i.rate,
+            1.0,
+            tick.min(1000.0),
+            "Hz (and at most mission.tick_rate)",
+        );
+        c.range(
+            "vehicle",
+            "imu.accel_noise_density",
+            i.accel_noise_density,
+            0.0,
+            1.0,
+            "m/s^2/sqrt(Hz)",
+        );
+        c.range(
+            "vehicle",
+            "imu.gyro_noise_density",
+            i.gyro_noise_density,
+            0.0,
+            1.0,
+            "rad/s/sqrt(Hz)",
+        );
+        c.range(
+            "vehicle",
+            "imu.accel_random_walk",
+            i.accel_random_walk,
+            0.0,
+            1.0,
+            "m/s^3/sqrt(Hz)",
+        );
+        c.range(
+            "vehicle",
+            "imu.gyro_random_walk",
+            i.gyro_random_walk,
+            0.0,
+            1.0,
+            "rad/s^2/sqrt(Hz)",
+        );
+        c.range("vehicle", "imu.accel_bias", i.accel_bias, 0.0, 5.0, "m/s^2");
+        c.range("vehicle", "imu.gyro_bias", i.gyro_bias, 0.0, 1.0, "rad/s");
+        c.range("vehicle", "imu.scale_error", i.scale_error, 0.0, 0.2, "");
+        let r = &v.rangefinder;
+        c.range(
+            "vehicle",
+            "rangefinder.rate",
+            r.rate,
+            1.0,
+            tick,
+            "Hz (at most mission.tick_rate)",
+        );
+        c.range("vehicle", "rangefinder.sigma", r.sigma, 0.0, 1.0, "m");
+        c.range(
+            "vehicle",
+            "rangefinder.max_range",
+            r.max_range,
+            0.5,
+            200.0,
+            "m",
+        );
+        c.range(
+            "vehicle",
+            "rangefinder.min_range",
+            r.min_range,
+            0.0,
+            r.max_range,
+            "m",
+        );
         let cams = &self.cameras;
         for (name, cam) in [
             ("down", &cams.down),
@@ -481,6 +515,13 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("\"firmware\", \"paper\""), "{e}");
+        let e = Config::load(&dir(), &["vehicle.imu.rate=5000".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("vehicle.toml") && e.contains("`imu.rate`") && e.contains("1 ..= 200"),
+            "{e}"
+        );
     }
 
     #[test]

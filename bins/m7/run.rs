@@ -3,8 +3,6 @@
 use crate::RunArgs;
 use crate::config::{self, Config};
 use anyhow::{Context, Result, bail};
-use arena_sim::sensors::{ImuParams, RangefinderParams};
-use arena_sim::vehicle::VehicleParams;
 use arena_sim::{Arena, ArenaConfig};
 use bus::{Graph, Inbox, Mode, SimClock, StageReport};
 use log::{LogReader, Profile, RecorderConfig, RecorderStage, RecordingSummary};
@@ -47,33 +45,7 @@ fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
         obstacle_circle_radius: a.obstacle_circle_radius,
         tick_ns,
         drone: true,
-        vehicle: VehicleParams {
-            mass: v.mass,
-            arm_length: v.arm_length,
-            inertia: v.inertia,
-            motor_max_thrust: v.motor_max_thrust,
-            motor_min_thrust: v.motor_min_thrust,
-            motor_time_constant: v.motor_time_constant,
-            yaw_moment_coefficient: v.yaw_moment_coefficient,
-            linear_drag: v.linear_drag,
-            angular_drag: v.angular_drag,
-        },
-        imu: ImuParams {
-            rate: v.imu.rate,
-            accel_noise_density: v.imu.accel_noise_density,
-            gyro_noise_density: v.imu.gyro_noise_density,
-            accel_random_walk: v.imu.accel_random_walk,
-            gyro_random_walk: v.imu.gyro_random_walk,
-            accel_bias: v.imu.accel_bias,
-            gyro_bias: v.imu.gyro_bias,
-            scale_error: v.imu.scale_error,
-        },
-        rangefinder: RangefinderParams {
-            rate: v.rangefinder.rate,
-            sigma: v.rangefinder.sigma,
-            max_range: v.rangefinder.max_range,
-            min_range: v.rangefinder.min_range,
-        },
+        vehicle: v.clone(),
     })
 }
 

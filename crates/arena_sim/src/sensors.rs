@@ -8,7 +8,8 @@ use rand::Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
 
 /// IMU noise parameters (`vehicle.toml` `[imu]`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ImuParams {
     /// Sample rate `[Hz]`.
     pub rate: f64,
@@ -126,7 +127,8 @@ impl ImuModel {
 }
 
 /// Rangefinder parameters (`vehicle.toml` `[rangefinder]`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RangefinderParams {
     /// Sample rate `[Hz]`.
     pub rate: f64,

@@ -5,8 +5,11 @@
 //! (±L/√2, ±L/√2, 0). A rotor spinning counter-clockwise seen from above pushes the body
 //! clockwise (−z in FLU) with a torque `yaw_moment_coefficient × thrust`.
 
-/// The vehicle's parameters (`vehicle.toml`).
-#[derive(Debug, Clone, PartialEq)]
+use crate::sensors::{ImuParams, RangefinderParams};
+
+/// The vehicle's parameters: exactly `vehicle.toml` (unknown keys are rejected).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VehicleParams {
     /// Mass `[kg]`.
     pub mass: f64,
@@ -26,6 +29,10 @@ pub struct VehicleParams {
     pub linear_drag: f64,
     /// Angular drag per axis, torque = −c ω `[N m s/rad]`.
     pub angular_drag: f64,
+    /// The autopilot's IMU (`[imu]`).
+    pub imu: ImuParams,
+    /// The downward rangefinder (`[rangefinder]`).
+    pub rangefinder: RangefinderParams,
 }
 
 impl VehicleParams {
@@ -41,6 +48,8 @@ impl VehicleParams {
             yaw_moment_coefficient: 0.016,
             linear_drag: 0.35,
             angular_drag: 0.02,
+            imu: ImuParams::default_m7(),
+            rangefinder: RangefinderParams::default_m7(),
         }
     }
 

@@ -24,7 +24,7 @@
 
 use crate::firmware::{ObstacleFirmware, Pose2, Profile, Switches, TargetFirmware, WheelSpeeds};
 use crate::layout::{self, Start};
-use crate::sensors::{ImuModel, ImuParams, RangefinderParams};
+use crate::sensors::ImuModel;
 use crate::vehicle::{Motors, VehicleParams};
 use msgs::{
     Events, GameEvent, Header, Imu, MAX_EVENTS, Range, RobotTruth, Truth, event_kind, robot_kind,
@@ -79,10 +79,6 @@ pub struct ArenaConfig {
     pub drone: bool,
     /// The vehicle.
     pub vehicle: VehicleParams,
-    /// The IMU.
-    pub imu: ImuParams,
-    /// The rangefinder.
-    pub rangefinder: RangefinderParams,
 }
 
 impl ArenaConfig {
@@ -99,8 +95,6 @@ impl ArenaConfig {
             tick_ns: 5_000_000,
             drone: true,
             vehicle: VehicleParams::default_m7(),
-            imu: ImuParams::default_m7(),
-            rangefinder: RangefinderParams::default_m7(),
         }
     }
 }
@@ -297,7 +291,7 @@ impl Arena {
                 .collision_groups(groups(DRONE, FLOOR | ROBOTS | POLES));
             let (body, collider) = world.insert(body, collider);
             let mut rng = crate::robot_rng(cfg.seed, 1_000);
-            let imu = ImuModel::new(cfg.imu.clone(), &mut rng);
+            let imu = ImuModel::new(cfg.vehicle.imu.clone(), &mut rng);
             Drone {
                 body,
                 collider,
@@ -619,8 +613,8 @@ impl Arena {
     }
 
     fn sample_sensors(&mut self, dt: f64, out: &mut TickOutput) {
-        let imu_due = self.every(self.cfg.imu.rate);
-        let range_due = self.every(self.cfg.rangefinder.rate);
+        let imu_due = self.every(self.cfg.vehicle.imu.rate);
+        let range_due = self.every(self.cfg.vehicle.rangefinder.rate);
         let Some(d) = &mut self.drone else { return };
         let b = &self.world.bodies[d.body];
         let q = *b.rotation();
@@ -653,7 +647,7 @@ impl Arena {
             let down = q * Vector::new(0.0, 0.0, -1.0);
             let origin = b.translation() + down * (DRONE_HALF_EXTENTS[2] + 1e-3);
             let ray = Ray::new(origin, down);
-            let rf = &self.cfg.rangefinder;
+            let rf = &self.cfg.vehicle.rangefinder;
             let filter = QueryFilter::default().exclude_rigid_body(d.body);
             let hit = self
                 .world

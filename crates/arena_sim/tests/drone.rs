@@ -211,7 +211,7 @@ fn rangefinder_over_the_floor_and_over_a_robot_top() {
         pole_height: 0.0,
     };
     let mut cfg = ArenaConfig::mission7(2);
-    cfg.rangefinder.rate = 200.0;
+    cfg.vehicle.rangefinder.rate = 200.0;
     let mut a = Arena::with_starts(cfg.clone(), &[target], &[]);
     let z = 1.5;
     let sensor_height = z - DRONE_HALF_EXTENTS[2] as f64;
@@ -226,14 +226,14 @@ fn rangefinder_over_the_floor_and_over_a_robot_top() {
         "floor: {mean} vs {sensor_height}"
     );
     assert!(
-        (std_dev(&over_floor) / cfg.rangefinder.sigma - 1.0).abs() < 0.1,
+        (std_dev(&over_floor) / cfg.vehicle.rangefinder.sigma - 1.0).abs() < 0.1,
         "σ {}",
         std_dev(&over_floor)
     );
     // Over the target's top plate: the plate is ROBOT_TOP above the floor.
     let mut b = Arena::with_starts(
         ArenaConfig {
-            rangefinder: cfg.rangefinder.clone(),
+            vehicle: cfg.vehicle.clone(),
             ..ArenaConfig::mission7(3)
         },
         &[target],
@@ -254,7 +254,7 @@ fn rangefinder_over_the_floor_and_over_a_robot_top() {
     // Out of range: NaN.
     let mut c = Arena::with_starts(
         ArenaConfig {
-            rangefinder: cfg.rangefinder.clone(),
+            vehicle: cfg.vehicle.clone(),
             ..ArenaConfig::mission7(4)
         },
         &[],
