@@ -151,10 +151,11 @@ impl RangefinderParams {
         }
     }
 
-    /// A reading from the true distance to the first hit (`None`: nothing within range).
+    /// A reading from the true distance to the first hit: NaN when nothing is within
+    /// `min_range ..= max_range` (as PX4 treats a DISTANCE_SENSOR reading out of its range).
     pub fn reading<R: Rng + ?Sized>(&self, hit: Option<f64>, rng: &mut R) -> f32 {
         match hit {
-            Some(d) if d <= self.max_range => {
+            Some(d) if d >= self.min_range && d <= self.max_range => {
                 let n = Normal::new(0.0, self.sigma)
                     .map(|n| n.sample(rng))
                     .unwrap_or(0.0);

@@ -262,6 +262,19 @@ fn rangefinder_over_the_floor_and_over_a_robot_top() {
     );
     c.place_drone([10.0, 10.0, 60.0]);
     assert!(c.step().range.unwrap().distance.is_nan());
+    // Landed: the sensor at the bottom of the frame is closer than its minimum range.
+    let mut d = Arena::with_starts(
+        ArenaConfig {
+            vehicle: cfg.vehicle.clone(),
+            ..ArenaConfig::mission7(4)
+        },
+        &[],
+        &[],
+    );
+    assert!(
+        d.step().range.unwrap().distance.is_nan(),
+        "below min range reads NaN"
+    );
 }
 
 #[test]

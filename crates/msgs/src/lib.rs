@@ -134,7 +134,8 @@ pod_struct! {
     pub struct Range: "m7_msgs/Range" {
         /// `stamp_ns`: sample time.
         pub header: Header,
-        /// Measured distance along the sensor axis `[m]`; NaN when nothing was hit.
+        /// Measured distance along the sensor axis `[m]`; NaN when nothing was hit within
+        /// `min_distance` ..= `max_distance`.
         pub distance: f32,
         /// Minimum valid distance `[m]`.
         pub min_distance: f32,
