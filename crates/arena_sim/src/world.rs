@@ -175,6 +175,15 @@ pub struct Arena {
     score: Score,
 }
 
+fn game_event(stamp_ns: u64, kind: u32, robot_id: u32, p: Vector) -> GameEvent {
+    GameEvent {
+        stamp_ns,
+        kind,
+        robot_id,
+        position: [p.x, p.y],
+    }
+}
+
 fn yaw_of(q: &Rotation) -> f64 {
     let (x, y, z, w) = (q.x as f64, q.y as f64, q.z as f64, q.w as f64);
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
@@ -509,12 +518,8 @@ impl Arena {
             if !r.switches.front_bump && !r.was_pressed && !spinning {
                 let p =
                     self.world.bodies[r.body.expect("pressed robots have bodies")].translation();
-                out.events.push(GameEvent {
-                    stamp_ns: self.t_ns,
-                    kind: event_kind::BUMPER,
-                    robot_id: r.id,
-                    position: [p.x, p.y],
-                });
+                out.events
+                    .push(game_event(self.t_ns, event_kind::BUMPER, r.id, p));
                 if by_drone {
                     self.score.blocks += 1;
                 }
@@ -539,24 +544,16 @@ impl Arena {
                     crashing = true;
                     if first {
                         self.score.crashes += 1;
-                        out.events.push(GameEvent {
-                            stamp_ns: self.t_ns,
-                            kind: event_kind::CRASH,
-                            robot_id: r.id,
-                            position: [p.x, p.y],
-                        });
+                        out.events
+                            .push(game_event(self.t_ns, event_kind::CRASH, r.id, p));
                     }
                 }
                 Brain::Target(ref fw) if from_above => {
                     r.switches.top_touch = true;
                     if first && !fw.mode().is_spinning() {
                         self.score.top_touches += 1;
-                        out.events.push(GameEvent {
-                            stamp_ns: self.t_ns,
-                            kind: event_kind::TOP_TOUCH,
-                            robot_id: r.id,
-                            position: [p.x, p.y],
-                        });
+                        out.events
+                            .push(game_event(self.t_ns, event_kind::TOP_TOUCH, r.id, p));
                     }
                 }
                 Brain::Target(_) => {}
@@ -590,12 +587,7 @@ impl Arena {
                         self.score.lost += 1;
                     }
                 }
-                out.events.push(GameEvent {
-                    stamp_ns: self.t_ns,
-                    kind,
-                    robot_id: r.id,
-                    position: [p.x, p.y],
-                });
+                out.events.push(game_event(self.t_ns, kind, r.id, p));
                 self.world.remove_body_with_colliders(bh, true);
                 r.body = None;
                 r.collider = None;

@@ -660,7 +660,7 @@ impl core::fmt::Debug for ReceivedData {
 impl Received {
     /// A received message from raw payload bytes (used by replay and tests).
     pub fn from_message_bytes(topic: &'static TopicInfo, bytes: Vec<u8>) -> Option<Received> {
-        let topic_index = msgs::TOPICS.iter().position(|t| t.name == topic.name)?;
+        let topic_index = msgs::topics::find(topic.name).map(|_| topic_index(topic))?;
         let header: msgs::Header =
             bytemuck::pod_read_unaligned(bytes.get(..core::mem::size_of::<msgs::Header>())?);
         Some(Received {
