@@ -8,6 +8,8 @@
 //! on its pad), top touches, crashes, the IMU and the rangefinder.
 #![warn(missing_docs)]
 
+pub mod autopilot;
+pub mod control;
 pub mod firmware;
 pub mod layout;
 pub mod sensors;
@@ -17,6 +19,7 @@ pub mod world;
 pub use firmware::{
     ObstacleFirmware, Pose2, Profile, Switches, TargetFirmware, TargetMode, WheelSpeeds, drive,
 };
+pub use autopilot::{Autopilot, AutopilotParams, LinkKind};
 pub use world::{Arena, ArenaConfig, Score, TickOutput};
 
 /// A per-robot random generator derived from the run's seed (independent streams per robot,

@@ -5,6 +5,7 @@
 //! (±L/√2, ±L/√2, 0). A rotor spinning counter-clockwise seen from above pushes the body
 //! clockwise (−z in FLU) with a torque `yaw_moment_coefficient × thrust`.
 
+use crate::autopilot::AutopilotParams;
 use crate::sensors::{ImuParams, RangefinderParams};
 
 /// The vehicle's parameters: exactly `vehicle.toml` (unknown keys are rejected).
@@ -33,6 +34,8 @@ pub struct VehicleParams {
     pub imu: ImuParams,
     /// The downward rangefinder (`[rangefinder]`).
     pub rangefinder: RangefinderParams,
+    /// The simulated autopilot and its controller gains (`[autopilot]`, `[autopilot.control]`).
+    pub autopilot: AutopilotParams,
 }
 
 impl VehicleParams {
@@ -50,6 +53,7 @@ impl VehicleParams {
             angular_drag: 0.02,
             imu: ImuParams::default_m7(),
             rangefinder: RangefinderParams::default_m7(),
+            autopilot: AutopilotParams::default_m7(),
         }
     }
 

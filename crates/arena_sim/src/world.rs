@@ -353,6 +353,21 @@ impl Arena {
         ))
     }
 
+    /// The drone's true state (position, attitude, velocity, body rates, motor thrust).
+    pub fn drone_truth(&self) -> Option<msgs::DroneTruth> {
+        let d = self.drone.as_ref()?;
+        let b = &self.world.bodies[d.body];
+        let (p, q, v) = (b.translation(), *b.rotation(), b.linvel());
+        let w = q.inverse() * b.angvel();
+        Some(msgs::DroneTruth {
+            position: [p.x, p.y, p.z],
+            orientation: [q.x, q.y, q.z, q.w],
+            velocity: [v.x, v.y, v.z],
+            angular_velocity: [w.x, w.y, w.z],
+            motor_thrust: d.motors.thrust.map(|x| x as f32),
+        })
+    }
+
     /// Places the drone (tests): position world ENU `[m]`, at rest, level.
     pub fn place_drone(&mut self, position: [f64; 3]) {
         if let Some(d) = &self.drone {
@@ -666,15 +681,8 @@ impl Arena {
             robot_count: self.robots.len().min(msgs::MAX_ROBOTS) as u32,
             ..Default::default()
         };
-        if let Some(d) = &self.drone {
-            let b = &self.world.bodies[d.body];
-            let (p, q, v) = (b.translation(), *b.rotation(), b.linvel());
-            let w = q.inverse() * b.angvel();
-            t.drone.position = [p.x, p.y, p.z];
-            t.drone.orientation = [q.x, q.y, q.z, q.w];
-            t.drone.velocity = [v.x, v.y, v.z];
-            t.drone.angular_velocity = [w.x, w.y, w.z];
-            t.drone.motor_thrust = d.motors.thrust.map(|x| x as f32);
+        if let Some(d) = self.drone_truth() {
+            t.drone = d;
         }
         for (slot, r) in t.robots.iter_mut().zip(&self.robots) {
             let (kind, timer_phase, time_in_mode) = match &r.brain {

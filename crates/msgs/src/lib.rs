@@ -498,6 +498,47 @@ pub mod flight_mode {
     pub const OFFBOARD: u8 = 3;
     /// Land.
     pub const LAND: u8 = 4;
+    /// Automatic take-off to the autopilot's take-off altitude.
+    pub const TAKEOFF: u8 = 5;
+    /// Position control (PX4 `POSCTL`; without sticks the same as hold).
+    pub const POSITION: u8 = 6;
+}
+
+/// Commands the mission layer asks the link to send ([`VehicleCommand::command`]).
+pub mod vehicle_command {
+    /// Arm the motors (the autopilot runs its arming checks).
+    pub const ARM: u16 = 1;
+    /// Disarm (refused by the autopilot while flying).
+    pub const DISARM: u16 = 2;
+    /// Disarm at once, in the air too: cuts the motors (the kill switch).
+    pub const FORCE_DISARM: u16 = 3;
+    /// Switch to OFFBOARD (the link streams setpoints first, as PX4 requires).
+    pub const SET_MODE_OFFBOARD: u16 = 4;
+    /// Switch to hold (PX4 `AUTO.LOITER`).
+    pub const SET_MODE_HOLD: u16 = 5;
+    /// Land where the vehicle is (PX4 `AUTO.LAND`).
+    pub const LAND: u16 = 6;
+}
+
+/// Results of a command ([`VehicleCommandAck::result`]): MAVLink's `MAV_RESULT` values, plus
+/// the link's own outcomes from 100 up.
+pub mod command_result {
+    /// Accepted and executed.
+    pub const ACCEPTED: u8 = 0;
+    /// Temporarily rejected (for example OFFBOARD without a setpoint stream).
+    pub const TEMPORARILY_REJECTED: u8 = 1;
+    /// Denied (for example arming checks failed).
+    pub const DENIED: u8 = 2;
+    /// Not supported by the autopilot.
+    pub const UNSUPPORTED: u8 = 3;
+    /// Failed while executing.
+    pub const FAILED: u8 = 4;
+    /// No acknowledgement after every retry.
+    pub const TIMEOUT: u8 = 100;
+    /// Not sent: the link is lost.
+    pub const LINK_LOST: u8 = 101;
+    /// OFFBOARD not requested: no setpoint stream to the autopilot.
+    pub const NO_SETPOINT_STREAM: u8 = 102;
 }
 
 /// Link states ([`VehicleStatus::link`]).
@@ -531,6 +572,72 @@ pod_struct! {
         pub landed: u8,
         /// Reserved, always 0.
         pub reserved: u32,
+    }
+}
+
+pod_struct! {
+    /// A command from the mission layer to the autopilot, sent by `mavlink_link` as
+    /// COMMAND_LONG with retries.
+    pub struct VehicleCommand: "m7_msgs/VehicleCommand" {
+        /// `stamp_ns`: time of the request.
+        pub header: Header,
+        /// What to do ([`vehicle_command`]).
+        pub command: u16,
+        /// Reserved, always 0.
+        pub reserved0: u16,
+        /// Caller's id for this request, echoed in [`VehicleCommandAck::request_id`] `[-]`.
+        pub request_id: u32,
+    }
+}
+
+pod_struct! {
+    /// The outcome of a [`VehicleCommand`].
+    pub struct VehicleCommandAck: "m7_msgs/VehicleCommandAck" {
+        /// `stamp_ns`: time the outcome was known.
+        pub header: Header,
+        /// The command ([`vehicle_command`]).
+        pub command: u16,
+        /// Result ([`command_result`]).
+        pub result: u8,
+        /// COMMAND_LONG transmissions used (1 = no retry) `[-]`.
+        pub attempts: u8,
+        /// The request's [`VehicleCommand::request_id`] `[-]`.
+        pub request_id: u32,
+    }
+}
+
+pod_struct! {
+    /// The autopilot's own state estimate (PX4 `vehicle_local_position` and attitude, from
+    /// LOCAL_POSITION_NED and ATTITUDE_QUATERNION), converted to m7's frames.
+    pub struct VehicleLocalPosition: "m7_msgs/VehicleLocalPosition" {
+        /// `stamp_ns`: receive time of the newest part.
+        pub header: Header,
+        /// Position, world ENU `[m]`.
+        pub position: [f32; 3],
+        /// Velocity, world ENU `[m/s]`.
+        pub velocity: [f32; 3],
+        /// Attitude, body FLU → world ENU, `[x, y, z, w]`.
+        pub orientation: [f32; 4],
+        /// Angular velocity, body FLU `[rad/s]`.
+        pub angular_velocity: [f32; 3],
+        /// Autopilot boot time of the position part `[ms]`.
+        pub time_boot_ms: u32,
+    }
+}
+
+/// Capacity of [`MavlinkFrame::bytes`]: one MAVLink 2 frame with signature `[B]`.
+pub const MAX_MAVLINK_FRAME: usize = 292;
+
+pod_struct! {
+    /// One serialized MAVLink 2 frame, for the in-process link of `m7 sim` (the bytes are
+    /// exactly what UDP or a serial port would carry).
+    pub struct MavlinkFrame: "m7_msgs/MavlinkFrame" {
+        /// `stamp_ns`: send time.
+        pub header: Header,
+        /// Valid bytes in `bytes` `[B]`.
+        pub len: u32,
+        /// The frame, `len` valid, the rest zero.
+        pub bytes: [u8; MAX_MAVLINK_FRAME],
     }
 }
 
@@ -661,6 +768,10 @@ messages! {
     Trajectory = "m7_msgs/Trajectory" v 1,
     Setpoint = "m7_msgs/Setpoint" v 1,
     VehicleStatus = "m7_msgs/VehicleStatus" v 1,
+    VehicleCommand = "m7_msgs/VehicleCommand" v 1,
+    VehicleCommandAck = "m7_msgs/VehicleCommandAck" v 1,
+    VehicleLocalPosition = "m7_msgs/VehicleLocalPosition" v 1,
+    MavlinkFrame = "m7_msgs/MavlinkFrame" v 1,
     Truth = "m7_msgs/Truth" v 1,
     Events = "m7_msgs/Events" v 1,
 }

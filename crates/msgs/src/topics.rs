@@ -145,7 +145,17 @@ topic_table! {
         /// Offboard setpoints.
         SETPOINT: Setpoint = "setpoint", "≥ 50 Hz", "traj", "mavlink_link, log", default=true, input=false;
         /// Autopilot and link status.
-        VEHICLE_STATUS: VehicleStatus = "vehicle_status", "10 Hz", "mavlink_link (arena_sim without autopilot)", "mdp, traj, log", default=true, input=true;
+        VEHICLE_STATUS: VehicleStatus = "vehicle_status", "10 Hz + on change", "mavlink_link", "mission, mdp, traj, log", default=true, input=true;
+        /// The autopilot's state estimate, in m7's frames.
+        VEHICLE_LOCAL_POSITION: VehicleLocalPosition = "vehicle_local_position", "50 Hz", "mavlink_link", "mission, traj, log", default=true, input=true;
+        /// Commands to the autopilot (arm, modes, land, kill).
+        VEHICLE_COMMAND: VehicleCommand = "vehicle_command", "on demand", "mission", "mavlink_link, log", default=true, input=false;
+        /// Outcomes of the commands.
+        VEHICLE_COMMAND_ACK: VehicleCommandAck = "vehicle_command_ack", "on demand", "mavlink_link", "mission, log", default=true, input=true;
+        /// MAVLink frames companion → autopilot (in-process link of `m7 sim`).
+        MAVLINK_TO_AUTOPILOT: MavlinkFrame = "mavlink/to_autopilot", "≈ 60 Hz", "mavlink_link", "arena_sim (autopilot), log (replay profile)", default=false, input=true;
+        /// MAVLink frames autopilot → companion (in-process link of `m7 sim`).
+        MAVLINK_FROM_AUTOPILOT: MavlinkFrame = "mavlink/from_autopilot", "≈ 200 Hz", "arena_sim (autopilot)", "mavlink_link, log (replay profile)", default=false, input=true;
         /// Simulator ground truth.
         TRUTH: Truth = "truth", "50 Hz", "arena_sim", "log, tests", default=true, input=false;
         /// Game events and score.

@@ -1,0 +1,139 @@
+//! The `mavlink_link` stage: [`Link`] between the bus and a [`Transport`].
+//!
+//! Inputs: `clock` (its timers), `setpoint`, `vehicle_command`, `odometry`, and with the
+//! in-process pipe `mavlink/from_autopilot`. Outputs: `vehicle_status`,
+//! `vehicle_local_position`, `vehicle_command_ack`, `imu` and `range` when the link
+//! publishes the autopilot's sensors, and with the pipe `mavlink/to_autopilot`.
+
+use crate::link::{Link, LinkConfig, LinkOutput};
+use crate::transport::Transport;
+use bus::{Inbox, Outbox, Stage, StageError};
+use msgs::topics::*;
+use msgs::{MAX_MAVLINK_FRAME, MavlinkFrame, TopicInfo};
+
+/// The stage.
+pub struct LinkStage {
+    link: Link,
+    transport: Transport,
+    texts: Vec<(u8, String)>,
+}
+
+impl LinkStage {
+    /// A stage running `link` over `transport`.
+    pub fn new(cfg: LinkConfig, transport: Transport) -> LinkStage {
+        LinkStage {
+            link: Link::new(cfg),
+            transport,
+            texts: Vec::new(),
+        }
+    }
+
+    fn is_pipe(&self) -> bool {
+        matches!(self.transport, Transport::Pipe(..))
+    }
+
+    fn flush(&mut self, o: LinkOutput, out: &mut Outbox) -> Result<(), StageError> {
+        let (sys, comp) = (self.link.config().system_id, self.link.config().component_id);
+        for m in &o.send {
+            self.transport
+                .send(sys, comp, m)
+                .map_err(|e| StageError::Failed(e.to_string()))?;
+        }
+        if let Some(p) = self.transport.as_pipe() {
+            let now = out.now_ns();
+            for bytes in p.take_outgoing() {
+                let mut f = MavlinkFrame {
+                    len: bytes.len() as u32,
+                    ..Default::default()
+                };
+                f.header.stamp_ns = now;
+                let n = bytes.len().min(MAX_MAVLINK_FRAME);
+                f.bytes[..n].copy_from_slice(&bytes[..n]);
+                out.publish(MAVLINK_TO_AUTOPILOT, &f)?;
+            }
+        }
+        if let Some(s) = &o.status {
+            out.publish(VEHICLE_STATUS, s)?;
+        }
+        for l in &o.local_position {
+            out.publish(VEHICLE_LOCAL_POSITION, l)?;
+        }
+        for a in &o.acks {
+            out.publish(VEHICLE_COMMAND_ACK, a)?;
+        }
+        if self.link.config().publish_sensors {
+            for i in &o.imu {
+                out.publish(IMU, i)?;
+            }
+            for r in &o.range {
+                out.publish(RANGE, r)?;
+            }
+        }
+        for (sev, text) in o.texts {
+            if sev <= 3 {
+                tracing::warn!(target: "px4", "{text}");
+            } else {
+                tracing::info!(target: "px4", "{text}");
+            }
+            self.texts.push((sev, text));
+        }
+        Ok(())
+    }
+}
+
+impl Stage for LinkStage {
+    fn name(&self) -> String {
+        "mavlink_link".into()
+    }
+
+    fn inputs(&self) -> Vec<&'static TopicInfo> {
+        let mut v = vec![CLOCK.info, SETPOINT.info, VEHICLE_COMMAND.info, ODOMETRY.info];
+        if self.is_pipe() {
+            v.push(MAVLINK_FROM_AUTOPILOT.info);
+        }
+        v
+    }
+
+    fn outputs(&self) -> Vec<&'static TopicInfo> {
+        let mut v = vec![
+            VEHICLE_STATUS.info,
+            VEHICLE_LOCAL_POSITION.info,
+            VEHICLE_COMMAND_ACK.info,
+        ];
+        if self.link.config().publish_sensors {
+            v.extend([IMU.info, RANGE.info]);
+        }
+        if self.is_pipe() {
+            v.push(MAVLINK_TO_AUTOPILOT.info);
+        }
+        v
+    }
+
+    fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
+        let now = out.now_ns();
+        let mut o = LinkOutput::default();
+        for r in inbox {
+            if let Some(f) = r.get(MAVLINK_FROM_AUTOPILOT) {
+                let n = (f.len as usize).min(MAX_MAVLINK_FRAME);
+                if let Some(p) = self.transport.as_pipe() {
+                    p.push(&f.bytes[..n]);
+                }
+            } else if let Some(sp) = r.get(SETPOINT) {
+                self.link.set_setpoint(now, &sp);
+            } else if let Some(c) = r.get(VEHICLE_COMMAND) {
+                self.link.command(now, &c, &mut o);
+            } else if let Some(od) = r.get(ODOMETRY) {
+                self.link.odometry(now, &od, &mut o);
+            }
+        }
+        while let Some((h, m)) = self
+            .transport
+            .try_recv()
+            .map_err(|e| StageError::Failed(e.to_string()))?
+        {
+            self.link.receive(now, &h, &m, &mut o);
+        }
+        self.link.poll(now, &mut o);
+        self.flush(o, out)
+    }
+}
