@@ -58,6 +58,41 @@ pub struct Mission {
     pub status_rate: f64,
     pub log_profile: String,
     pub log_compress: bool,
+    pub flight: Flight,
+}
+
+/// The demonstration flight (`[flight]` in `mission.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Flight {
+    pub enabled: bool,
+    pub altitude: f64,
+    pub half_side: f64,
+    pub speed: f64,
+    pub acceptance_radius: f64,
+    pub hover: f64,
+}
+
+/// The MAVLink link (`mavlink.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mavlink {
+    pub system_id: u8,
+    pub component_id: u8,
+    pub target_system: u8,
+    pub target_component: u8,
+    pub heartbeat_period: f64,
+    pub setpoint_rate: f64,
+    pub setpoint_stale: f64,
+    pub offboard_prestream: f64,
+    pub link_timeout: f64,
+    pub command_timeout: f64,
+    pub command_retries: u32,
+    pub fly_url: String,
+    pub sitl_onboard_bind: String,
+    pub sitl_onboard_remote: String,
+    pub sitl_gcs_bind: String,
+    pub sitl_gcs_remote: String,
 }
 
 /// Everything, merged and validated.
@@ -67,11 +102,12 @@ pub struct Config {
     pub vehicle: Vehicle,
     pub cameras: Cameras,
     pub mission: Mission,
+    pub mavlink: Mavlink,
     #[serde(skip)]
     pub dir: PathBuf,
 }
 
-const FILES: [&str; 4] = ["arena", "vehicle", "cameras", "mission"];
+const FILES: [&str; 5] = ["arena", "vehicle", "cameras", "mission", "mavlink"];
 
 /// The folder holding the TOML files: `--config-dir`, else `./assets`, else the source tree's.
 pub fn default_dir() -> PathBuf {
@@ -217,6 +253,7 @@ impl Config {
             vehicle: typed(dir, "vehicle", &tables["vehicle"])?,
             cameras: typed(dir, "cameras", &tables["cameras"])?,
             mission: typed(dir, "mission", &tables["mission"])?,
+            mavlink: typed(dir, "mavlink", &tables["mavlink"])?,
             dir: dir.to_path_buf(),
         };
         cfg.validate()?;
@@ -463,6 +500,278 @@ impl Config {
             &m.log_profile,
             &["default", "replay"],
         );
+        let f = &m.flight;
+        c.range("mission", "flight.altitude", f.altitude, 0.5, 10.0, "m");
+        c.range(
+            "mission",
+            "flight.half_side",
+            f.half_side,
+            0.5,
+            self.arena.size / 2.0 - 0.5,
+            "m",
+        );
+        c.range("mission", "flight.speed", f.speed, 0.1, 5.0, "m/s");
+        c.range(
+            "mission",
+            "flight.acceptance_radius",
+            f.acceptance_radius,
+            0.05,
+            2.0,
+            "m",
+        );
+        c.range("mission", "flight.hover", f.hover, 0.0, 60.0, "s");
+        let ap = &self.vehicle.autopilot;
+        c.range(
+            "vehicle",
+            "autopilot.estimator_init",
+            ap.estimator_init,
+            0.0,
+            60.0,
+            "s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.offboard_loss_timeout",
+            ap.offboard_loss_timeout,
+            0.05,
+            10.0,
+            "s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.offboard_loss_land_delay",
+            ap.offboard_loss_land_delay,
+            0.0,
+            120.0,
+            "s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.geofence_margin",
+            ap.geofence_margin,
+            0.0,
+            50.0,
+            "m",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.takeoff_altitude",
+            ap.takeoff_altitude,
+            0.3,
+            20.0,
+            "m",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.land_speed",
+            ap.land_speed,
+            0.1,
+            3.0,
+            "m/s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.max_arm_tilt_deg",
+            ap.max_arm_tilt_deg,
+            1.0,
+            90.0,
+            "deg",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.disarm_after_land",
+            ap.disarm_after_land,
+            0.0,
+            60.0,
+            "s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.disarm_preflight",
+            ap.disarm_preflight,
+            1.0,
+            600.0,
+            "s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.battery_cells",
+            ap.battery_cells as f64,
+            1.0,
+            14.0,
+            "",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.battery_capacity",
+            ap.battery_capacity,
+            0.1,
+            100.0,
+            "A h",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.battery_current_per_newton",
+            ap.battery_current_per_newton,
+            0.0,
+            10.0,
+            "A/N",
+        );
+        let g = &ap.control;
+        for (name, vals, hi) in [
+            ("position_p", &g.position_p[..], 20.0),
+            ("velocity_p", &g.velocity_p[..], 50.0),
+            ("velocity_i", &g.velocity_i[..], 50.0),
+            ("velocity_d", &g.velocity_d[..], 10.0),
+            ("attitude_p", &g.attitude_p[..], 50.0),
+            ("rate_p", &g.rate_p[..], 200.0),
+            ("rate_i", &g.rate_i[..], 500.0),
+            ("rate_d", &g.rate_d[..], 10.0),
+        ] {
+            for (i, v) in vals.iter().enumerate() {
+                c.range(
+                    "vehicle",
+                    &format!("autopilot.control.{name}[{i}]"),
+                    *v,
+                    0.0,
+                    hi,
+                    "",
+                );
+            }
+        }
+        c.range(
+            "vehicle",
+            "autopilot.control.max_speed_xy",
+            g.max_speed_xy,
+            0.1,
+            30.0,
+            "m/s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.control.max_speed_up",
+            g.max_speed_up,
+            0.1,
+            20.0,
+            "m/s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.control.max_speed_down",
+            g.max_speed_down,
+            0.1,
+            20.0,
+            "m/s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.control.max_accel_xy",
+            g.max_accel_xy,
+            0.1,
+            30.0,
+            "m/s^2",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.control.max_tilt_deg",
+            g.max_tilt_deg,
+            5.0,
+            80.0,
+            "deg",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.control.max_rate_deg[0]",
+            g.max_rate_deg[0],
+            10.0,
+            2000.0,
+            "deg/s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.control.max_rate_deg[1]",
+            g.max_rate_deg[1],
+            10.0,
+            2000.0,
+            "deg/s",
+        );
+        c.range(
+            "vehicle",
+            "autopilot.control.rate_i_limit",
+            g.rate_i_limit,
+            0.0,
+            100.0,
+            "rad/s^2",
+        );
+        let l = &self.mavlink;
+        c.range(
+            "mavlink",
+            "heartbeat_period",
+            l.heartbeat_period,
+            0.1,
+            10.0,
+            "s",
+        );
+        c.range(
+            "mavlink",
+            "setpoint_rate",
+            l.setpoint_rate,
+            30.0,
+            250.0,
+            "Hz",
+        );
+        c.range(
+            "mavlink",
+            "setpoint_stale",
+            l.setpoint_stale,
+            0.05,
+            5.0,
+            "s",
+        );
+        c.range(
+            "mavlink",
+            "offboard_prestream",
+            l.offboard_prestream,
+            0.0,
+            5.0,
+            "s",
+        );
+        c.range("mavlink", "link_timeout", l.link_timeout, 0.2, 30.0, "s");
+        c.range(
+            "mavlink",
+            "command_timeout",
+            l.command_timeout,
+            0.05,
+            10.0,
+            "s",
+        );
+        c.range(
+            "mavlink",
+            "command_retries",
+            l.command_retries as f64,
+            0.0,
+            20.0,
+            "",
+        );
+        for (key, v) in [
+            ("sitl_onboard_bind", &l.sitl_onboard_bind),
+            ("sitl_onboard_remote", &l.sitl_onboard_remote),
+            ("sitl_gcs_bind", &l.sitl_gcs_bind),
+            ("sitl_gcs_remote", &l.sitl_gcs_remote),
+        ] {
+            if v.parse::<std::net::SocketAddr>().is_err() {
+                c.errors.push(format!(
+                    "{}: `{key}` = \"{v}\" is not an IP:PORT address",
+                    self.dir.join("mavlink.toml").display()
+                ));
+            }
+        }
+        if let Err(e) = l.fly_url.parse::<mavlink_link::Endpoint>() {
+            c.errors.push(format!(
+                "{}: `fly_url`: {e}",
+                self.dir.join("mavlink.toml").display()
+            ));
+        }
         if c.errors.is_empty() {
             Ok(())
         } else {
@@ -487,6 +796,10 @@ mod tests {
     #[test]
     fn shipped_config_is_valid() {
         let c = Config::load(&dir(), &[]).unwrap();
+        assert_eq!(
+            c.vehicle.autopilot,
+            arena_sim::AutopilotParams::default_m7()
+        );
         assert_eq!(c.arena.size, 20.0);
         assert_eq!(c.vehicle.motor_max_thrust, 25.0);
     }

@@ -4,7 +4,9 @@
 //! `m7 replay`, `m7 info` work on MCAP logs; `m7 topics` attaches to a running stack.
 
 mod config;
+mod demo;
 mod run;
+mod sim;
 mod tools;
 
 use anyhow::Result;
@@ -62,14 +64,19 @@ pub struct RunArgs {
 enum Command {
     /// Run a simulated mission (the default).
     Sim(RunArgs),
-    /// Fly the real vehicle from the companion computer.
+    /// Fly from the companion computer: the stack against PX4 (or `m7 sitl`) over MAVLink.
     Fly {
-        /// Autopilot link, e.g. udp://:14540 or serial:///dev/ttyTHS1:921600.
-        #[arg(long)]
-        mavlink: String,
+        /// Autopilot link, e.g. udp://:14540 or serial:///dev/ttyTHS1:921600
+        /// [default: mavlink.toml's fly_url].
+        #[arg(long, value_name = "URL")]
+        mavlink: Option<String>,
         #[command(flatten)]
         run: RunArgs,
     },
+    /// The simulated world and autopilot alone, in real time on PX4 SITL's UDP ports
+    /// (onboard 14580 -> 14540, ground station 18570 -> 14550), for `m7 fly`, MAVSDK,
+    /// pymavlink or QGroundControl.
+    Sitl(RunArgs),
     /// Re-run the stack on the inputs recorded in a log (replay profile) and write a new log.
     Replay {
         /// The log to replay.
@@ -170,12 +177,10 @@ fn iceoryx2_level() -> bus::LogLevel {
 
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
-        None => run::sim(cli.sim),
-        Some(Command::Sim(args)) => run::sim(args),
-        Some(Command::Fly { mavlink, run: _ }) => anyhow::bail!(
-            "`m7 fly --mavlink {mavlink}` needs the MAVLink link to PX4, which is not built yet (issue 4: mavlink_link); \
-             use `m7 sim` meanwhile"
-        ),
+        None => sim::sim(cli.sim),
+        Some(Command::Sim(args)) => sim::sim(args),
+        Some(Command::Fly { mavlink, run }) => sim::fly(mavlink, run),
+        Some(Command::Sitl(args)) => sim::sitl(args),
         Some(Command::Replay { log_file, run }) => run::replay(&log_file, run),
         Some(Command::Info {
             log_file,

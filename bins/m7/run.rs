@@ -3,11 +3,10 @@
 use crate::RunArgs;
 use crate::config::{self, Config};
 use anyhow::{Context, Result, bail};
-use arena_sim::{Arena, ArenaConfig};
-use bus::{Graph, Inbox, Mode, SimClock, StageReport};
+use arena_sim::ArenaConfig;
+use bus::{Graph, Mode, SimClock, StageReport};
 use log::{LogReader, Profile, RecorderConfig, RecorderStage, RecordingSummary};
-use msgs::topics::{CLOCK, EVENTS, IMU, RANGE, TRUTH, VEHICLE_STATUS};
-use msgs::{Header, TopicKind, VehicleStatus, flight_mode, link_state};
+use msgs::TopicKind;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -15,7 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// Installs the Ctrl-C / SIGTERM handler; the returned flag turns true on a request to stop.
-fn stop_flag() -> Result<Arc<AtomicBool>> {
+pub(crate) fn stop_flag() -> Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     ctrlc::set_handler(move || {
@@ -29,10 +28,10 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
 }
 
 /// Rate of the `truth` topic `[Hz]`.
-const TRUTH_RATE: f64 = 50.0;
+pub(crate) const TRUTH_RATE: f64 = 50.0;
 
 /// The arena's parameters from the configuration, at a tick of `tick_ns`.
-fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
+pub(crate) fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
     let (a, v) = (&cfg.arena, &cfg.vehicle);
     Ok(ArenaConfig {
         seed: a.seed,
@@ -49,7 +48,7 @@ fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
     })
 }
 
-fn load_config(args: &RunArgs) -> Result<Config> {
+pub(crate) fn load_config(args: &RunArgs) -> Result<Config> {
     let dir = args
         .config
         .config_dir
@@ -65,7 +64,7 @@ fn load_config(args: &RunArgs) -> Result<Config> {
     Config::load(&dir, &overrides)
 }
 
-fn default_log_path(seed: u64, what: &str) -> PathBuf {
+pub(crate) fn default_log_path(seed: u64, what: &str) -> PathBuf {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
@@ -87,7 +86,7 @@ fn default_log_path(seed: u64, what: &str) -> PathBuf {
     ))
 }
 
-fn progress(total_ns: u64) -> indicatif::ProgressBar {
+pub(crate) fn progress(total_ns: u64) -> indicatif::ProgressBar {
     let pb = indicatif::ProgressBar::with_draw_target(
         Some(total_ns / 1_000_000),
         indicatif::ProgressDrawTarget::stderr(),
@@ -101,18 +100,18 @@ fn progress(total_ns: u64) -> indicatif::ProgressBar {
     pb
 }
 
-struct Finished {
-    log_path: PathBuf,
-    seed: u64,
-    sim_ns: u64,
-    wall: Duration,
-    interrupted: bool,
-    recording: Option<RecordingSummary>,
-    stages: Vec<StageReport>,
-    extra: serde_json::Value,
+pub(crate) struct Finished {
+    pub log_path: PathBuf,
+    pub seed: u64,
+    pub sim_ns: u64,
+    pub wall: Duration,
+    pub interrupted: bool,
+    pub recording: Option<RecordingSummary>,
+    pub stages: Vec<StageReport>,
+    pub extra: serde_json::Value,
 }
 
-fn finish(args: &RunArgs, instance: &str, mode: Mode, f: Finished) -> Result<()> {
+pub(crate) fn finish(args: &RunArgs, instance: &str, mode: Mode, f: Finished) -> Result<()> {
     let summary = json!({
         "log_path": f.log_path,
         "seed": f.seed,
@@ -162,7 +161,7 @@ fn finish(args: &RunArgs, instance: &str, mode: Mode, f: Finished) -> Result<()>
 }
 
 /// Stops the stages, then the source, and collects the recording's summary.
-fn wrap_up(
+pub(crate) fn wrap_up(
     graph: Graph,
     source: bus::Source,
     rec: &std::sync::Mutex<Option<RecordingSummary>>,
@@ -174,7 +173,7 @@ fn wrap_up(
     Ok((stages, rec.lock().unwrap_or_else(|p| p.into_inner()).take()))
 }
 
-fn recorder(
+pub(crate) fn recorder(
     graph: &mut Graph,
     path: &Path,
     profile: Profile,
@@ -190,183 +189,6 @@ fn recorder(
         .with_context(|| format!("cannot create the log {}", path.display()))?;
     graph.spawn(Box::new(stage))?;
     Ok(handle)
-}
-
-/// `m7 sim`. The arena simulator (issue 3) is not built yet: until it is, the simulated world
-/// is only its clock and the vehicle status of a disarmed drone on its pad, advanced in lockstep
-/// for the mission's duration and recorded.
-pub fn sim(args: RunArgs) -> Result<()> {
-    let cfg = load_config(&args)?;
-    let stop = stop_flag()?;
-    let seed = cfg.arena.seed;
-    let instance = args
-        .instance
-        .clone()
-        .unwrap_or_else(|| format!("m7-{}", std::process::id()));
-    let profile = Profile::parse(&cfg.mission.log_profile).context("mission.log_profile")?;
-    let log_path = args
-        .log
-        .clone()
-        .unwrap_or_else(|| default_log_path(seed, "sim"));
-    let mode = if args.realtime {
-        Mode::Realtime
-    } else {
-        Mode::Lockstep
-    };
-    let clock = Arc::new(SimClock::new());
-    let mut graph = Graph::new(&instance, mode, clock.clone())?;
-    let rec = recorder(
-        &mut graph,
-        &log_path,
-        profile,
-        cfg.mission.log_compress,
-        vec![
-            ("command", "sim".into()),
-            ("seed", seed.to_string()),
-            ("instance", instance.clone()),
-            ("config", cfg.to_toml()?),
-        ],
-    )?;
-    let mut source = graph.source(
-        "arena_sim",
-        &[
-            CLOCK.info,
-            IMU.info,
-            RANGE.info,
-            VEHICLE_STATUS.info,
-            TRUTH.info,
-            EVENTS.info,
-        ],
-        &[],
-    )?;
-    let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
-    let mut arena = Arena::new(arena_config(&cfg, dt_ns)?);
-    tracing::info!(%instance, log = %log_path.display(), "simulating {:.0} s (attach with `m7 topics list --instance {instance}`)", cfg.mission.duration);
-    tracing::warn!("no autopilot yet (issue 4): the drone stays disarmed on its pad");
-    let truth_every = (cfg.mission.tick_rate / TRUTH_RATE).round().max(1.0) as u64;
-
-    let total_ns = (cfg.mission.duration * 1e9).round() as u64;
-    let status_every = (cfg.mission.tick_rate / cfg.mission.status_rate)
-        .round()
-        .max(1.0) as u64;
-    let pb = progress(total_ns);
-    let wall = Instant::now();
-    let mut inbox = Inbox::default();
-    let mut sim_ns = 0;
-    let mut interrupted = false;
-    let mut tick = 0u64;
-    loop {
-        let t = tick * dt_ns;
-        if t > total_ns {
-            break;
-        }
-        if stop.load(Ordering::SeqCst) {
-            interrupted = true;
-            break;
-        }
-        clock.set_ns(t);
-        sim_ns = t;
-        source.receive(&mut inbox)?;
-        inbox.clear();
-        let step = if tick > 0 {
-            arena.step()
-        } else {
-            Default::default()
-        };
-        let new_events = step.events;
-        if let Some(imu) = &step.imu {
-            source.outbox().publish(IMU, imu)?;
-        }
-        if let Some(range) = &step.range {
-            source.outbox().publish(RANGE, range)?;
-        }
-        debug_assert_eq!(arena.time_ns(), t);
-        let rtf = if mode == Mode::Realtime {
-            t as f32 * 1e-9 / wall.elapsed().as_secs_f32().max(1e-9)
-        } else {
-            f32::NAN
-        };
-        let header = Header {
-            stamp_ns: t,
-            ..Default::default()
-        };
-        source.outbox().publish(
-            CLOCK,
-            &msgs::Clock {
-                header,
-                tick,
-                real_time_factor: rtf,
-                reserved: 0,
-            },
-        )?;
-        for e in arena.events_messages(&new_events) {
-            source.outbox().publish(EVENTS, &e)?;
-        }
-        if tick.is_multiple_of(truth_every) {
-            source.outbox().publish(TRUTH, &arena.truth())?;
-        }
-        if tick.is_multiple_of(status_every) {
-            let status = VehicleStatus {
-                header,
-                last_heartbeat_ns: 0,
-                battery_voltage: f32::NAN,
-                battery_remaining: f32::NAN,
-                armed: 0,
-                mode: flight_mode::UNKNOWN,
-                link: link_state::NONE,
-                landed: 1,
-                reserved: 0,
-            };
-            source.outbox().publish(VEHICLE_STATUS, &status)?;
-        }
-        graph.settle()?;
-        if mode == Mode::Realtime {
-            let ahead = Duration::from_nanos(t).saturating_sub(wall.elapsed());
-            std::thread::sleep(ahead);
-            if graph.any_stage_exited() {
-                break;
-            }
-        }
-        if tick.is_multiple_of(200) {
-            pb.set_position(t / 1_000_000);
-            let sc = arena.score();
-            pb.set_message(format!(
-                "{:.1} s, {} over green, {} lost",
-                t as f64 * 1e-9,
-                sc.over_green,
-                sc.lost
-            ));
-        }
-        tick += 1;
-    }
-    pb.finish_and_clear();
-    let (stages, recording) = wrap_up(graph, source, &rec)?;
-    finish(
-        &args,
-        &instance,
-        mode,
-        Finished {
-            log_path,
-            seed,
-            sim_ns,
-            wall: wall.elapsed(),
-            interrupted,
-            recording,
-            stages,
-            extra: {
-                let sc = arena.score();
-                json!({
-                    "ticks": tick,
-                    "targets_over_green": sc.over_green,
-                    "targets_lost": sc.lost,
-                    "targets_remaining": arena.targets_remaining(),
-                    "top_touches": sc.top_touches,
-                    "blocks": sc.blocks,
-                    "drone_crashed": sc.crashes > 0,
-                })
-            },
-        },
-    )
 }
 
 /// `m7 replay`: re-publishes the recorded inputs of a log through the same graph, tick by tick

@@ -208,11 +208,7 @@ fn default_interval_us(kind: LinkKind, id: u32) -> i64 {
         (LinkKind::Gcs, 1) => 1.0,
         _ => 0.0,
     };
-    if hz > 0.0 {
-        (1e6 / hz) as i64
-    } else {
-        -1
-    }
+    if hz > 0.0 { (1e6 / hz) as i64 } else { -1 }
 }
 
 struct Link {
@@ -785,7 +781,9 @@ impl Autopilot {
             if self.mode == Mode::Takeoff && height >= self.p.takeoff_altitude - 0.1 {
                 self.set_mode(Mode::Hold);
             }
-            let since_land = self.landed_since_ns.map_or(0.0, |t| (t_ns - t) as f64 * 1e-9);
+            let since_land = self
+                .landed_since_ns
+                .map_or(0.0, |t| (t_ns - t) as f64 * 1e-9);
             if self.landed && self.log.took_off && since_land >= self.p.disarm_after_land {
                 self.disarm("auto-disarm after landing");
                 if self.mode == Mode::Land {
@@ -937,9 +935,7 @@ impl Autopilot {
                 })
             }
             31 => {
-                let q = frames::attitude_enu_flu_to_ned_frd(
-                    s.orientation.map(|x| x as f32),
-                );
+                let q = frames::attitude_enu_flu_to_ned_frd(s.orientation.map(|x| x as f32));
                 let w = frames::flu_to_frd(f(s.rates));
                 MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
                     time_boot_ms: boot_ms,
@@ -1043,7 +1039,8 @@ impl Autopilot {
     /// Battery voltage `[V]`, remaining fraction and current `[A]`.
     fn battery(&self) -> (f64, f64, f64) {
         let remaining = (1.0 - self.battery_used_ah / self.p.battery_capacity).clamp(0.0, 1.0);
-        let current = self.last_output.thrust.iter().sum::<f64>() * self.p.battery_current_per_newton;
+        let current =
+            self.last_output.thrust.iter().sum::<f64>() * self.p.battery_current_per_newton;
         let cell = 3.5 + 0.7 * remaining;
         let v = f64::from(self.p.battery_cells) * cell - 0.01 * current;
         (v, remaining, current)

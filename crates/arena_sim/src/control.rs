@@ -211,16 +211,36 @@ fn quat_from_axes(x: [f64; 3], y: [f64; 3], z: [f64; 3]) -> [f64; 4] {
     let tr = m00 + m11 + m22;
     let q = if tr > 0.0 {
         let s = (tr + 1.0).sqrt() * 2.0;
-        [(y[2] - z[1]) / s, (z[0] - x[2]) / s, (x[1] - y[0]) / s, 0.25 * s]
+        [
+            (y[2] - z[1]) / s,
+            (z[0] - x[2]) / s,
+            (x[1] - y[0]) / s,
+            0.25 * s,
+        ]
     } else if m00 > m11 && m00 > m22 {
         let s = (1.0 + m00 - m11 - m22).sqrt() * 2.0;
-        [0.25 * s, (y[0] + x[1]) / s, (z[0] + x[2]) / s, (y[2] - z[1]) / s]
+        [
+            0.25 * s,
+            (y[0] + x[1]) / s,
+            (z[0] + x[2]) / s,
+            (y[2] - z[1]) / s,
+        ]
     } else if m11 > m22 {
         let s = (1.0 + m11 - m00 - m22).sqrt() * 2.0;
-        [(y[0] + x[1]) / s, 0.25 * s, (z[1] + y[2]) / s, (z[0] - x[2]) / s]
+        [
+            (y[0] + x[1]) / s,
+            0.25 * s,
+            (z[1] + y[2]) / s,
+            (z[0] - x[2]) / s,
+        ]
     } else {
         let s = (1.0 + m22 - m00 - m11).sqrt() * 2.0;
-        [(z[0] + x[2]) / s, (z[1] + y[2]) / s, 0.25 * s, (x[1] - y[0]) / s]
+        [
+            (z[0] + x[2]) / s,
+            (z[1] + y[2]) / s,
+            0.25 * s,
+            (x[1] - y[0]) / s,
+        ]
     };
     let n = (q.iter().map(|c| c * c).sum::<f64>()).sqrt();
     q.map(|c| c / n)
@@ -268,7 +288,11 @@ impl Controller {
         // Position P → velocity setpoint (plus feed-forward), limited.
         let mut vsp = [0.0; 3];
         for i in 0..3 {
-            let kp = if i < 2 { p.position_p[0] } else { p.position_p[1] };
+            let kp = if i < 2 {
+                p.position_p[0]
+            } else {
+                p.position_p[1]
+            };
             vsp[i] = match (target.position[i], target.velocity[i]) {
                 (Some(x), ff) => kp * (x - s.position[i]) + ff.unwrap_or(0.0),
                 (None, Some(v)) => v,
@@ -338,7 +362,11 @@ impl Controller {
         // Integrate the velocity error unless the output is limited in that direction.
         for i in 0..3 {
             let k = if i < 2 { 0 } else { 1 };
-            let limited = if i < 2 { tilt_limited } else { collective >= fmax_total };
+            let limited = if i < 2 {
+                tilt_limited
+            } else {
+                collective >= fmax_total
+            };
             if !limited {
                 self.vel_int[i] = clamp(self.vel_int[i] + err[i] * dt, -5.0, 5.0);
             }

@@ -16,10 +16,10 @@ pub mod sensors;
 pub mod vehicle;
 pub mod world;
 
+pub use autopilot::{Autopilot, AutopilotParams, LinkKind};
 pub use firmware::{
     ObstacleFirmware, Pose2, Profile, Switches, TargetFirmware, TargetMode, WheelSpeeds, drive,
 };
-pub use autopilot::{Autopilot, AutopilotParams, LinkKind};
 pub use world::{Arena, ArenaConfig, Score, TickOutput};
 
 /// A per-robot random generator derived from the run's seed (independent streams per robot,

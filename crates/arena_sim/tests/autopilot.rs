@@ -49,7 +49,8 @@ impl Sim {
     fn tick(&mut self) {
         let out = self.arena.step();
         let truth = self.arena.drone_truth().unwrap();
-        self.sensors = Sensors::from_sim(&truth, out.imu.as_ref(), out.range.as_ref(), &self.sensors);
+        self.sensors =
+            Sensors::from_sim(&truth, out.imu.as_ref(), out.range.as_ref(), &self.sensors);
         let (cmd, armed) = self.ap.step(self.arena.time_ns(), &self.sensors);
         self.arena.set_armed(armed);
         self.arena.set_motor_commands(cmd);
@@ -131,15 +132,24 @@ impl Sim {
         self.run(1.5, None, |_| {});
         let here = self.position().map(|x| x as f32);
         self.run(0.5, Some(here), |_| {});
-        assert_eq!(self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0]), MavResult::MAV_RESULT_ACCEPTED);
-        assert_eq!(self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0]), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(
+            self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0]),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0]),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
         self.run(8.0, Some(p), |_| {});
         assert_eq!(self.ap.mode(), Mode::Offboard);
     }
 }
 
 fn dist(a: [f64; 3], b: [f32; 3]) -> f64 {
-    (0..3).map(|i| (a[i] - f64::from(b[i])).powi(2)).sum::<f64>().sqrt()
+    (0..3)
+        .map(|i| (a[i] - f64::from(b[i])).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 #[test]
@@ -159,7 +169,10 @@ fn hover_at_2_m_holds_within_10_cm_rms_for_30_s() {
     let p = s.arena.truth().drone.motor_thrust;
     let total: f32 = p.iter().sum();
     // Thrust balances weight (drag is zero at rest) within 3 %.
-    assert!((f64::from(total) / (4.5 * 9.80665) - 1.0).abs() < 0.03, "{total} N");
+    assert!(
+        (f64::from(total) / (4.5 * 9.80665) - 1.0).abs() < 0.03,
+        "{total} N"
+    );
     eprintln!("hover RMS {rms:.4} m");
 }
 
@@ -183,12 +196,21 @@ fn a_2_m_step_settles_within_3_s_with_less_than_20_percent_overshoot() {
             }
         });
         let settle = last_outside - t0;
-        assert!(settle <= 3.0, "axis {axis}: settles (5 % band) after {settle:.2} s");
+        assert!(
+            settle <= 3.0,
+            "axis {axis}: settles (5 % band) after {settle:.2} s"
+        );
         assert!(overshoot < 0.4, "axis {axis}: overshoot {overshoot:.3} m");
         let (lo, hi) = s.thrust_range;
-        assert!(lo >= 0.5 - 1e-9 && hi <= 25.0 + 1e-9, "mixer asked for [{lo}, {hi}] N");
+        assert!(
+            lo >= 0.5 - 1e-9 && hi <= 25.0 + 1e-9,
+            "mixer asked for [{lo}, {hi}] N"
+        );
         assert!(s.commands_ok);
-        eprintln!("axis {axis}: settle {settle:.2} s, overshoot {:.1} %", overshoot / 2.0 * 100.0);
+        eprintln!(
+            "axis {axis}: settle {settle:.2} s, overshoot {:.1} %",
+            overshoot / 2.0 * 100.0
+        );
     }
 }
 
@@ -239,7 +261,12 @@ fn setpoint_loss_holds_within_half_a_second_then_lands_and_disarms() {
     let land = land_at.expect("then landed") - t_loss;
     assert!((land - 3.5).abs() < 0.02, "land after {land:.3} s");
     assert!(!s.ap.armed(), "disarmed after landing");
-    assert!((s.position()[2] - z_ground).abs() < 0.01, "z = {:.3}, log {:?}", s.position()[2], s.ap.flight_log());
+    assert!(
+        (s.position()[2] - z_ground).abs() < 0.01,
+        "z = {:.3}, log {:?}",
+        s.position()[2],
+        s.ap.flight_log()
+    );
     let log = s.ap.flight_log();
     assert_eq!(log.failsafes, vec!["offboard_loss", "offboard_loss_land"]);
     assert!(log.took_off && log.landed);
@@ -270,7 +297,10 @@ fn disarm_in_the_air_is_refused_but_force_disarm_cuts_the_motors() {
     );
     assert!(s.ap.armed());
     assert_eq!(
-        s.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, FORCE_DISARM_MAGIC, 0.0]),
+        s.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [0.0, FORCE_DISARM_MAGIC, 0.0]
+        ),
         MavResult::MAV_RESULT_ACCEPTED
     );
     assert!(!s.ap.armed());

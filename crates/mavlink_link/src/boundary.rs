@@ -85,7 +85,11 @@ mod tests {
             ..s
         });
         let h = std::f32::consts::FRAC_1_SQRT_2;
-        let q = if east.q[0] < 0.0 { east.q.map(|c| -c) } else { east.q };
+        let q = if east.q[0] < 0.0 {
+            east.q.map(|c| -c)
+        } else {
+            east.q
+        };
         assert!(close(&q, &[h, 0.0, 0.0, h]), "{q:?}");
     }
 
@@ -105,7 +109,11 @@ mod tests {
         assert!(close(&back.position, &s.position));
         assert!(close(&back.velocity, &s.velocity));
         assert!(close(&back.angular_velocity, &s.angular_velocity));
-        let sign = if back.orientation[3] * s.orientation[3] < 0.0 { -1.0 } else { 1.0 };
+        let sign = if back.orientation[3] * s.orientation[3] < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
         assert!(close(&back.orientation.map(|c| c * sign), &s.orientation));
     }
 }

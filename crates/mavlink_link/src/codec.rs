@@ -190,7 +190,8 @@ mod tests {
         for &b in out[1..10 + len].iter().chain(std::iter::once(&50u8)) {
             let mut tmp = b ^ (crc as u8);
             tmp ^= tmp << 4;
-            crc = (crc >> 8) ^ (u16::from(tmp) << 8) ^ (u16::from(tmp) << 3) ^ (u16::from(tmp) >> 4);
+            crc =
+                (crc >> 8) ^ (u16::from(tmp) << 8) ^ (u16::from(tmp) << 3) ^ (u16::from(tmp) >> 4);
         }
         assert_eq!(u16::from_le_bytes([out[n - 2], out[n - 1]]), crc);
     }

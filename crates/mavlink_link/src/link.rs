@@ -336,7 +336,8 @@ impl Link {
         // A force-disarm replaces anything queued and goes out at once.
         if req.command == vehicle_command::FORCE_DISARM {
             for p in std::mem::take(&mut self.pending) {
-                out.acks.push(self.ack(&p.req, command_result::FAILED, p.attempts));
+                out.acks
+                    .push(self.ack(&p.req, command_result::FAILED, p.attempts));
             }
         }
         self.pending.push(Pending {
@@ -373,7 +374,8 @@ impl Link {
         let mut keep = Vec::new();
         for mut p in std::mem::take(&mut self.pending) {
             if !self.connected() {
-                out.acks.push(self.ack(&p.req, command_result::LINK_LOST, p.attempts));
+                out.acks
+                    .push(self.ack(&p.req, command_result::LINK_LOST, p.attempts));
                 continue;
             }
             let offboard = p.req.command == vehicle_command::SET_MODE_OFFBOARD;
@@ -396,7 +398,8 @@ impl Link {
             let due = p.sent_ns.is_none_or(|t| now - t >= timeout);
             if due {
                 if u32::from(p.attempts) > self.cfg.command_retries {
-                    out.acks.push(self.ack(&p.req, command_result::TIMEOUT, p.attempts));
+                    out.acks
+                        .push(self.ack(&p.req, command_result::TIMEOUT, p.attempts));
                     continue;
                 }
                 p.long.confirmation = p.attempts;
@@ -455,7 +458,10 @@ impl Link {
                 };
             }
             MavMessage::COMMAND_ACK(a) => {
-                let idx = self.pending.iter().position(|p| p.long.command == a.command);
+                let idx = self
+                    .pending
+                    .iter()
+                    .position(|p| p.long.command == a.command);
                 if let Some(i) = idx {
                     if a.result == MavResult::MAV_RESULT_IN_PROGRESS {
                         self.pending[i].sent_ns = Some(now_ns);
@@ -528,17 +534,13 @@ impl Link {
             }
             _ => {}
         }
-        let changed = (
-            before.armed,
-            before.mode,
-            before.link,
-            before.landed,
-        ) != (
-            self.status.armed,
-            self.status.mode,
-            self.status.link,
-            self.status.landed,
-        );
+        let changed = (before.armed, before.mode, before.link, before.landed)
+            != (
+                self.status.armed,
+                self.status.mode,
+                self.status.link,
+                self.status.landed,
+            );
         if changed {
             self.status.header = self.header();
             out.status = Some(self.status);

@@ -33,7 +33,10 @@ impl LinkStage {
     }
 
     fn flush(&mut self, o: LinkOutput, out: &mut Outbox) -> Result<(), StageError> {
-        let (sys, comp) = (self.link.config().system_id, self.link.config().component_id);
+        let (sys, comp) = (
+            self.link.config().system_id,
+            self.link.config().component_id,
+        );
         for m in &o.send {
             self.transport
                 .send(sys, comp, m)
@@ -87,7 +90,12 @@ impl Stage for LinkStage {
     }
 
     fn inputs(&self) -> Vec<&'static TopicInfo> {
-        let mut v = vec![CLOCK.info, SETPOINT.info, VEHICLE_COMMAND.info, ODOMETRY.info];
+        let mut v = vec![
+            CLOCK.info,
+            SETPOINT.info,
+            VEHICLE_COMMAND.info,
+            ODOMETRY.info,
+        ];
         if self.is_pipe() {
             v.push(MAVLINK_FROM_AUTOPILOT.info);
         }

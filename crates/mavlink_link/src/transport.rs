@@ -67,16 +67,14 @@ impl Transport {
             Endpoint::UdpIn(a) => UdpSocket::bind(a)
                 .and_then(|s| UdpConfig::from_socket(s, UdpMode::Udpin))
                 .and_then(|c| c.connect::<MavMessage>()),
-            Endpoint::UdpOut(a) => UdpSocket::bind(if a.is_ipv4() {
-                "0.0.0.0:0"
-            } else {
-                "[::]:0"
-            })
-            .and_then(|s| {
-                s.connect(a)?;
-                UdpConfig::from_socket(s, UdpMode::Udpout)
-            })
-            .and_then(|c| c.connect::<MavMessage>()),
+            Endpoint::UdpOut(a) => {
+                UdpSocket::bind(if a.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" })
+                    .and_then(|s| {
+                        s.connect(a)?;
+                        UdpConfig::from_socket(s, UdpMode::Udpout)
+                    })
+                    .and_then(|c| c.connect::<MavMessage>())
+            }
             Endpoint::Serial { path, baud } => {
                 mavlink::SerialConfig::new(path.clone(), *baud).connect::<MavMessage>()
             }

@@ -25,7 +25,9 @@ pub enum Endpoint {
 
 /// A URL that cannot be used, with the reason.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-#[error("invalid MAVLink endpoint `{url}`: {reason} (expected udp://:14540, udpin://HOST:PORT, udpout://HOST:PORT or serial:///dev/ttyX:BAUD)")]
+#[error(
+    "invalid MAVLink endpoint `{url}`: {reason} (expected udp://:14540, udpin://HOST:PORT, udpout://HOST:PORT or serial:///dev/ttyX:BAUD)"
+)]
 pub struct UrlError {
     /// The URL as given.
     pub url: String,

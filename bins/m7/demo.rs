@@ -1,0 +1,460 @@
+//! The demonstration flight (until the mission planner exists): arm, OFFBOARD, climb, a
+//! square around the arena centre, land, disarm — through `mavlink_link`, closing the loop on
+//! the autopilot's own estimate (`vehicle_local_position`), as it would on the vehicle.
+//!
+//! [`DemoFlight`] is the pure state machine; [`DemoStage`] puts it on the bus.
+
+use bus::{Inbox, Outbox, Stage, StageError};
+use msgs::topics::*;
+use msgs::{
+    Header, Setpoint, TopicInfo, VehicleCommand, VehicleCommandAck, VehicleLocalPosition,
+    VehicleStatus, command_result, flight_mode, link_state, vehicle_command,
+};
+use std::sync::{Arc, Mutex};
+
+/// The pattern's parameters (`[flight]` in `mission.toml`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoConfig {
+    /// Altitude above the start position (PX4's home) `[m]`.
+    pub altitude: f32,
+    /// Centre of the square, world ENU `[m]`.
+    pub centre: [f32; 2],
+    /// Half side of the square `[m]`.
+    pub half_side: f32,
+    /// Setpoint speed along the legs `[m/s]`.
+    pub speed: f32,
+    /// Distance that counts as arrived `[m]`.
+    pub acceptance: f32,
+    /// Hover before landing `[s]`.
+    pub hover: f32,
+}
+
+/// How the flight went, for the run's summary.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DemoReport {
+    /// The current (or final) phase.
+    pub phase: String,
+    /// Finished the pattern and landed (disarmed on the ground).
+    pub completed: bool,
+    /// Why the flight stopped early, if it did.
+    pub aborted: Option<String>,
+    /// Commands sent and their results (`ARM: ACCEPTED`, ...).
+    pub commands: Vec<String>,
+    /// Time the flight ended `[s]`.
+    pub finished_at: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    WaitLink,
+    Prestream { since: u64 },
+    Arming,
+    Offboard,
+    Climb,
+    Leg { index: usize, start_ns: u64 },
+    Hover { until: u64 },
+    Landing,
+    Done,
+    Stopped,
+}
+
+const SETPOINT_PERIOD_NS: u64 = 20_000_000;
+const MAX_ATTEMPTS: u32 = 5;
+const RETRY_DELAY_NS: u64 = 1_000_000_000;
+
+/// The state machine.
+pub struct DemoFlight {
+    cfg: DemoConfig,
+    phase: Phase,
+    status: Option<VehicleStatus>,
+    local: Option<VehicleLocalPosition>,
+    start: [f32; 3],
+    waiting_for: Option<(u32, u16)>,
+    attempts: u32,
+    next_request: u32,
+    last_setpoint_ns: Option<u64>,
+    hold: [f32; 3],
+    retry: Option<(u16, u64)>,
+    seen_offboard: bool,
+    report: DemoReport,
+}
+
+fn name_of(c: u16) -> &'static str {
+    match c {
+        vehicle_command::ARM => "ARM",
+        vehicle_command::DISARM => "DISARM",
+        vehicle_command::FORCE_DISARM => "FORCE_DISARM",
+        vehicle_command::SET_MODE_OFFBOARD => "SET_MODE_OFFBOARD",
+        vehicle_command::SET_MODE_HOLD => "SET_MODE_HOLD",
+        vehicle_command::LAND => "LAND",
+        _ => "?",
+    }
+}
+
+fn result_name(r: u8) -> &'static str {
+    match r {
+        command_result::ACCEPTED => "ACCEPTED",
+        command_result::TEMPORARILY_REJECTED => "TEMPORARILY_REJECTED",
+        command_result::DENIED => "DENIED",
+        command_result::UNSUPPORTED => "UNSUPPORTED",
+        command_result::FAILED => "FAILED",
+        command_result::TIMEOUT => "TIMEOUT",
+        command_result::LINK_LOST => "LINK_LOST",
+        command_result::NO_SETPOINT_STREAM => "NO_SETPOINT_STREAM",
+        _ => "IN_PROGRESS/OTHER",
+    }
+}
+
+fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+impl DemoFlight {
+    /// A flight that starts when the link is up.
+    pub fn new(cfg: DemoConfig) -> DemoFlight {
+        DemoFlight {
+            cfg,
+            phase: Phase::WaitLink,
+            status: None,
+            local: None,
+            start: [0.0; 3],
+            waiting_for: None,
+            attempts: 0,
+            next_request: 1,
+            last_setpoint_ns: None,
+            hold: [0.0; 3],
+            retry: None,
+            seen_offboard: false,
+            report: DemoReport {
+                phase: "wait_link".into(),
+                ..Default::default()
+            },
+        }
+    }
+
+    /// The report so far.
+    pub fn report(&self) -> &DemoReport {
+        &self.report
+    }
+
+    /// The flight altitude, world ENU z: `altitude` above where the vehicle started.
+    fn flight_z(&self) -> f32 {
+        self.start[2] + self.cfg.altitude
+    }
+
+    /// The corners visited, in order, ending back over the centre.
+    fn waypoints(&self) -> Vec<[f32; 3]> {
+        let (c, h, z) = (self.cfg.centre, self.cfg.half_side, self.flight_z());
+        vec![
+            [c[0] - h, c[1] - h, z],
+            [c[0] + h, c[1] - h, z],
+            [c[0] + h, c[1] + h, z],
+            [c[0] - h, c[1] + h, z],
+            [c[0] - h, c[1] - h, z],
+            [c[0], c[1], z],
+        ]
+    }
+
+    /// The newest vehicle status.
+    pub fn on_status(&mut self, s: &VehicleStatus) {
+        self.status = Some(*s);
+    }
+
+    /// The newest autopilot estimate.
+    pub fn on_local(&mut self, l: &VehicleLocalPosition) {
+        self.local = Some(*l);
+    }
+
+    /// A command outcome.
+    pub fn on_ack(&mut self, a: &VehicleCommandAck, now: u64) -> Option<VehicleCommand> {
+        let (id, cmd) = self.waiting_for?;
+        if a.request_id != id {
+            return None;
+        }
+        self.waiting_for = None;
+        self.report
+            .commands
+            .push(format!("{}: {}", name_of(cmd), result_name(a.result)));
+        if a.result != command_result::ACCEPTED {
+            if self.attempts >= MAX_ATTEMPTS {
+                self.stop(
+                    now,
+                    format!(
+                        "{} failed {} times (last: {})",
+                        name_of(cmd),
+                        self.attempts,
+                        result_name(a.result)
+                    ),
+                );
+                return None;
+            }
+            // Try again in a second (PX4 may not be ready yet, e.g. its estimator).
+            self.retry = Some((cmd, now + RETRY_DELAY_NS));
+            return None;
+        }
+        self.attempts = 0;
+        match (cmd, &self.phase) {
+            (vehicle_command::ARM, Phase::Arming) => {
+                self.set_phase(Phase::Offboard);
+                Some(self.request(vehicle_command::SET_MODE_OFFBOARD, now, true))
+            }
+            (vehicle_command::SET_MODE_OFFBOARD, Phase::Offboard) => {
+                self.hold = [self.start[0], self.start[1], self.flight_z()];
+                self.set_phase(Phase::Climb);
+                None
+            }
+            _ => None,
+        }
+    }
+
+    fn request(&mut self, command: u16, now: u64, fresh: bool) -> VehicleCommand {
+        if fresh {
+            self.attempts = 0;
+        }
+        self.attempts += 1;
+        let id = self.next_request;
+        self.next_request += 1;
+        self.waiting_for = Some((id, command));
+        VehicleCommand {
+            header: Header {
+                stamp_ns: now,
+                ..Default::default()
+            },
+            command,
+            reserved0: 0,
+            request_id: id,
+        }
+    }
+
+    fn set_phase(&mut self, p: Phase) {
+        self.report.phase = match &p {
+            Phase::WaitLink => "wait_link".into(),
+            Phase::Prestream { .. } => "prestream".into(),
+            Phase::Arming => "arming".into(),
+            Phase::Offboard => "offboard".into(),
+            Phase::Climb => "climb".into(),
+            Phase::Leg { index, .. } => format!("leg_{index}"),
+            Phase::Hover { .. } => "hover".into(),
+            Phase::Landing => "landing".into(),
+            Phase::Done => "done".into(),
+            Phase::Stopped => "stopped".into(),
+        };
+        tracing::info!(phase = %self.report.phase, "demo flight");
+        self.phase = p;
+    }
+
+    fn stop(&mut self, now: u64, why: String) {
+        tracing::error!("demo flight stopped: {why}");
+        self.report.aborted = Some(why);
+        self.report.finished_at = Some(now as f64 * 1e-9);
+        self.set_phase(Phase::Stopped);
+    }
+
+    /// Advances at `now`; returns the setpoint to publish (at 50 Hz) and a command to send.
+    pub fn tick(&mut self, now: u64) -> (Option<Setpoint>, Option<VehicleCommand>) {
+        let (Some(status), Some(local)) = (self.status, self.local) else {
+            return (None, None);
+        };
+        let link_up = status.link == link_state::CONNECTED;
+        let flying = matches!(
+            self.phase,
+            Phase::Arming
+                | Phase::Offboard
+                | Phase::Climb
+                | Phase::Leg { .. }
+                | Phase::Hover { .. }
+        );
+        if flying && !link_up {
+            self.stop(
+                now,
+                "MAVLink link lost: no longer commanding (PX4's failsafe decides)".into(),
+            );
+            return (None, None);
+        }
+        let in_offboard_phase = matches!(
+            self.phase,
+            Phase::Climb | Phase::Leg { .. } | Phase::Hover { .. }
+        );
+        // HEARTBEAT (and so the mode) arrives at 1 Hz: only a change after OFFBOARD was seen
+        // counts as leaving it.
+        if in_offboard_phase && status.mode == flight_mode::OFFBOARD {
+            self.seen_offboard = true;
+        }
+        if in_offboard_phase && self.seen_offboard && status.mode != flight_mode::OFFBOARD {
+            self.stop(
+                now,
+                format!("the autopilot left OFFBOARD (mode {})", status.mode),
+            );
+            return (None, None);
+        }
+        let p = local.position;
+        let mut cmd = None;
+        if let Some((c, at)) = self.retry
+            && now >= at
+            && self.phase != Phase::Stopped
+        {
+            self.retry = None;
+            cmd = Some(self.request(c, now, false));
+        }
+        let mut target: Option<([f32; 3], [f32; 3])> = None;
+        match self.phase.clone() {
+            Phase::WaitLink => {
+                if link_up {
+                    self.start = p;
+                    self.hold = p;
+                    self.set_phase(Phase::Prestream { since: now });
+                }
+            }
+            Phase::Prestream { since } => {
+                target = Some((self.hold, [0.0; 3]));
+                if now - since >= 500_000_000 {
+                    self.set_phase(Phase::Arming);
+                    cmd = Some(self.request(vehicle_command::ARM, now, true));
+                }
+            }
+            Phase::Arming | Phase::Offboard => target = Some((self.hold, [0.0; 3])),
+            Phase::Climb => {
+                target = Some((self.hold, [0.0; 3]));
+                if dist(p, self.hold) < self.cfg.acceptance {
+                    self.set_phase(Phase::Leg {
+                        index: 0,
+                        start_ns: now,
+                    });
+                }
+            }
+            Phase::Leg { index, start_ns } => {
+                let wps = self.waypoints();
+                let from = if index == 0 {
+                    self.hold
+                } else {
+                    wps[index - 1]
+                };
+                let to = wps[index];
+                let len = dist(from, to).max(1e-3);
+                let s = ((now - start_ns) as f32 * 1e-9 * self.cfg.speed).min(len);
+                let u = s / len;
+                let carrot = [
+                    from[0] + (to[0] - from[0]) * u,
+                    from[1] + (to[1] - from[1]) * u,
+                    from[2] + (to[2] - from[2]) * u,
+                ];
+                let v = if s < len {
+                    [
+                        (to[0] - from[0]) / len * self.cfg.speed,
+                        (to[1] - from[1]) / len * self.cfg.speed,
+                        (to[2] - from[2]) / len * self.cfg.speed,
+                    ]
+                } else {
+                    [0.0; 3]
+                };
+                target = Some((carrot, v));
+                if s >= len && dist(p, to) < self.cfg.acceptance {
+                    if index + 1 < wps.len() {
+                        self.set_phase(Phase::Leg {
+                            index: index + 1,
+                            start_ns: now,
+                        });
+                    } else {
+                        self.hold = to;
+                        self.set_phase(Phase::Hover {
+                            until: now + (self.cfg.hover as f64 * 1e9) as u64,
+                        });
+                    }
+                }
+            }
+            Phase::Hover { until } => {
+                target = Some((self.hold, [0.0; 3]));
+                if now >= until {
+                    self.set_phase(Phase::Landing);
+                    cmd = Some(self.request(vehicle_command::LAND, now, true));
+                }
+            }
+            Phase::Landing => {
+                // PX4 flies the landing itself; keep streaming until LAND is accepted.
+                if self.waiting_for.is_some() {
+                    target = Some((self.hold, [0.0; 3]));
+                }
+                if status.armed == 0 && status.landed == 1 {
+                    self.report.completed = true;
+                    self.report.finished_at = Some(now as f64 * 1e-9);
+                    self.set_phase(Phase::Done);
+                }
+            }
+            Phase::Done | Phase::Stopped => {}
+        }
+        let sp = target.and_then(|(pos, vel)| {
+            let due = self
+                .last_setpoint_ns
+                .is_none_or(|t| now >= t + SETPOINT_PERIOD_NS);
+            due.then(|| {
+                self.last_setpoint_ns = Some(now);
+                let mut sp = Setpoint::unset(now);
+                sp.position = pos;
+                sp.velocity = vel;
+                sp
+            })
+        });
+        (sp, cmd)
+    }
+}
+
+/// The demonstration flight on the bus.
+pub struct DemoStage {
+    flight: DemoFlight,
+    shared: Arc<Mutex<DemoReport>>,
+}
+
+impl DemoStage {
+    /// The stage and a handle on its report.
+    pub fn new(cfg: DemoConfig) -> (DemoStage, Arc<Mutex<DemoReport>>) {
+        let flight = DemoFlight::new(cfg);
+        let shared = Arc::new(Mutex::new(flight.report().clone()));
+        (
+            DemoStage {
+                flight,
+                shared: shared.clone(),
+            },
+            shared,
+        )
+    }
+}
+
+impl Stage for DemoStage {
+    fn name(&self) -> String {
+        "demo_flight".into()
+    }
+    fn inputs(&self) -> Vec<&'static TopicInfo> {
+        vec![
+            CLOCK.info,
+            VEHICLE_STATUS.info,
+            VEHICLE_LOCAL_POSITION.info,
+            VEHICLE_COMMAND_ACK.info,
+        ]
+    }
+    fn outputs(&self) -> Vec<&'static TopicInfo> {
+        vec![SETPOINT.info, VEHICLE_COMMAND.info]
+    }
+    fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
+        let now = out.now_ns();
+        for r in inbox {
+            if let Some(s) = r.get(VEHICLE_STATUS) {
+                self.flight.on_status(&s);
+            } else if let Some(l) = r.get(VEHICLE_LOCAL_POSITION) {
+                self.flight.on_local(&l);
+            } else if let Some(a) = r.get(VEHICLE_COMMAND_ACK)
+                && let Some(c) = self.flight.on_ack(&a, now)
+            {
+                out.publish(VEHICLE_COMMAND, &c)?;
+            }
+        }
+        let (sp, cmd) = self.flight.tick(now);
+        if let Some(sp) = sp {
+            out.publish(SETPOINT, &sp)?;
+        }
+        if let Some(c) = cmd {
+            out.publish(VEHICLE_COMMAND, &c)?;
+        }
+        *self.shared.lock().unwrap_or_else(|p| p.into_inner()) = self.flight.report().clone();
+        Ok(())
+    }
+}
