@@ -260,12 +260,24 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
     let pb = progress(info.end_ns.saturating_sub(info.start_ns));
     let wall = Instant::now();
     let mut current: Option<u64> = None;
+    let mut last_topic = 0usize;
     let (mut published, mut interrupted) = (0u64, false);
     for m in reader.messages() {
         let m = m?;
         let Some(topic) = inputs.iter().find(|t| t.name == m.topic) else {
             continue;
         };
+        // The recorder orders each lockstep round by (stamp, topic, seq); messages of one
+        // time stamp that came in later rounds follow in a new run of topics. Starting a new
+        // round where the topic order goes back reproduces the recorded order exactly.
+        let topic_idx = msgs::TOPICS
+            .iter()
+            .position(|t| t.name == topic.name)
+            .unwrap_or(0);
+        if current == Some(m.log_time) && topic_idx < last_topic {
+            graph.settle()?;
+        }
+        last_topic = topic_idx;
         if current != Some(m.log_time) {
             if current.is_some() {
                 graph.settle()?;
