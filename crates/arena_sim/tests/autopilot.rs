@@ -92,7 +92,7 @@ impl Sim {
 
     /// A position setpoint, world ENU.
     fn setpoint(&mut self, p: [f32; 3]) {
-        let ignore_all_but_pos = PositionTargetTypemask::from_bits_truncate(0b0000_1111_1111_1000);
+        let ignore_all_but_pos = PositionTargetTypemask::from_bits_truncate(0b0000_1101_1111_1000);
         self.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
             SET_POSITION_TARGET_LOCAL_NED_DATA {
                 x: p[1],
