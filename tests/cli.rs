@@ -395,3 +395,65 @@ fn a_killed_run_leaves_a_readable_log_and_its_stale_resources_are_cleaned() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("removed stale iceoryx2 resources"), "{err}");
 }
+
+/// The demonstration flight end to end (take-off, the square, land, disarm through
+/// mavlink_link and the simulated PX4), twice with the same seed: identical logs.
+#[test]
+fn sim_flies_the_pattern_reproducibly() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let (log, v) = sim(
+            dir.path(),
+            name,
+            &["--set", "mission.duration=32", "--set", "arena.seed=4"],
+        );
+        (raw_messages(&log), v)
+    };
+    let (ma, a) = run("a");
+    assert_eq!(a["took_off"], true, "{a}");
+    assert_eq!(a["landed"], true, "{a}");
+    assert_eq!(a["failsafes"], serde_json::json!([]), "{a}");
+    assert_eq!(a["demo_flight"]["completed"], true, "{a}");
+    let alt = a["max_altitude_m"].as_f64().unwrap();
+    assert!((alt - 2.0).abs() < 0.1, "max altitude {alt}");
+    let secs = a["flight_seconds"].as_f64().unwrap();
+    assert!((15.0..30.0).contains(&secs), "{secs} s in the air");
+    let (mb, b) = run("b");
+    for k in [
+        "took_off",
+        "landed",
+        "max_altitude_m",
+        "flight_seconds",
+        "demo_flight",
+        "modes",
+    ] {
+        assert_eq!(a[k], b[k], "{k}");
+    }
+    assert!(ma.iter().any(|m| m.0 == "setpoint") && ma.iter().any(|m| m.0 == "vehicle_command"));
+    assert_eq!(ma, mb, "same seed, same log bytes");
+}
+
+/// The peers nobody here wrote: pymavlink decodes both ends and flies the simulated
+/// autopilot as a ground station; MAVSDK flies it with offboard position setpoints.
+#[test]
+fn pymavlink_and_mavsdk_fly_the_simulated_autopilot() {
+    let dir = tempfile::tempdir().unwrap();
+    for script in ["pymavlink_peer.py", "mavsdk_peer.py"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/python")
+            .join(script);
+        let out = Command::new("python3")
+            .arg(&path)
+            .arg(env!("CARGO_BIN_EXE_m7"))
+            .arg(dir.path())
+            .env("M7_LOG", "warn")
+            .output()
+            .expect("python3 is needed for this test (bash .ci/install-deps installs it)");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && text.contains("all checks passed"),
+            "{script} failed:\n{text}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}

@@ -81,7 +81,10 @@ fn heartbeat_status_and_link_loss_within_one_second() {
     }
     assert_eq!(hb_sent, 5, "one heartbeat a second over 5 s");
     let lost = lost_at.expect("link loss reported") - 3000 * MS;
-    assert!(lost > 1000 * MS && lost <= 1005 * MS, "reported {lost} ns after the last heartbeat");
+    assert!(
+        lost > 1000 * MS && lost <= 1005 * MS,
+        "reported {lost} ns after the last heartbeat"
+    );
     assert_eq!(l.status().armed, 1);
     assert_eq!(l.status().mode, flight_mode::OFFBOARD);
 }
@@ -112,7 +115,11 @@ fn setpoint_stream_rate_mask_and_frame() {
     // ENU (1, 2, 3) → NED (2, 1, −3); only the position is used.
     assert_eq!((sp.x, sp.y, sp.z), (2.0, 1.0, -3.0));
     assert_eq!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
-    assert_eq!(sp.type_mask.bits(), 0b1101_1111_1000, "ignore all but x, y, z (bit 9, force, clear)");
+    assert_eq!(
+        sp.type_mask.bits(),
+        0b1101_1111_1000,
+        "ignore all but x, y, z (bit 9, force, clear)"
+    );
     assert_eq!((sp.target_system, sp.target_component), (1, 1));
 }
 
@@ -125,12 +132,18 @@ fn stale_setpoints_stop_the_stream() {
         let t = k * 5 * MS;
         let mut o = LinkOutput::default();
         l.poll(t, &mut o);
-        if o.send.iter().any(|m| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))) {
+        if o.send
+            .iter()
+            .any(|m| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)))
+        {
             last = t;
         }
     }
     // setpoint_stale = 0.5 s.
-    assert!(last <= 500 * MS && last >= 480 * MS, "last setpoint at {last}");
+    assert!(
+        last <= 500 * MS && last >= 480 * MS,
+        "last setpoint at {last}"
+    );
 }
 
 #[test]
@@ -138,7 +151,10 @@ fn offboard_is_requested_only_after_the_stream_started() {
     let (mut l, _) = connected(0);
     let mut o = LinkOutput::default();
     l.command(0, &cmd(vehicle_command::SET_MODE_OFFBOARD, 7), &mut o);
-    assert!(o.send.is_empty(), "no DO_SET_MODE without a setpoint stream");
+    assert!(
+        o.send.is_empty(),
+        "no DO_SET_MODE without a setpoint stream"
+    );
     let mut first_setpoint = None;
     let mut mode_sent = None;
     for k in 1..200u64 {
@@ -154,7 +170,11 @@ fn offboard_is_requested_only_after_the_stream_started() {
                     first_setpoint.get_or_insert(t);
                 }
                 MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE => {
-                    assert_eq!((c.param1, c.param2), (1.0, 6.0), "custom mode, PX4 OFFBOARD");
+                    assert_eq!(
+                        (c.param1, c.param2),
+                        (1.0, 6.0),
+                        "custom mode, PX4 OFFBOARD"
+                    );
                     mode_sent.get_or_insert(t);
                 }
                 _ => {}
@@ -162,7 +182,10 @@ fn offboard_is_requested_only_after_the_stream_started() {
         }
     }
     let (s, m) = (first_setpoint.unwrap(), mode_sent.unwrap());
-    assert!(m >= s + 300 * MS && m <= s + 310 * MS, "stream from {s}, mode at {m}");
+    assert!(
+        m >= s + 300 * MS && m <= s + 310 * MS,
+        "stream from {s}, mode at {m}"
+    );
     // Without any stream the request fails after timeout × (retries + 1).
     let (mut l, _) = connected(0);
     let mut o = LinkOutput::default();
@@ -214,9 +237,15 @@ fn commands_retry_then_time_out_and_acks_are_matched() {
     }
     let times: Vec<u64> = sends.iter().map(|s| s.0 / MS).collect();
     assert_eq!(times, vec![0, 500, 1000, 1500], "1 + 3 retries every 0.5 s");
-    assert_eq!(sends.iter().map(|s| s.1).collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+    assert_eq!(
+        sends.iter().map(|s| s.1).collect::<Vec<_>>(),
+        vec![0, 1, 2, 3]
+    );
     let a = result.unwrap();
-    assert_eq!((a.result, a.attempts, a.request_id), (command_result::TIMEOUT, 4, 1));
+    assert_eq!(
+        (a.result, a.attempts, a.request_id),
+        (command_result::TIMEOUT, 4, 1)
+    );
 
     // Accepted on the second try; IN_PROGRESS extends the wait.
     let (mut l, _) = connected(0);
@@ -230,15 +259,38 @@ fn commands_retry_then_time_out_and_acks_are_matched() {
         })
     };
     let mut o = LinkOutput::default();
-    l.receive(400 * MS, &AUTOPILOT, &ack(MavResult::MAV_RESULT_IN_PROGRESS), &mut o);
+    l.receive(
+        400 * MS,
+        &AUTOPILOT,
+        &ack(MavResult::MAV_RESULT_IN_PROGRESS),
+        &mut o,
+    );
     l.poll(800 * MS, &mut o);
-    assert!(o.send.iter().all(|m| !matches!(m, MavMessage::COMMAND_LONG(_))), "in progress: no re-send");
-    l.receive(850 * MS, &AUTOPILOT, &ack(MavResult::MAV_RESULT_ACCEPTED), &mut o);
+    assert!(
+        o.send
+            .iter()
+            .all(|m| !matches!(m, MavMessage::COMMAND_LONG(_))),
+        "in progress: no re-send"
+    );
+    l.receive(
+        850 * MS,
+        &AUTOPILOT,
+        &ack(MavResult::MAV_RESULT_ACCEPTED),
+        &mut o,
+    );
     let a = o.acks[0];
-    assert_eq!((a.result, a.attempts, a.command), (command_result::ACCEPTED, 1, vehicle_command::LAND));
+    assert_eq!(
+        (a.result, a.attempts, a.command),
+        (command_result::ACCEPTED, 1, vehicle_command::LAND)
+    );
     // An ACK for a command nobody sent is ignored.
     let mut o = LinkOutput::default();
-    l.receive(900 * MS, &AUTOPILOT, &ack(MavResult::MAV_RESULT_ACCEPTED), &mut o);
+    l.receive(
+        900 * MS,
+        &AUTOPILOT,
+        &ack(MavResult::MAV_RESULT_ACCEPTED),
+        &mut o,
+    );
     assert!(o.acks.is_empty());
 }
 
@@ -253,7 +305,11 @@ fn a_lost_link_commands_nothing() {
     l.command(1200 * MS, &cmd(vehicle_command::ARM, 3), &mut o);
     l.poll(1210 * MS, &mut o);
     assert_eq!(o.acks[0].result, command_result::LINK_LOST);
-    assert!(o.send.iter().all(|m| matches!(m, MavMessage::HEARTBEAT(_))), "{:?}", o.send);
+    assert!(
+        o.send.iter().all(|m| matches!(m, MavMessage::HEARTBEAT(_))),
+        "{:?}",
+        o.send
+    );
 }
 
 #[test]
