@@ -1,8 +1,7 @@
-//! Headless physics of the full arena (10 targets + 4 obstacles + the parked drone, renderer
-//! off) at the 200 Hz tick: the real-time factor on one core. `cargo bench --bench arena`.
-//!
-//! The drone's own dynamics, IMU and rangefinder are not simulated yet (issue 3 continues),
-//! so this measures robots, contacts and truth only.
+//! Headless physics of the full arena (10 targets + 4 obstacles + the drone on its pad with its
+//! IMU and rangefinder, renderer off) at the 200 Hz tick: the real-time factor on one core.
+//! `cargo bench --bench arena`. The simulated autopilot is not in the loop here (its controller
+//! step is timed in `benches/mavlink.rs`).
 
 use arena_sim::{Arena, ArenaConfig};
 use criterion::{Criterion, criterion_group, criterion_main};

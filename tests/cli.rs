@@ -457,3 +457,50 @@ fn pymavlink_and_mavsdk_fly_the_simulated_autopilot() {
         );
     }
 }
+
+#[test]
+fn bad_mavlink_endpoints_say_what_to_do() {
+    let fail = |args: &[&str]| {
+        let out = m7().args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} should fail");
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let e = fail(&["fly", "--mavlink", "tcp://:5760", "--log", "/dev/null"]);
+    assert!(
+        e.contains("unknown scheme `tcp`") && e.contains("udp://:14540"),
+        "{e}"
+    );
+    let e = fail(&[
+        "fly",
+        "--mavlink",
+        "serial:///dev/no-such-m7-port:921600",
+        "--log",
+        "/dev/null",
+    ]);
+    assert!(
+        e.contains("cannot open MAVLink endpoint serial:///dev/no-such-m7-port:921600"),
+        "{e}"
+    );
+    // A SITL port already taken.
+    let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let e = fail(&[
+        "sitl",
+        "--duration",
+        "1",
+        "--set",
+        &format!("mavlink.sitl_onboard_bind=127.0.0.1:{port}"),
+        "--log",
+        "/dev/null",
+    ]);
+    assert!(
+        e.contains(&format!("cannot bind the onboard link to 127.0.0.1:{port}"))
+            && e.contains("--set mavlink.sitl_onboard_bind"),
+        "{e}"
+    );
+    let e = fail(&["sim", "--set", "mavlink.sitl_gcs_remote=somewhere"]);
+    assert!(
+        e.contains("mavlink.toml") && e.contains("sitl_gcs_remote"),
+        "{e}"
+    );
+}

@@ -458,3 +458,113 @@ impl Stage for DemoStage {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> DemoConfig {
+        DemoConfig {
+            altitude: 2.0,
+            centre: [10.0, 10.0],
+            half_side: 2.5,
+            speed: 1.5,
+            acceptance: 0.2,
+            hover: 1.0,
+        }
+    }
+
+    fn status(link: u8, mode: u8, armed: u8) -> VehicleStatus {
+        VehicleStatus {
+            link,
+            mode,
+            armed,
+            landed: 1,
+            ..Default::default()
+        }
+    }
+
+    fn local(p: [f32; 3]) -> VehicleLocalPosition {
+        VehicleLocalPosition {
+            position: p,
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            ..Default::default()
+        }
+    }
+
+    fn ack(c: &VehicleCommand, result: u8) -> VehicleCommandAck {
+        VehicleCommandAck {
+            command: c.command,
+            result,
+            attempts: 1,
+            request_id: c.request_id,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn streams_first_then_arms_then_offboard_then_climbs() {
+        let mut d = DemoFlight::new(cfg());
+        d.on_status(&status(link_state::CONNECTED, flight_mode::HOLD, 0));
+        d.on_local(&local([10.0, 10.0, 0.15]));
+        let mut arm = None;
+        let mut setpoints = 0;
+        for k in 0..200u64 {
+            let (sp, c) = d.tick(k * 5_000_000);
+            setpoints += usize::from(sp.is_some());
+            if let Some(c) = c {
+                arm = Some((k, c));
+                break;
+            }
+        }
+        let (k, arm) = arm.expect("asks to arm");
+        assert_eq!(arm.command, vehicle_command::ARM);
+        assert_eq!(k, 100, "after 0.5 s of setpoints");
+        assert_eq!(setpoints, 25, "at 50 Hz");
+        // Denied once: retried a second later.
+        assert!(
+            d.on_ack(&ack(&arm, command_result::DENIED), k * 5_000_000)
+                .is_none()
+        );
+        let (_, c) = d.tick(k * 5_000_000 + 999_000_000);
+        assert!(c.is_none());
+        let (_, c) = d.tick(k * 5_000_000 + 1_000_000_000);
+        let arm2 = c.expect("retried");
+        let off = d
+            .on_ack(&ack(&arm2, command_result::ACCEPTED), 2_000_000_000)
+            .expect("then OFFBOARD");
+        assert_eq!(off.command, vehicle_command::SET_MODE_OFFBOARD);
+        assert!(
+            d.on_ack(&ack(&off, command_result::ACCEPTED), 2_000_000_000)
+                .is_none()
+        );
+        let (sp, _) = d.tick(2_100_000_000);
+        assert_eq!(
+            sp.unwrap().position,
+            [10.0, 10.0, 2.15],
+            "climbs 2 m above the pad"
+        );
+        assert_eq!(d.report().phase, "climb");
+    }
+
+    #[test]
+    fn a_lost_link_stops_all_commanding() {
+        let mut d = DemoFlight::new(cfg());
+        d.on_status(&status(link_state::CONNECTED, flight_mode::HOLD, 0));
+        d.on_local(&local([10.0, 10.0, 0.15]));
+        for k in 0..50u64 {
+            d.tick(k * 5_000_000);
+        }
+        let (_, c) = d.tick(500_000_000);
+        assert!(c.is_some(), "arming");
+        d.on_status(&status(link_state::LOST, flight_mode::HOLD, 0));
+        for k in 0..100u64 {
+            let (sp, c) = d.tick(600_000_000 + k * 5_000_000);
+            assert!(sp.is_none() && c.is_none());
+        }
+        assert!(d.report().aborted.as_deref().unwrap().contains("link lost"));
+        // It does not resume when the link returns: PX4's failsafe owns the vehicle.
+        d.on_status(&status(link_state::CONNECTED, flight_mode::HOLD, 0));
+        assert_eq!(d.tick(2_000_000_000), (None, None));
+    }
+}

@@ -641,7 +641,7 @@ impl Autopilot {
                 match l.streams.iter_mut().find(|s| s.0 == id) {
                     Some(s) => {
                         s.1 = match c.param2 {
-                            x if x == 0.0 => default_interval_us(kind, id),
+                            0.0 => default_interval_us(kind, id),
                             x if x < 0.0 => -1,
                             x => x as i64,
                         };

@@ -287,6 +287,7 @@ impl Controller {
         let m = self.v.mass;
         // Position P → velocity setpoint (plus feed-forward), limited.
         let mut vsp = [0.0; 3];
+        #[allow(clippy::needless_range_loop)] // i picks the axis in four arrays
         for i in 0..3 {
             let kp = if i < 2 {
                 p.position_p[0]
@@ -360,17 +361,15 @@ impl Controller {
         let zb = qrot(s.orientation, [0.0, 0.0, 1.0]);
         let collective = clamp(dot(f, zb), 0.0, fmax_total);
         // Integrate the velocity error unless the output is limited in that direction.
-        for i in 0..3 {
-            let k = if i < 2 { 0 } else { 1 };
+        for (i, (int, e)) in self.vel_int.iter_mut().zip(err).enumerate() {
             let limited = if i < 2 {
                 tilt_limited
             } else {
                 collective >= fmax_total
             };
             if !limited {
-                self.vel_int[i] = clamp(self.vel_int[i] + err[i] * dt, -5.0, 5.0);
+                *int = clamp(*int + e * dt, -5.0, 5.0);
             }
-            let _ = k;
         }
         // Desired attitude: body z along the thrust vector, heading from the yaw setpoint.
         let zd = scale(f, 1.0 / norm(f));

@@ -1,11 +1,16 @@
 //! # arena_sim: the IARC Mission 7 world
 //!
-//! **Partly built.** So far: the ground robots' firmware at the wheel level ([`firmware`]:
-//! targets and obstacles, `firmware` and `paper` profiles), their start layout ([`layout`]),
-//! and the rapier world ([`world`]): robots as bodies that push each other, front bumpers
-//! from contact normals, removal at the edges and scoring over green, `truth` and `events`.
-//! Not yet (issue 3 stays open): the quadrotor body with its motors (the drone is a fixed box
-//! on its pad), top touches, crashes, the IMU and the rangefinder.
+//! - [`firmware`]: the ground robots' firmware at the wheel level (`firmware` and `paper`
+//!   profiles); [`layout`]: their start positions.
+//! - [`world`]: the rapier world — robots that push each other, bumpers from contact normals,
+//!   removal and scoring at the edges, the quadrotor ([`vehicle`]: lagged X-frame motors,
+//!   drag), top touches, blocks, crashes, the IMU and the rangefinder ([`sensors`]), `truth`
+//!   and `events`.
+//! - [`autopilot`] and [`control`]: a PX4-like simulated autopilot speaking MAVLink (modes,
+//!   arming checks, failsafes, telemetry) with a cascaded controller in PX4's structure. Its
+//!   estimator is the simulator's truth (no EKF2).
+//!
+//! Not yet (issue 3 stays open): 1000× real time (the physics runs at about 300×).
 #![warn(missing_docs)]
 
 pub mod autopilot;

@@ -141,7 +141,7 @@ fn stale_setpoints_stop_the_stream() {
     }
     // setpoint_stale = 0.5 s.
     assert!(
-        last <= 500 * MS && last >= 480 * MS,
+        (480 * MS..=500 * MS).contains(&last),
         "last setpoint at {last}"
     );
 }
