@@ -19,6 +19,7 @@ use msgs::topics::*;
 use msgs::{Header, MAX_MAVLINK_FRAME, MavlinkFrame, event_kind};
 use serde_json::json;
 use std::net::UdpSocket;
+use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -74,6 +75,20 @@ fn report_json(r: &Option<Arc<Mutex<DemoReport>>>) -> serde_json::Value {
     }
 }
 
+/// The bus instance, log profile and log path of a run (`what`: `sim`, `sitl`, `fly`).
+fn run_identity(args: &RunArgs, cfg: &Config, what: &str) -> Result<(String, Profile, PathBuf)> {
+    let instance = args
+        .instance
+        .clone()
+        .unwrap_or_else(|| format!("m7-{}", std::process::id()));
+    let profile = Profile::parse(&cfg.mission.log_profile).context("mission.log_profile")?;
+    let log_path = args
+        .log
+        .clone()
+        .unwrap_or_else(|| default_log_path(cfg.arena.seed, what));
+    Ok((instance, profile, log_path))
+}
+
 /// One of the simulated autopilot's MAVLink links.
 struct ApLink {
     transport: Transport,
@@ -125,15 +140,7 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
     let seed = cfg.arena.seed;
     let sitl = matches!(links, Links::Udp { .. });
     let what = if sitl { "sitl" } else { "sim" };
-    let instance = args
-        .instance
-        .clone()
-        .unwrap_or_else(|| format!("m7-{}", std::process::id()));
-    let profile = Profile::parse(&cfg.mission.log_profile).context("mission.log_profile")?;
-    let log_path = args
-        .log
-        .clone()
-        .unwrap_or_else(|| default_log_path(seed, what));
+    let (instance, profile, log_path) = run_identity(&args, &cfg, what)?;
     let mode = if args.realtime {
         Mode::Realtime
     } else {
@@ -406,15 +413,7 @@ pub fn fly(url: Option<String>, args: RunArgs) -> Result<()> {
     let url = url.unwrap_or_else(|| cfg.mavlink.fly_url.clone());
     let endpoint: Endpoint = url.parse()?;
     let stop = stop_flag()?;
-    let instance = args
-        .instance
-        .clone()
-        .unwrap_or_else(|| format!("m7-{}", std::process::id()));
-    let profile = Profile::parse(&cfg.mission.log_profile).context("mission.log_profile")?;
-    let log_path = args
-        .log
-        .clone()
-        .unwrap_or_else(|| default_log_path(cfg.arena.seed, "fly"));
+    let (instance, profile, log_path) = run_identity(&args, &cfg, "fly")?;
     let transport = Transport::open(&endpoint)?;
     let clock = Arc::new(MonotonicClock::new());
     let mut graph = Graph::new(&instance, Mode::Realtime, clock.clone())?;
