@@ -342,6 +342,7 @@ fn python_mcap_reads_the_log_and_lists_foxglove_schemas() {
         "foxglove.PoseInFrame",
         "foxglove.SceneUpdate",
         "foxglove.RawImage",
+        "foxglove.Log",
         "m7_msgs/Truth",
     ] {
         assert!(schemas.contains(&s), "{s} missing from {schemas:?}");
@@ -430,6 +431,24 @@ fn sim_flies_the_pattern_reproducibly() {
         assert_eq!(a[k], b[k], "{k}");
     }
     assert!(ma.iter().any(|m| m.0 == "setpoint") && ma.iter().any(|m| m.0 == "vehicle_command"));
+    // The autopilot's STATUSTEXT reaches the log.
+    let texts: Vec<String> = ma
+        .iter()
+        .filter(|m| m.0 == "log_text")
+        .map(|m| {
+            bytemuck::pod_read_unaligned::<msgs::LogText>(&m.2)
+                .as_str()
+                .into_owned()
+        })
+        .collect();
+    for t in [
+        "Armed by command",
+        "Mode: Offboard",
+        "Mode: Land",
+        "Landing detected",
+    ] {
+        assert!(texts.iter().any(|x| x == t), "{t:?} not in {texts:?}");
+    }
     assert_eq!(ma, mb, "same seed, same log bytes");
 }
 

@@ -61,6 +61,29 @@ pub fn frame_transform_schema() -> Value {
     )
 }
 
+/// JSON Schema of `foxglove.Log`.
+pub fn log_schema() -> Value {
+    obj(
+        "foxglove.Log",
+        json!({"timestamp": time(), "level": int(), "message": string(), "name": string(),
+               "file": string(), "line": int()}),
+    )
+}
+
+/// `foxglove.Log` of a [`msgs::LogText`]: MAVLink severity 0–2 → fatal (5), 3 → error (4),
+/// 4 → warning (3), 5–6 → info (2), 7 → debug (1).
+pub fn log_message(t: &msgs::LogText) -> Value {
+    let level = match t.severity {
+        0..=2 => 5,
+        3 => 4,
+        4 => 3,
+        5 | 6 => 2,
+        _ => 1,
+    };
+    json!({"timestamp": stamp(t.header.stamp_ns), "level": level, "message": t.as_str(),
+           "name": if t.source == 0 { "autopilot" } else { "m7" }, "file": "", "line": 0})
+}
+
 /// JSON Schema of `foxglove.PoseInFrame`.
 pub fn pose_in_frame_schema() -> Value {
     obj(
@@ -395,6 +418,20 @@ mod tests {
         assert_eq!(p["pose"]["position"]["x"].as_f64().unwrap() as f32, 1e-7);
         assert_eq!(p["pose"]["position"]["z"].as_f64().unwrap(), 1e9);
         assert_eq!(p["timestamp"], json!({"sec": 0, "nsec": 12}));
+    }
+
+    #[test]
+    fn statustext_becomes_a_foxglove_log_with_the_level_mapped() {
+        let t = msgs::LogText::new(2_500_000_000, 4, 0, "Failsafe: offboard setpoints lost");
+        let v = log_message(&t);
+        assert_eq!(v["level"], 3, "MAV_SEVERITY_WARNING → warning");
+        assert_eq!(v["message"], "Failsafe: offboard setpoints lost");
+        assert_eq!(v["timestamp"], json!({"sec": 2, "nsec": 500_000_000}));
+        assert_eq!(log_message(&msgs::LogText::new(0, 2, 0, "x"))["level"], 5);
+        assert_eq!(log_message(&msgs::LogText::new(0, 6, 0, "x"))["level"], 2);
+        // Cut at a character boundary, never inside one.
+        let long = "é".repeat(40);
+        assert_eq!(msgs::LogText::new(0, 6, 0, &long).as_str(), "é".repeat(28));
     }
 
     #[test]

@@ -67,6 +67,7 @@ struct Viz {
     robots: u16,
     tracks: u16,
     arena: u16,
+    log: u16,
     cameras: BTreeMap<&'static str, u16>,
 }
 
@@ -193,6 +194,7 @@ impl<W: Write + Seek> McapRecorder<W> {
                 "foxglove.SceneUpdate",
                 foxglove::scene_update_schema(),
             )?,
+            log: json_channel(&mut writer, "/log", "foxglove.Log", foxglove::log_schema())?,
             cameras: {
                 let mut m = BTreeMap::new();
                 for c in msgs::topics::CAMERAS {
@@ -352,6 +354,8 @@ impl<W: Write + Seek> McapRecorder<W> {
                     &foxglove::truth_scene(&t),
                 )?;
             }
+        } else if let Some(t) = r.get(msgs::topics::LOG_TEXT) {
+            self.write_json(self.viz.log, "/log", ns, &foxglove::log_message(&t))?;
         } else if let Some(o) = r.get(msgs::topics::ODOMETRY) {
             let tf = foxglove::frame_transform(ns, "world", "base_link", o.position, o.orientation);
             self.write_json_text(self.viz.tf, "/tf", ns, &tf)?;

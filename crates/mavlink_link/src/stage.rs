@@ -2,20 +2,19 @@
 //!
 //! Inputs: `clock` (its timers), `setpoint`, `vehicle_command`, `odometry`, and with the
 //! in-process pipe `mavlink/from_autopilot`. Outputs: `vehicle_status`,
-//! `vehicle_local_position`, `vehicle_command_ack`, `imu` and `range` when the link
+//! `vehicle_local_position`, `vehicle_command_ack`, `log_text` (STATUSTEXT), `imu` and `range` when the link
 //! publishes the autopilot's sensors, and with the pipe `mavlink/to_autopilot`.
 
 use crate::link::{Link, LinkConfig, LinkOutput};
 use crate::transport::Transport;
 use bus::{Inbox, Outbox, Stage, StageError};
 use msgs::topics::*;
-use msgs::{MAX_MAVLINK_FRAME, MavlinkFrame, TopicInfo};
+use msgs::{LogText, MAX_MAVLINK_FRAME, MavlinkFrame, TopicInfo};
 
 /// The stage.
 pub struct LinkStage {
     link: Link,
     transport: Transport,
-    texts: Vec<(u8, String)>,
 }
 
 impl LinkStage {
@@ -24,7 +23,6 @@ impl LinkStage {
         LinkStage {
             link: Link::new(cfg),
             transport,
-            texts: Vec::new(),
         }
     }
 
@@ -78,7 +76,7 @@ impl LinkStage {
             } else {
                 tracing::info!(target: "px4", "{text}");
             }
-            self.texts.push((sev, text));
+            out.publish(LOG_TEXT, &LogText::new(out.now_ns(), sev, 0, &text))?;
         }
         Ok(())
     }
@@ -107,6 +105,7 @@ impl Stage for LinkStage {
             VEHICLE_STATUS.info,
             VEHICLE_LOCAL_POSITION.info,
             VEHICLE_COMMAND_ACK.info,
+            LOG_TEXT.info,
         ];
         if self.link.config().publish_sensors {
             v.extend([IMU.info, RANGE.info]);

@@ -625,6 +625,54 @@ pod_struct! {
     }
 }
 
+/// Capacity of [`LogText::text`] `[B]` (MAVLink STATUSTEXT carries at most 50).
+pub const MAX_LOG_TEXT: usize = 56;
+
+pod_struct! {
+    /// A text message for the operator and the log: the autopilot's STATUSTEXT.
+    pub struct LogText: "m7_msgs/LogText" {
+        /// `stamp_ns`: receive time.
+        pub header: Header,
+        /// Severity, MAVLink `MAV_SEVERITY` (0 emergency ... 7 debug) `[-]`.
+        pub severity: u8,
+        /// Who said it: 0 = the autopilot `[-]`.
+        pub source: u8,
+        /// Reserved, always 0.
+        pub reserved: u16,
+        /// Valid bytes in `text` `[B]`.
+        pub len: u32,
+        /// UTF-8 text, `len` valid, the rest zero.
+        pub text: [u8; MAX_LOG_TEXT],
+    }
+}
+
+impl LogText {
+    /// A message with `text` cut to [`MAX_LOG_TEXT`] bytes (at a character boundary).
+    pub fn new(stamp_ns: u64, severity: u8, source: u8, text: &str) -> LogText {
+        let mut end = text.len().min(MAX_LOG_TEXT);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut t = LogText {
+            header: Header {
+                stamp_ns,
+                ..Default::default()
+            },
+            severity,
+            source,
+            len: end as u32,
+            ..Default::default()
+        };
+        t.text[..end].copy_from_slice(&text.as_bytes()[..end]);
+        t
+    }
+
+    /// The text (invalid UTF-8 replaced).
+    pub fn as_str(&self) -> std::borrow::Cow<'_, str> {
+        String::from_utf8_lossy(&self.text[..(self.len as usize).min(MAX_LOG_TEXT)])
+    }
+}
+
 /// Capacity of [`MavlinkFrame::bytes`]: one MAVLink 2 frame with signature `[B]`.
 pub const MAX_MAVLINK_FRAME: usize = 292;
 
@@ -772,6 +820,7 @@ messages! {
     VehicleCommandAck = "m7_msgs/VehicleCommandAck" v 1,
     VehicleLocalPosition = "m7_msgs/VehicleLocalPosition" v 1,
     MavlinkFrame = "m7_msgs/MavlinkFrame" v 1,
+    LogText = "m7_msgs/LogText" v 1,
     Truth = "m7_msgs/Truth" v 1,
     Events = "m7_msgs/Events" v 1,
 }

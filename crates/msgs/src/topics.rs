@@ -152,6 +152,8 @@ topic_table! {
         VEHICLE_COMMAND: VehicleCommand = "vehicle_command", "on demand", "mission", "mavlink_link, log", default=true, input=false;
         /// Outcomes of the commands.
         VEHICLE_COMMAND_ACK: VehicleCommandAck = "vehicle_command_ack", "on demand", "mavlink_link", "mission, log", default=true, input=true;
+        /// Operator messages: the autopilot's STATUSTEXT.
+        LOG_TEXT: LogText = "log_text", "on event", "mavlink_link", "log", default=true, input=true;
         /// MAVLink frames companion → autopilot (in-process link of `m7 sim`).
         MAVLINK_TO_AUTOPILOT: MavlinkFrame = "mavlink/to_autopilot", "≈ 60 Hz", "mavlink_link", "arena_sim (autopilot), log (replay profile)", default=false, input=true;
         /// MAVLink frames autopilot → companion (in-process link of `m7 sim`).
