@@ -205,6 +205,9 @@ impl Arena {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -GRAVITY as f32);
         world.integration_parameters.dt = cfg.tick_ns as f32 * 1e-9;
+        // One solver iteration for the robots (driven by their wheel speeds each tick); the
+        // drone, and whatever touches it, gets four (one made a resting drone jitter).
+        world.integration_parameters.num_solver_iterations = 1;
         let size = cfg.size as f32;
         // The floor: top face at z = 0, a margin around the field.
         let floor = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(
@@ -293,6 +296,7 @@ impl Arena {
             let body = RigidBodyBuilder::dynamic()
                 .translation(Vector::new(size / 2.0, size / 2.0, hz))
                 .additional_mass_properties(mass)
+                .additional_solver_iterations(3)
                 .ccd_enabled(true);
             let collider = ColliderBuilder::cuboid(hx, hy, hz)
                 .density(0.0)
