@@ -52,9 +52,98 @@ pub fn from_px4(s: &Px4State) -> EnuState {
     }
 }
 
+/// A 6×6 matrix `[row][column]`.
+pub type Mat6 = [[f32; 6]; 6];
+
+/// ENU → NED for world vectors as a matrix (a proper rotation: x ↔ y, z → −z).
+pub const ENU_TO_NED: [[f32; 3]; 3] = [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]];
+/// FLU → FRD for body vectors (y → −y, z → −z).
+pub const FLU_TO_FRD: [[f32; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]];
+
+/// The rotation matrix of a `[x, y, z, w]` unit quaternion.
+pub fn rotation_matrix(q: [f32; 4]) -> [[f32; 3]; 3] {
+    let [x, y, z, w] = q;
+    [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]
+}
+
+/// The block-diagonal 6×6 matrix `diag(a, b)`.
+pub fn block_diag(a: [[f32; 3]; 3], b: [[f32; 3]; 3]) -> Mat6 {
+    let mut m = [[0.0; 6]; 6];
+    for i in 0..3 {
+        for j in 0..3 {
+            m[i][j] = a[i][j];
+            m[i + 3][j + 3] = b[i][j];
+        }
+    }
+    m
+}
+
+/// `M P Mᵀ` of a covariance stored as MAVLink's row-major upper triangle (21 entries):
+/// the covariance of `M x` when `x` has covariance `P`.
+pub fn transform_covariance(upper: &[f32; 21], m: &Mat6) -> [f32; 21] {
+    let mut p = [[0.0f32; 6]; 6];
+    let mut k = 0;
+    for i in 0..6 {
+        for j in i..6 {
+            p[i][j] = upper[k];
+            p[j][i] = upper[k];
+            k += 1;
+        }
+    }
+    let mut out = [0.0; 21];
+    let mut k = 0;
+    for i in 0..6 {
+        for j in i..6 {
+            let mut acc = 0.0;
+            for a in 0..6 {
+                for b in 0..6 {
+                    acc += m[i][a] * p[a][b] * m[j][b];
+                }
+            }
+            out[k] = acc;
+            k += 1;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn covariances_follow_the_axes() {
+        // σx² = 1 (east), σy² = 4 (north), σz² = 9, cov(x, z) = 0.5, σyaw² = 0.01 in ENU.
+        let mut p = [0.0f32; 21];
+        p[0] = 1.0; // (0, 0)
+        p[2] = 0.5; // (0, 2)
+        p[6] = 4.0; // (1, 1)
+        p[11] = 9.0; // (2, 2)
+        p[20] = 0.01; // (5, 5)
+        let q = transform_covariance(&p, &block_diag(ENU_TO_NED, ENU_TO_NED));
+        assert_eq!(q[0], 4.0, "north variance first in NED");
+        assert_eq!(q[6], 1.0);
+        assert_eq!(q[11], 9.0);
+        assert_eq!(q[7], -0.5, "cov(east, down) = −cov(east, up)");
+        assert_eq!(q[20], 0.01);
+        assert_eq!(q.iter().filter(|x| **x != 0.0).count(), 5);
+    }
 
     fn close(a: &[f32], b: &[f32]) -> bool {
         a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6)

@@ -212,17 +212,33 @@ pub fn odometry_to_mavlink(o: &Odometry) -> MavMessage {
         rollspeed: p.angular_velocity[0],
         pitchspeed: p.angular_velocity[1],
         yawspeed: p.angular_velocity[2],
-        // The covariances' axes are permuted by the ENU→NED swap: left as VIO states them
-        // only when unknown (NaN in [0], MAVLink's "unknown"); see the note in the README.
+        // Covariances follow their axes: pose (position and a world rotation-vector error)
+        // ENU → NED; velocity world ENU → body FRD, angular rate FLU → FRD. NaN in [0] is
+        // MAVLink's "unknown".
         pose_covariance: if unknown {
             [f32::NAN; 21]
         } else {
-            o.pose_covariance
+            boundary::transform_covariance(
+                &o.pose_covariance,
+                &boundary::block_diag(boundary::ENU_TO_NED, boundary::ENU_TO_NED),
+            )
         },
-        velocity_covariance: if unknown {
+        velocity_covariance: if unknown || !o.velocity_covariance[0].is_finite() {
             [f32::NAN; 21]
         } else {
-            o.velocity_covariance
+            // v_frd = Rᵀ T v_enu, R = the attitude FRD → NED.
+            let r = boundary::rotation_matrix(q_xyzw);
+            let t = boundary::ENU_TO_NED;
+            let mut rt_t = [[0.0f32; 3]; 3];
+            for (i, row) in rt_t.iter_mut().enumerate() {
+                for (j, x) in row.iter_mut().enumerate() {
+                    *x = (0..3).map(|k| r[k][i] * t[k][j]).sum();
+                }
+            }
+            boundary::transform_covariance(
+                &o.velocity_covariance,
+                &boundary::block_diag(rt_t, boundary::FLU_TO_FRD),
+            )
         },
         frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
         child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
