@@ -94,6 +94,7 @@ pub fn block_diag(a: [[f32; 3]; 3], b: [[f32; 3]; 3]) -> Mat6 {
     m
 }
 
+#[allow(clippy::needless_range_loop)] // i, j index rows and columns of two matrices
 /// `M P Mᵀ` of a covariance stored as MAVLink's row-major upper triangle (21 entries):
 /// the covariance of `M x` when `x` has covariance `P`.
 pub fn transform_covariance(upper: &[f32; 21], m: &Mat6) -> [f32; 21] {
