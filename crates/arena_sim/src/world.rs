@@ -184,6 +184,14 @@ fn game_event(stamp_ns: u64, kind: u32, robot_id: u32, p: Vector) -> GameEvent {
     }
 }
 
+/// `(cos, sin)` of the heading of a robot's rotation, which is about z only (its other
+/// rotations are locked): `q = (0, 0, sin h/2, cos h/2)`, without the `atan2` of [`yaw_of`].
+fn heading_cos_sin(q: &Rotation) -> (f32, f32) {
+    let (z, w) = (q.z, q.w);
+    let n = z * z + w * w;
+    ((w * w - z * z) / n, 2.0 * w * z / n)
+}
+
 fn yaw_of(q: &Rotation) -> f64 {
     let (x, y, z, w) = (q.x as f64, q.y as f64, q.z as f64, q.w as f64);
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
@@ -208,6 +216,9 @@ impl Arena {
         // One solver iteration for the robots (driven by their wheel speeds each tick); the
         // drone, and whatever touches it, gets four (one made a resting drone jitter).
         world.integration_parameters.num_solver_iterations = 1;
+        // No CCD: at ≤ 10 m/s the drone moves ≤ 5 cm a tick, less than its 15 cm height and
+        // 35 cm width, so it cannot pass through the floor, a robot or a pole between ticks.
+        world.integration_parameters.max_ccd_substeps = 0;
         let size = cfg.size as f32;
         // The floor: top face at z = 0, a margin around the field.
         let floor = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(
@@ -296,8 +307,7 @@ impl Arena {
             let body = RigidBodyBuilder::dynamic()
                 .translation(Vector::new(size / 2.0, size / 2.0, hz))
                 .additional_mass_properties(mass)
-                .additional_solver_iterations(3)
-                .ccd_enabled(true);
+                .additional_solver_iterations(3);
             let collider = ColliderBuilder::cuboid(hx, hy, hz)
                 .density(0.0)
                 .friction(0.8)
@@ -454,12 +464,9 @@ impl Arena {
             };
             let Some(bh) = r.body else { continue };
             let b = &mut self.world.bodies[bh];
-            let h = yaw_of(b.rotation());
-            let v = r.wheels.forward();
-            b.set_linvel(
-                Vector::new((v * h.cos()) as f32, (v * h.sin()) as f32, 0.0),
-                true,
-            );
+            let (c, sn) = heading_cos_sin(b.rotation());
+            let v = r.wheels.forward() as f32;
+            b.set_linvel(Vector::new(v * c, v * sn, 0.0), true);
             b.set_angvel(Vector::new(0.0, 0.0, r.wheels.yaw_rate() as f32), true);
         }
         // 2. Motors and drag act on the drone over the step.
@@ -524,8 +531,8 @@ impl Arena {
                 let Some(bh) = self.robots[i].body else {
                     continue;
                 };
-                let h = yaw_of(self.world.bodies[bh].rotation());
-                let forward = Vector::new(h.cos() as f32, h.sin() as f32, 0.0);
+                let (c, sn) = heading_cos_sin(self.world.bodies[bh].rotation());
+                let forward = Vector::new(c, sn, 0.0);
                 if towards_other.dot(forward) > 0.0 {
                     presses.push((i, by_drone));
                 }
