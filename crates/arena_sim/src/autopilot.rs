@@ -282,6 +282,7 @@ pub struct Autopilot {
     links: Vec<Link>,
     t_ns: u64,
     dt: f64,
+    takeoff_altitude: f64,
     mode: Mode,
     armed: bool,
     armed_at_ns: u64,
@@ -326,6 +327,7 @@ impl Autopilot {
         field_size: f64,
         links: &[LinkKind],
     ) -> Autopilot {
+        let takeoff_altitude = params.takeoff_altitude;
         Autopilot {
             ctl: Controller::new(params.control.clone(), vehicle),
             p: params,
@@ -344,6 +346,7 @@ impl Autopilot {
                 .collect(),
             t_ns: 0,
             dt: 0.0,
+            takeoff_altitude,
             mode: Mode::Hold,
             armed: false,
             armed_at_ns: 0,
@@ -438,7 +441,7 @@ impl Autopilot {
                 self.hold_sp = [
                     s.position[0],
                     s.position[1],
-                    self.home[2] + self.p.takeoff_altitude,
+                    self.home[2] + self.takeoff_altitude,
                 ]
             }
             Mode::Offboard => {}
@@ -604,10 +607,13 @@ impl Autopilot {
                 self.request_mode(mode)
             }
             MAV_CMD_NAV_TAKEOFF => {
-                if c.param7.is_finite() && c.param7 > 0.0 {
-                    // m7 has no global frame: param7 is the altitude above home [m].
-                    self.p.takeoff_altitude = f64::from(c.param7);
-                }
+                // m7 has no global frame: param7 is the altitude above home [m]; NaN or
+                // none = the configured take-off altitude (PX4's MIS_TAKEOFF_ALT).
+                self.takeoff_altitude = if c.param7.is_finite() && c.param7 > 0.0 {
+                    f64::from(c.param7)
+                } else {
+                    self.p.takeoff_altitude
+                };
                 self.request_mode(Mode::Takeoff)
             }
             MAV_CMD_NAV_LAND => self.request_mode(Mode::Land),
@@ -778,7 +784,7 @@ impl Autopilot {
             if !self.landed && !self.inside_fence(&s.position) && self.mode != Mode::Land {
                 self.failsafe("geofence", Mode::Land, "Geofence violated: landing");
             }
-            if self.mode == Mode::Takeoff && height >= self.p.takeoff_altitude - 0.1 {
+            if self.mode == Mode::Takeoff && height >= self.takeoff_altitude - 0.1 {
                 self.set_mode(Mode::Hold);
             }
             let since_land = self

@@ -353,3 +353,32 @@ fn closed_loop_flight_is_bit_reproducible() {
     };
     assert_eq!(fly(), fly());
 }
+
+#[test]
+fn takeoff_climbs_to_param7_or_the_configured_altitude_then_holds() {
+    for (p7, expect) in [(1.5f32, 1.5f64), (f32::NAN, 2.5)] {
+        let mut s = Sim::new(12);
+        let z0 = s.position()[2];
+        s.run(1.5, None, |_| {});
+        assert_eq!(
+            s.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0]),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        let r = s.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param7: p7,
+            command: MavCmd::MAV_CMD_NAV_TAKEOFF,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }));
+        assert!(r.iter().any(|m| matches!(m, MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_ACCEPTED)));
+        assert_eq!(s.ap.mode(), Mode::Takeoff);
+        s.run(8.0, None, |_| {});
+        assert_eq!(s.ap.mode(), Mode::Hold, "hold after the climb");
+        let h = s.position()[2] - z0;
+        assert!(
+            (h - expect).abs() < 0.15,
+            "param7 {p7}: {h:.2} m above home"
+        );
+    }
+}
