@@ -10,7 +10,7 @@
 //!   arming checks, failsafes, telemetry) with a cascaded controller in PX4's structure. Its
 //!   estimator is the simulator's truth (no EKF2).
 //!
-//! Not yet (issue 3 stays open): 1000× real time (the physics runs at about 530×).
+//! Not yet (issue 3 stays open): 1000× real time (the physics runs at about 600×).
 #![warn(missing_docs)]
 
 pub mod autopilot;
