@@ -16,7 +16,7 @@ use bus::{Graph, Inbox, Mode, MonotonicClock, SimClock};
 use log::Profile;
 use mavlink_link::{Endpoint, LinkConfig, LinkStage, Transport};
 use msgs::topics::*;
-use msgs::{Header, MAX_MAVLINK_FRAME, MavlinkFrame, event_kind};
+use msgs::{Header, MavlinkFrame, event_kind};
 use serde_json::json;
 use std::net::UdpSocket;
 use std::path::PathBuf;
@@ -89,11 +89,6 @@ fn run_identity(args: &RunArgs, cfg: &Config, what: &str) -> Result<(String, Pro
     Ok((instance, profile, log_path))
 }
 
-/// One of the simulated autopilot's MAVLink links.
-struct ApLink {
-    transport: Transport,
-}
-
 /// How the simulated autopilot talks.
 enum Links {
     /// `m7 sim`: the companion in process, over the bus.
@@ -149,19 +144,16 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
     // The autopilot's links first: a port in use is the likeliest error.
     let (mut ap_links, kinds) = match &links {
         Links::Pipe => (
-            vec![ApLink {
-                transport: Transport::pipe(cfg.vehicle.autopilot.system_id, AUTOPILOT_COMPONENT),
-            }],
+            vec![Transport::pipe(
+                cfg.vehicle.autopilot.system_id,
+                AUTOPILOT_COMPONENT,
+            )],
             vec![LinkKind::Onboard],
         ),
         Links::Udp { onboard, gcs } => (
             vec![
-                ApLink {
-                    transport: udp_link(&onboard.0, &onboard.1, "onboard")?,
-                },
-                ApLink {
-                    transport: udp_link(&gcs.0, &gcs.1, "gcs")?,
-                },
+                udp_link(&onboard.0, &onboard.1, "onboard")?,
+                udp_link(&gcs.0, &gcs.1, "gcs")?,
             ],
             vec![LinkKind::Onboard, LinkKind::Gcs],
         ),
@@ -246,14 +238,14 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
         source.receive(&mut inbox)?;
         for r in &inbox {
             if let Some(f) = r.get(MAVLINK_TO_AUTOPILOT)
-                && let Some(p) = ap_links[0].transport.as_pipe()
+                && let Some(p) = ap_links[0].as_pipe()
             {
-                p.push(&f.bytes[..(f.len as usize).min(MAX_MAVLINK_FRAME)]);
+                p.push(f.data());
             }
         }
         inbox.clear();
         for (i, l) in ap_links.iter_mut().enumerate() {
-            while let Some((h, m)) = l.transport.try_recv()? {
+            while let Some((h, m)) = l.try_recv()? {
                 ap.handle_message(i, &h, &m);
             }
         }
@@ -271,22 +263,13 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
         }
         for (i, l) in ap_links.iter_mut().enumerate() {
             for m in ap.take_outgoing(i) {
-                l.transport
-                    .send(cfg.vehicle.autopilot.system_id, AUTOPILOT_COMPONENT, &m)?;
+                l.send(cfg.vehicle.autopilot.system_id, AUTOPILOT_COMPONENT, &m)?;
             }
-            if let Some(p) = l.transport.as_pipe() {
+            if let Some(p) = l.as_pipe() {
                 for bytes in p.take_outgoing() {
-                    let mut f = MavlinkFrame {
-                        header: Header {
-                            stamp_ns: t,
-                            ..Default::default()
-                        },
-                        len: bytes.len() as u32,
-                        ..Default::default()
-                    };
-                    let n = bytes.len().min(MAX_MAVLINK_FRAME);
-                    f.bytes[..n].copy_from_slice(&bytes[..n]);
-                    source.outbox().publish(MAVLINK_FROM_AUTOPILOT, &f)?;
+                    source
+                        .outbox()
+                        .publish(MAVLINK_FROM_AUTOPILOT, &MavlinkFrame::new(t, &bytes))?;
                 }
             }
         }

@@ -9,7 +9,7 @@ use crate::link::{Link, LinkConfig, LinkOutput};
 use crate::transport::Transport;
 use bus::{Inbox, Outbox, Stage, StageError};
 use msgs::topics::*;
-use msgs::{LogText, MAX_MAVLINK_FRAME, MavlinkFrame, TopicInfo};
+use msgs::{LogText, MavlinkFrame, TopicInfo};
 
 /// The stage.
 pub struct LinkStage {
@@ -43,14 +43,7 @@ impl LinkStage {
         if let Some(p) = self.transport.as_pipe() {
             let now = out.now_ns();
             for bytes in p.take_outgoing() {
-                let mut f = MavlinkFrame {
-                    len: bytes.len() as u32,
-                    ..Default::default()
-                };
-                f.header.stamp_ns = now;
-                let n = bytes.len().min(MAX_MAVLINK_FRAME);
-                f.bytes[..n].copy_from_slice(&bytes[..n]);
-                out.publish(MAVLINK_TO_AUTOPILOT, &f)?;
+                out.publish(MAVLINK_TO_AUTOPILOT, &MavlinkFrame::new(now, &bytes))?;
             }
         }
         if let Some(s) = &o.status {
@@ -121,9 +114,8 @@ impl Stage for LinkStage {
         let mut o = LinkOutput::default();
         for r in inbox {
             if let Some(f) = r.get(MAVLINK_FROM_AUTOPILOT) {
-                let n = (f.len as usize).min(MAX_MAVLINK_FRAME);
                 if let Some(p) = self.transport.as_pipe() {
-                    p.push(&f.bytes[..n]);
+                    p.push(f.data());
                 }
             } else if let Some(sp) = r.get(SETPOINT) {
                 self.link.set_setpoint(now, &sp);

@@ -646,6 +646,28 @@ pod_struct! {
     }
 }
 
+impl MavlinkFrame {
+    /// A frame carrying `bytes` (cut to [`MAX_MAVLINK_FRAME`]) sent at `stamp_ns`.
+    pub fn new(stamp_ns: u64, bytes: &[u8]) -> MavlinkFrame {
+        let n = bytes.len().min(MAX_MAVLINK_FRAME);
+        let mut f = MavlinkFrame {
+            header: Header {
+                stamp_ns,
+                ..Default::default()
+            },
+            len: n as u32,
+            ..Default::default()
+        };
+        f.bytes[..n].copy_from_slice(&bytes[..n]);
+        f
+    }
+
+    /// The valid bytes.
+    pub fn data(&self) -> &[u8] {
+        &self.bytes[..(self.len as usize).min(MAX_MAVLINK_FRAME)]
+    }
+}
+
 impl LogText {
     /// A message with `text` cut to [`MAX_LOG_TEXT`] bytes (at a character boundary).
     pub fn new(stamp_ns: u64, severity: u8, source: u8, text: &str) -> LogText {
