@@ -28,7 +28,7 @@ fn sim(dir: &Path, name: &str, extra: &[&str]) -> (PathBuf, serde_json::Value) {
     let log = dir.join(format!("{name}.mcap"));
     let summary = dir.join(format!("{name}.json"));
     let mut c = m7();
-    c.args(["sim", "--set", "mission.duration=2", "--log"])
+    c.args(["sim", "--no-render", "--set", "mission.duration=2", "--log"])
         .arg(&log)
         .arg("--summary-json")
         .arg(&summary)
@@ -147,7 +147,10 @@ fn same_seed_same_bytes_and_replay_reproduces_inputs() {
 
 #[test]
 fn bad_config_names_file_key_and_range() {
-    let out = m7().args(["sim", "--set", "arena.sed=3"]).output().unwrap();
+    let out = m7()
+        .args(["sim", "--no-render", "--set", "arena.sed=3"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -195,6 +198,7 @@ fn sigterm_finishes_the_log_and_exits_zero() {
     let mut child = m7()
         .args([
             "sim",
+            "--no-render",
             "--realtime",
             "--set",
             "mission.duration=600",
@@ -224,6 +228,7 @@ fn a_second_process_attaches_to_a_running_stack() {
     let mut stack = m7()
         .args([
             "sim",
+            "--no-render",
             "--realtime",
             "--set",
             "mission.duration=30",
@@ -358,6 +363,7 @@ fn a_killed_run_leaves_a_readable_log_and_its_stale_resources_are_cleaned() {
     let mut victim = m7()
         .args([
             "sim",
+            "--no-render",
             "--realtime",
             "--set",
             "mission.duration=60",
@@ -385,6 +391,7 @@ fn a_killed_run_leaves_a_readable_log_and_its_stale_resources_are_cleaned() {
         m7().env("M7_LOG", "info")
             .args([
                 "sim",
+                "--no-render",
                 "--set",
                 "mission.duration=1",
                 "--instance",
@@ -517,9 +524,126 @@ fn bad_mavlink_endpoints_say_what_to_do() {
             && e.contains("--set mavlink.sitl_onboard_bind"),
         "{e}"
     );
-    let e = fail(&["sim", "--set", "mavlink.sitl_gcs_remote=somewhere"]);
+    let e = fail(&[
+        "sim",
+        "--no-render",
+        "--set",
+        "mavlink.sitl_gcs_remote=somewhere",
+    ]);
     assert!(
         e.contains("mavlink.toml") && e.contains("sitl_gcs_remote"),
         "{e}"
     );
+}
+
+#[test]
+fn sim_renders_every_camera_into_the_bus_and_the_log() {
+    // One simulated second with the cameras on (lavapipe in CI): every camera at its rate,
+    // frames on the bus with their intrinsics, thumbnails in the default-profile log.
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("render.mcap");
+    let summary = dir.path().join("render.json");
+    run_ok(
+        m7().args(["sim", "--duration", "1", "--log"])
+            .arg(&log)
+            .arg("--summary-json")
+            .arg(&summary),
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(v["rendered"], true, "{v}");
+    let frames = &v["camera_frames"];
+    // Frames k/rate for k = 0..=rate inside [0, 1] s.
+    assert_eq!(frames["camera/down"], 151, "{v}");
+    for cam in [
+        "front",
+        "left",
+        "right",
+        "back",
+        "stereo_left",
+        "stereo_right",
+    ] {
+        assert_eq!(frames[format!("camera/{cam}")], 31, "{cam}: {v}");
+    }
+    let r = log::LogReader::open(&log).unwrap();
+    let mut thumbs = std::collections::BTreeMap::<String, usize>::new();
+    for m in r.messages() {
+        let m = m.unwrap();
+        if m.topic.starts_with("/viz/camera/") {
+            *thumbs.entry(m.topic.clone()).or_default() += 1;
+            let j: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            assert!(j["width"].as_u64().unwrap() >= 160, "{}", m.topic);
+        }
+    }
+    assert_eq!(thumbs.len(), 7, "{thumbs:?}");
+    assert!(thumbs.values().all(|n| *n >= 2), "{thumbs:?}");
+}
+
+#[test]
+fn no_render_keeps_the_truth_only_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, v) = sim(dir.path(), "norender", &[]);
+    assert_eq!(v["rendered"], false, "{v}");
+    assert!(v["camera_frames"].is_null(), "{v}");
+}
+
+#[test]
+fn replay_profile_keeps_every_frame_with_its_intrinsics_and_replay_writes_them_all() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("frames.mcap");
+    run_ok(
+        m7().args([
+            "sim",
+            "--duration",
+            "0.05",
+            "--set",
+            "mission.log_profile=replay",
+            "--log",
+        ])
+        .arg(&log),
+    );
+    let frames = |path: &Path| {
+        let r = log::LogReader::open(path).unwrap();
+        let mut out = Vec::new();
+        for m in r.messages() {
+            let m = m.unwrap();
+            if m.topic.starts_with("camera/") {
+                let (h, px) = m.image().unwrap();
+                out.push((m.topic.clone(), h, px.to_vec()));
+            }
+        }
+        out
+    };
+    let a = frames(&log);
+    let down: Vec<_> = a.iter().filter(|f| f.0 == "camera/down").collect();
+    // 0, 6.67, …, 46.7 ms: 8 frames of the 150 Hz camera in 50 ms.
+    assert_eq!(down.len(), 8);
+    let h = &down[0].1;
+    assert_eq!((h.width, h.height, h.stride), (640, 480, 640));
+    assert_eq!(h.pixel_format, msgs::pixel_format::MONO8);
+    assert_eq!((h.fx, h.cx, h.exposure_ns), (357.0, 319.5, 2_000_000));
+    assert_eq!(h.distortion[0], -0.28);
+    let stereo = a.iter().find(|f| f.0 == "camera/stereo_right").unwrap();
+    assert_eq!((stereo.1.width, stereo.1.fx), (752, 458.654));
+    let front = a.iter().find(|f| f.0 == "camera/front").unwrap();
+    assert_eq!(
+        (front.1.stride, front.1.pixel_format),
+        (1920, msgs::pixel_format::RGB8)
+    );
+    // Real pictures: not flat (the front camera sees the field; the down one, the pad).
+    let px = &front.2;
+    let mean = px.iter().map(|&v| v as f64).sum::<f64>() / px.len() as f64;
+    let var = px.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / px.len() as f64;
+    assert!(
+        var.sqrt() > 10.0 && mean > 40.0 && mean < 220.0,
+        "mean {mean}, sd {}",
+        var.sqrt()
+    );
+    let out = dir.path().join("replayed.mcap");
+    run_ok(m7().arg("replay").arg(&log).arg("--log").arg(&out));
+    let b = frames(&out);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert!(x.0 == y.0 && x.2 == y.2, "{} differs after replay", x.0);
+    }
 }

@@ -25,28 +25,57 @@ pub struct Arena {
 /// simulator cannot disagree.
 pub use arena_sim::vehicle::VehicleParams as Vehicle;
 
-/// One camera (`cameras.toml`).
+/// One camera's table in `cameras.toml` (stream, intrinsics, exposure).
+pub use camera::config::CameraFile as Camera;
+/// One camera's mount in `vehicle.toml [cameras.NAME]`.
+pub use camera::config::MountFile as CameraMount;
+
+/// The renderer and sensor effects (`cameras.toml [render]`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct Camera {
-    pub rate: f64,
-    pub width: u32,
-    pub height: u32,
-    pub hfov: f64,
-    pub pixel_format: String,
+pub struct Render {
+    pub enabled: bool,
+    pub distortion: bool,
+    pub read_noise: f64,
+    pub exposure_variation: f64,
+    pub vignetting: f64,
+    pub motion_blur: bool,
+    pub samples: u32,
+    pub ambient: f64,
+    pub side: f64,
+    pub reflection: f64,
+    pub lamp_intensity: f64,
+    pub lamp_spacing: f64,
+    pub lamp_height: f64,
+    pub lamp_exponent: f64,
+    pub fresnel_f0: f64,
 }
 
-/// The rig (`cameras.toml`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Cameras {
-    pub down: Camera,
-    pub front: Camera,
-    pub left: Camera,
-    pub right: Camera,
-    pub back: Camera,
-    pub stereo_left: Camera,
-    pub stereo_right: Camera,
+impl Render {
+    /// The renderer's effect settings.
+    pub fn effects(&self) -> render::Effects {
+        render::Effects {
+            distortion: self.distortion,
+            read_noise: self.read_noise as f32,
+            exposure_variation: self.exposure_variation as f32,
+            vignetting: self.vignetting as f32,
+            motion_blur: self.motion_blur,
+            samples: self.samples,
+        }
+    }
+    /// The renderer's lighting.
+    pub fn lighting(&self) -> render::Lighting {
+        render::Lighting {
+            ambient: self.ambient as f32,
+            side: self.side as f32,
+            reflection: self.reflection as f32,
+            lamp_intensity: self.lamp_intensity as f32,
+            lamp_spacing: self.lamp_spacing as f32,
+            lamp_height: self.lamp_height as f32,
+            lamp_exponent: self.lamp_exponent as f32,
+            fresnel_f0: self.fresnel_f0 as f32,
+        }
+    }
 }
 
 /// The run (`mission.toml`).
@@ -100,7 +129,15 @@ pub struct Mavlink {
 pub struct Config {
     pub arena: Arena,
     pub vehicle: Vehicle,
-    pub cameras: Cameras,
+    /// `cameras.toml [render]`.
+    pub render: Render,
+    /// `cameras.toml`, one table per camera.
+    pub cameras: BTreeMap<String, Camera>,
+    /// `vehicle.toml [cameras]`.
+    pub camera_mounts: BTreeMap<String, CameraMount>,
+    /// The rig built from both (checked).
+    #[serde(skip)]
+    pub rig: camera::Rig,
     pub mission: Mission,
     pub mavlink: Mavlink,
     #[serde(skip)]
@@ -248,10 +285,40 @@ impl Config {
                 )
             })
         }
+        // The camera tables of vehicle.toml and cameras.toml are typed apart from the rest.
+        let mut vehicle = tables["vehicle"].clone();
+        let mounts = match vehicle.remove("cameras") {
+            Some(toml::Value::Table(t)) => t,
+            Some(_) => bail!(
+                "{}: `cameras` must be a table of camera mounts",
+                dir.join("vehicle.toml").display()
+            ),
+            None => toml::Table::new(),
+        };
+        let mut cams = tables["cameras"].clone();
+        let render = match cams.remove("render") {
+            Some(toml::Value::Table(t)) => t,
+            _ => bail!(
+                "{}: missing the [render] table",
+                dir.join("cameras.toml").display()
+            ),
+        };
+        let cameras: BTreeMap<String, Camera> = typed(dir, "cameras", &cams)?;
+        let camera_mounts: BTreeMap<String, CameraMount> = typed(dir, "vehicle", &mounts)?;
+        let rig = camera::Rig::from_files(&cameras, &camera_mounts).map_err(|e| {
+            anyhow!(
+                "{} / {}: {e}",
+                dir.join("cameras.toml").display(),
+                dir.join("vehicle.toml").display()
+            )
+        })?;
         let cfg = Config {
             arena: typed(dir, "arena", &tables["arena"])?,
-            vehicle: typed(dir, "vehicle", &tables["vehicle"])?,
-            cameras: typed(dir, "cameras", &tables["cameras"])?,
+            vehicle: typed(dir, "vehicle", &vehicle)?,
+            render: typed(dir, "cameras", &render)?,
+            cameras,
+            camera_mounts,
+            rig,
             mission: typed(dir, "mission", &tables["mission"])?,
             mavlink: typed(dir, "mavlink", &tables["mavlink"])?,
             dir: dir.to_path_buf(),
@@ -434,54 +501,28 @@ impl Config {
             r.max_range,
             "m",
         );
-        let cams = &self.cameras;
-        for (name, cam) in [
-            ("down", &cams.down),
-            ("front", &cams.front),
-            ("left", &cams.left),
-            ("right", &cams.right),
-            ("back", &cams.back),
-            ("stereo_left", &cams.stereo_left),
-            ("stereo_right", &cams.stereo_right),
-        ] {
-            c.range(
-                "cameras",
-                &format!("{name}.rate"),
-                cam.rate,
+        let r = &self.render;
+        for (key, v, min, max, unit) in [
+            ("render.read_noise", r.read_noise, 0.0, 50.0, "DN"),
+            (
+                "render.exposure_variation",
+                r.exposure_variation,
+                0.0,
                 1.0,
-                1000.0,
-                "Hz",
-            );
-            c.range(
-                "cameras",
-                &format!("{name}.width"),
-                cam.width as f64,
-                16.0,
-                4096.0,
-                "px",
-            );
-            c.range(
-                "cameras",
-                &format!("{name}.height"),
-                cam.height as f64,
-                16.0,
-                4096.0,
-                "px",
-            );
-            c.range(
-                "cameras",
-                &format!("{name}.hfov"),
-                cam.hfov,
-                10.0,
-                170.0,
-                "deg",
-            );
-            c.one_of(
-                "cameras",
-                &format!("{name}.pixel_format"),
-                &cam.pixel_format,
-                &["mono8", "rgb8"],
-            );
+                "",
+            ),
+            ("render.vignetting", r.vignetting, 0.0, 1.0, ""),
+            ("render.samples", r.samples as f64, 1.0, 16.0, ""),
+            ("render.ambient", r.ambient, 0.0, 10.0, ""),
+            ("render.side", r.side, 0.0, 1.0, ""),
+            ("render.reflection", r.reflection, 0.0, 10.0, ""),
+            ("render.lamp_intensity", r.lamp_intensity, 0.0, 100.0, ""),
+            ("render.lamp_spacing", r.lamp_spacing, 0.5, 50.0, "m"),
+            ("render.lamp_height", r.lamp_height, 2.0, 50.0, "m"),
+            ("render.lamp_exponent", r.lamp_exponent, 1.0, 100000.0, ""),
+            ("render.fresnel_f0", r.fresnel_f0, 0.0, 1.0, ""),
+        ] {
+            c.range("cameras", key, v, min, max, unit);
         }
         let m = &self.mission;
         c.range("mission", "duration", m.duration, 0.0, 3600.0, "s");
@@ -812,7 +853,8 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c.arena.seed, 7);
-        assert_eq!(c.cameras.down.rate, 100.0);
+        assert_eq!(c.cameras["down"].rate, 100.0);
+        assert_eq!(c.rig.get("down").unwrap().rate, 100.0);
         let e = Config::load(&dir(), &["arena.sed=7".into()])
             .unwrap_err()
             .to_string();

@@ -3,6 +3,7 @@
 //! `m7` (or `m7 sim`) runs a simulated mission; `m7 fly` runs on the companion computer;
 //! `m7 replay`, `m7 info` work on MCAP logs; `m7 topics` attaches to a running stack.
 
+mod cameras;
 mod config;
 mod demo;
 mod run;
@@ -53,7 +54,7 @@ pub struct RunArgs {
     /// Game length in seconds (same as --set mission.duration=S).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
-    /// Do not render camera frames (the renderer is not built yet: frames are never rendered).
+    /// Do not render camera frames (the fast truth-only path; same as --set cameras.render.enabled=false).
     #[arg(long)]
     pub no_render: bool,
     #[command(flatten)]

@@ -3,6 +3,7 @@
 //! and `m7 fly` (the companion stack against a real or SITL autopilot).
 
 use crate::RunArgs;
+use crate::cameras::SimCameras;
 use crate::config::Config;
 use crate::demo::{DemoConfig, DemoReport, DemoStage};
 use crate::run::{
@@ -190,6 +191,16 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
         outputs.push(MAVLINK_FROM_AUTOPILOT.info);
         inputs.push(MAVLINK_TO_AUTOPILOT.info);
     }
+    // Cameras: rendered in lockstep by `m7 sim` unless --no-render or [render] enabled = false;
+    // `m7 sitl` runs in real time for MAVLink peers and never renders.
+    let mut cameras = if !sitl && cfg.render.enabled && !args.no_render {
+        Some(SimCameras::new(&cfg)?)
+    } else {
+        None
+    };
+    if let Some(c) = &cameras {
+        outputs.extend(c.topics());
+    }
     let mut source = graph.source("arena_sim", &outputs, &inputs)?;
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let mut arena = Arena::new(arena_config(&cfg, dt_ns)?);
@@ -303,6 +314,9 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
         if tick.is_multiple_of(truth_every) {
             source.outbox().publish(TRUTH, &arena.truth())?;
         }
+        if let Some(c) = &mut cameras {
+            c.tick(t, &arena, source.outbox())?;
+        }
         if let Some(e) = step.events.iter().find(|e| e.kind == event_kind::CRASH) {
             crash = Some(format!(
                 "the drone hit obstacle {} (robot or pole) at ({:.2}, {:.2}) m, t = {:.3} s",
@@ -355,6 +369,11 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
     );
     let mut extra = json!({
         "ticks": tick,
+        "rendered": cameras.is_some(),
+        "camera_frames": cameras.as_ref().map(|c| {
+            c.topics().zip(&c.frames).map(|(t, n)| (t.name.to_string(), json!(n))).collect::<serde_json::Map<_, _>>()
+        }),
+        "render_adapter": cameras.as_ref().map(|c| c.adapter().to_string()),
         "targets_over_green": sc.over_green,
         "targets_lost": sc.lost,
         "targets_remaining": arena.targets_remaining(),

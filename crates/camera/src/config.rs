@@ -1,0 +1,234 @@
+//! The rig's files: `cameras.toml` (one table per camera: rate, size, pixel format, intrinsics,
+//! exposure) and the `[cameras.*]` tables of `vehicle.toml` (mounts). Unknown keys are errors.
+
+use crate::{CameraError, CameraModel, Intrinsics, Mount};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The rig's cameras in `msgs::camera_id` order.
+pub const CAMERA_NAMES: [&str; 7] = [
+    "down",
+    "front",
+    "left",
+    "right",
+    "back",
+    "stereo_left",
+    "stereo_right",
+];
+
+/// One camera's table in `cameras.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraFile {
+    /// Frame rate `[Hz]`.
+    pub rate: f64,
+    /// Width `[px]` (a multiple of 4).
+    pub width: u32,
+    /// Height `[px]`.
+    pub height: u32,
+    /// `"mono8"` or `"rgb8"`.
+    pub pixel_format: String,
+    /// Focal length x `[px]`.
+    pub fx: f64,
+    /// Focal length y `[px]`.
+    pub fy: f64,
+    /// Principal point x `[px]`.
+    pub cx: f64,
+    /// Principal point y `[px]`.
+    pub cy: f64,
+    /// Radial-tangential distortion `[k1, k2, p1, p2, k3]` (OpenCV) `[-]`.
+    pub distortion: [f64; 5],
+    /// Exposure time `[ms]`.
+    pub exposure: f64,
+}
+
+/// One camera's mount in `vehicle.toml` (`[cameras.NAME]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountFile {
+    /// Optical centre, body FLU `[m]`.
+    pub position: [f64; 3],
+    /// Azimuth of the optical axis about body z (0 = forward, 90 = left) `[deg]`.
+    pub yaw: f64,
+    /// Depression of the optical axis below the body's horizontal plane (90 = down) `[deg]`.
+    pub pitch: f64,
+}
+
+/// A camera of the rig with its stream settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigCamera {
+    /// Geometry.
+    pub model: CameraModel,
+    /// Frame rate `[Hz]`.
+    pub rate: f64,
+    /// `msgs`-compatible pixel format: 1 mono8, 2 rgb8.
+    pub pixel_format: u32,
+    /// Exposure time `[s]`.
+    pub exposure: f64,
+}
+
+/// The whole rig, in [`CAMERA_NAMES`] order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rig {
+    /// The cameras.
+    pub cameras: Vec<RigCamera>,
+}
+
+impl Rig {
+    /// Builds and checks the rig from the parsed tables: every camera of [`CAMERA_NAMES`] needs
+    /// both a `cameras.toml` table and a mount.
+    pub fn from_files(
+        cameras: &BTreeMap<String, CameraFile>,
+        mounts: &BTreeMap<String, MountFile>,
+    ) -> Result<Rig, CameraError> {
+        let bad = |camera: &str, what, value, why| CameraError::Invalid {
+            camera: camera.to_string(),
+            what,
+            value,
+            why,
+        };
+        let mut out = Vec::new();
+        for (id, name) in CAMERA_NAMES.iter().enumerate() {
+            let c = cameras.get(*name).ok_or_else(|| CameraError::Missing {
+                camera: name.to_string(),
+                file: "cameras.toml",
+            })?;
+            let m = mounts.get(*name).ok_or_else(|| CameraError::Missing {
+                camera: name.to_string(),
+                file: "vehicle.toml [cameras]",
+            })?;
+            if !(c.rate.is_finite() && c.rate >= 1.0 && c.rate <= 1000.0) {
+                return Err(bad(name, "rate", c.rate, "allowed 1 ..= 1000 Hz"));
+            }
+            if c.width % 4 != 0 || !(16..=4096).contains(&c.width) {
+                return Err(bad(
+                    name,
+                    "width",
+                    c.width as f64,
+                    "a multiple of 4 in 16 ..= 4096 px",
+                ));
+            }
+            if !(16..=4096).contains(&c.height) {
+                return Err(bad(
+                    name,
+                    "height",
+                    c.height as f64,
+                    "allowed 16 ..= 4096 px",
+                ));
+            }
+            if !(c.exposure.is_finite() && c.exposure > 0.0 && c.exposure * 1e-3 < 1.0 / c.rate) {
+                return Err(bad(
+                    name,
+                    "exposure",
+                    c.exposure,
+                    "must be positive and shorter than the frame period [ms]",
+                ));
+            }
+            let pixel_format = match c.pixel_format.as_str() {
+                "mono8" => 1,
+                "rgb8" => 2,
+                _ => {
+                    return Err(CameraError::PixelFormat {
+                        camera: name.to_string(),
+                        found: c.pixel_format.clone(),
+                    });
+                }
+            };
+            for (what, v, lim) in [
+                (
+                    "position",
+                    m.position.iter().map(|x| x.abs()).fold(0.0, f64::max),
+                    2.0,
+                ),
+                ("yaw", m.yaw.abs(), 360.0),
+                ("pitch", m.pitch.abs(), 90.0),
+            ] {
+                if !(v.is_finite() && v <= lim) {
+                    return Err(bad(
+                        name,
+                        what,
+                        v,
+                        "mount out of range (|position| ≤ 2 m, |yaw| ≤ 360°, |pitch| ≤ 90°)",
+                    ));
+                }
+            }
+            let intrinsics = Intrinsics {
+                width: c.width,
+                height: c.height,
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
+                distortion: c.distortion,
+            };
+            intrinsics.validate(name)?;
+            out.push(RigCamera {
+                model: CameraModel {
+                    name: name.to_string(),
+                    id: id as u32,
+                    intrinsics,
+                    mount: Mount::from_yaw_pitch(
+                        Vector3::from(m.position),
+                        m.yaw.to_radians(),
+                        m.pitch.to_radians(),
+                    ),
+                },
+                rate: c.rate,
+                pixel_format,
+                exposure: c.exposure * 1e-3,
+            });
+        }
+        for name in cameras.keys().chain(mounts.keys()) {
+            if !CAMERA_NAMES.contains(&name.as_str()) {
+                return Err(CameraError::Unknown {
+                    camera: name.clone(),
+                });
+            }
+        }
+        Ok(Rig { cameras: out })
+    }
+
+    /// Reads the rig from `cameras.toml` and the `[cameras]` table of `vehicle.toml` in `dir`
+    /// (tests, tools; the binary goes through its own config loader with overrides).
+    pub fn load(dir: &std::path::Path) -> Result<Rig, CameraError> {
+        let read = |f: &str| -> Result<toml::Table, CameraError> {
+            let p = dir.join(f);
+            let text = std::fs::read_to_string(&p).map_err(|e| CameraError::File {
+                file: p.display().to_string(),
+                reason: e.to_string(),
+            })?;
+            toml::from_str(&text).map_err(|e| CameraError::File {
+                file: p.display().to_string(),
+                reason: e.to_string(),
+            })
+        };
+        let mut cams = read("cameras.toml")?;
+        cams.remove("render");
+        let vehicle = read("vehicle.toml")?;
+        let mounts = vehicle
+            .get("cameras")
+            .cloned()
+            .unwrap_or(toml::Value::Table(Default::default()));
+        fn de<T: serde::de::DeserializeOwned>(
+            dir: &std::path::Path,
+            file: &str,
+            v: toml::Value,
+        ) -> Result<T, CameraError> {
+            v.try_into()
+                .map_err(|e: toml::de::Error| CameraError::File {
+                    file: dir.join(file).display().to_string(),
+                    reason: e.message().to_string(),
+                })
+        }
+        let cameras: BTreeMap<String, CameraFile> =
+            de(dir, "cameras.toml", toml::Value::Table(cams))?;
+        let mounts: BTreeMap<String, MountFile> = de(dir, "vehicle.toml", mounts)?;
+        Rig::from_files(&cameras, &mounts)
+    }
+
+    /// A camera by name.
+    pub fn get(&self, name: &str) -> Option<&RigCamera> {
+        self.cameras.iter().find(|c| c.model.name == name)
+    }
+}

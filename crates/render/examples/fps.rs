@@ -1,0 +1,64 @@
+//! Frames per second of the rig on this machine's adapter (quick check; the criterion bench
+//! is `cargo bench --bench render`).
+//!
+//! `cargo run -p m7-render --release --example fps -- [frames]`
+use render::{Effects, Lighting, Renderer, Request, scenes};
+use std::time::Instant;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let n: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(50);
+    let cams = scenes::asset_rig()?;
+    let mut r = Renderer::new(
+        cams.clone(),
+        scenes::mission7_look(),
+        Effects::default(),
+        Lighting::default(),
+        1,
+    )?;
+    println!("adapter: {}", r.adapter());
+    let scene = scenes::arena_scene(1, 3.0);
+    let reqs: Vec<Request> = cams
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let p = scenes::pose_of(c, [10.5, 8.5, 2.5], 0.0, 0.0, 1.57);
+            Request {
+                camera: i,
+                start: p,
+                end: p,
+                frame: 0,
+            }
+        })
+        .collect();
+    let mut sum = 0u64;
+    for (name, set) in [("down", &reqs[..1]), ("rig", &reqs[..])] {
+        r.render(&scene, set, false, |_| {})?;
+        let mut times = Vec::new();
+        for k in 0..n {
+            let set: Vec<Request> = set
+                .iter()
+                .map(|q| Request {
+                    frame: k as u64,
+                    ..*q
+                })
+                .collect();
+            let t = Instant::now();
+            r.render(&scene, &set, false, |f| sum += f.pixels[0] as u64)?;
+            times.push(t.elapsed().as_secs_f64());
+        }
+        times.sort_by(f64::total_cmp);
+        let (med, min) = (times[n / 2], times[0]);
+        println!(
+            "{name}: median {:.2} ms per call ({:.1} frames/s), min {:.2} ms",
+            med * 1e3,
+            set.len() as f64 / med,
+            min * 1e3
+        );
+    }
+    std::hint::black_box(sum);
+    Ok(())
+}

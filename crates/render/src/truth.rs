@@ -1,0 +1,206 @@
+//! Ground truth from the geometry, for perception tests and evaluation: where each visible grid
+//! intersection and each visible target plate's centre appears in a frame, computed on the CPU
+//! (`f64`) from the camera model and the scene, independently of the shader.
+
+use crate::{ArenaLook, Scene};
+use camera::{CameraModel, CameraPose, Intrinsics};
+use nalgebra::{Point3, Vector3};
+
+/// A grid intersection in view.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridNodeView {
+    /// Column and row of the node (x = ix · spacing, y = iy · spacing) `[-]`.
+    pub ix: u32,
+    /// Row `[-]`.
+    pub iy: u32,
+    /// The node, world ENU `[m]`.
+    pub world: [f64; 3],
+    /// Its pixel `[px]`.
+    pub pixel: [f64; 2],
+    /// Depth along the optical axis `[m]`.
+    pub depth: f64,
+}
+
+/// A target plate in view.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlateView {
+    /// Robot id.
+    pub robot: u32,
+    /// `msgs::color`.
+    pub color: u32,
+    /// Plate centre, world ENU `[m]`.
+    pub world: [f64; 3],
+    /// Its pixel `[px]`.
+    pub pixel: [f64; 2],
+    /// Depth along the optical axis `[m]`.
+    pub depth: f64,
+}
+
+/// First hit of the ray `o + t d` (t in (0, t_max)) with a robot body or pole of the scene.
+pub fn blocked(scene: &Scene, o: Vector3<f64>, d: Vector3<f64>, t_max: f64) -> bool {
+    let cyl = |c: [f64; 2], r: f64, z0: f64, z1: f64| -> bool {
+        let (ox, oy) = (o.x - c[0], o.y - c[1]);
+        let a = d.x * d.x + d.y * d.y;
+        let b = ox * d.x + oy * d.y;
+        let cc = ox * ox + oy * oy - r * r;
+        if a > 1e-15 {
+            let disc = b * b - a * cc;
+            if disc >= 0.0 {
+                for t in [(-b - disc.sqrt()) / a, (-b + disc.sqrt()) / a] {
+                    let z = o.z + t * d.z;
+                    if t > 1e-9 && t < t_max && z >= z0 && z <= z1 {
+                        return true;
+                    }
+                }
+            }
+        }
+        if d.z.abs() > 1e-15 {
+            for zc in [z0, z1] {
+                let t = (zc - o.z) / d.z;
+                let (x, y) = (ox + t * d.x, oy + t * d.y);
+                if t > 1e-9 && t < t_max && x * x + y * y <= r * r {
+                    return true;
+                }
+            }
+        }
+        false
+    };
+    scene.robots.iter().any(|r| {
+        cyl(r.position, r.radius, 0.0, r.height)
+            || (r.pole_height > 0.0 && cyl(r.position, r.pole_radius, r.height, r.pole_height))
+    })
+}
+
+fn view(
+    k: &Intrinsics,
+    pose: &CameraPose,
+    scene: &Scene,
+    p: Point3<f64>,
+    margin: f64,
+) -> Option<([f64; 2], f64)> {
+    let c = pose.to_camera(p);
+    let px = k.project(c)?;
+    let inside = px[0] >= margin
+        && px[1] >= margin
+        && px[0] <= k.width as f64 - 1.0 - margin
+        && px[1] <= k.height as f64 - 1.0 - margin;
+    // Only the model's invertible region: the pixel's ray must come back to the point.
+    let back = k.pixel_ray(px[0], px[1])?;
+    let ok = (back.x - c.x / c.z).abs() < 1e-6 && (back.y - c.y / c.z).abs() < 1e-6;
+    if !(inside && ok) {
+        return None;
+    }
+    let to = p.coords - pose.position;
+    let dist = to.norm();
+    // Stop just short of the point so that its own surface does not count.
+    if blocked(scene, pose.position, to / dist, dist - 1e-6) {
+        return None;
+    }
+    Some((px, c.z))
+}
+
+/// Grid intersections visible in a frame (in front, inside the image by `margin` px, not under
+/// the pad, not hidden behind a robot or a pole).
+pub fn grid_nodes_in_view(
+    arena: &ArenaLook,
+    cam: &CameraModel,
+    k: &Intrinsics,
+    pose: &CameraPose,
+    scene: &Scene,
+    margin: f64,
+) -> Vec<GridNodeView> {
+    let n = arena.cells();
+    let c = arena.size / 2.0;
+    let mut out = Vec::new();
+    let _ = cam;
+    for iy in 0..=n {
+        for ix in 0..=n {
+            let (x, y) = (
+                ix as f64 * arena.grid_spacing,
+                iy as f64 * arena.grid_spacing,
+            );
+            let pad = arena.pad_half_size + arena.node_radius;
+            if (x - c).abs() <= pad && (y - c).abs() <= pad {
+                continue;
+            }
+            if scene.robots.iter().any(|r| {
+                (r.position[0] - x).hypot(r.position[1] - y) <= r.radius + arena.node_radius
+            }) {
+                continue;
+            }
+            let p = Point3::new(x, y, 0.0);
+            if let Some((pixel, depth)) = view(k, pose, scene, p, margin) {
+                out.push(GridNodeView {
+                    ix,
+                    iy,
+                    world: [x, y, 0.0],
+                    pixel,
+                    depth,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Target plates whose centre is visible in a frame (camera above the plate, inside the image
+/// by `margin` px, not hidden).
+pub fn plates_in_view(
+    k: &Intrinsics,
+    pose: &CameraPose,
+    scene: &Scene,
+    margin: f64,
+) -> Vec<PlateView> {
+    scene
+        .robots
+        .iter()
+        .filter(|r| r.plate_radius > 0.0 && pose.position.z > r.height)
+        .filter_map(|r| {
+            // A hair above the plate, so the robot's own top does not hide it.
+            let p = Point3::new(r.position[0], r.position[1], r.height + 1e-5);
+            let (pixel, depth) = view(k, pose, scene, p, margin)?;
+            Some(PlateView {
+                robot: r.id,
+                color: r.color,
+                world: [p.x, p.y, r.height],
+                pixel,
+                depth,
+            })
+        })
+        .collect()
+}
+
+/// The centroid of the image of a horizontal disc (centre `c`, radius `r`, world ENU `[m]`)
+/// `[px]`: the area-weighted mean of its projection (dense sampling of the disc, each sample
+/// weighted by the local image-area Jacobian). Differs from the projected centre by the
+/// perspective and distortion bias; rendered region centroids are compared with this.
+pub fn disc_image_centroid(
+    k: &Intrinsics,
+    pose: &CameraPose,
+    c: [f64; 3],
+    r: f64,
+) -> Option<[f64; 2]> {
+    let n = 64;
+    let h = 2.0 * r / n as f64;
+    let (mut su, mut sv, mut sw) = (0.0, 0.0, 0.0);
+    for j in 0..n {
+        for i in 0..n {
+            let x = -r + (i as f64 + 0.5) * h;
+            let y = -r + (j as f64 + 0.5) * h;
+            if x * x + y * y > r * r {
+                continue;
+            }
+            let proj = |dx: f64, dy: f64| {
+                k.project(pose.to_camera(Point3::new(c[0] + x + dx, c[1] + y + dy, c[2])))
+            };
+            let (p, px, py) = (proj(0.0, 0.0)?, proj(1e-5, 0.0)?, proj(0.0, 1e-5)?);
+            let (a, b) = ((px[0] - p[0]) / 1e-5, (px[1] - p[1]) / 1e-5);
+            let (cc, d) = ((py[0] - p[0]) / 1e-5, (py[1] - p[1]) / 1e-5);
+            let w = (a * d - b * cc).abs();
+            su += w * p[0];
+            sv += w * p[1];
+            sw += w;
+        }
+    }
+    (sw > 0.0).then(|| [su / sw, sv / sw])
+}
