@@ -303,8 +303,7 @@ impl Config {
                 dir.join("cameras.toml").display()
             ),
         };
-        let cameras: BTreeMap<String, Camera> = typed(dir, "cameras", &cams)?;
-        let camera_mounts: BTreeMap<String, CameraMount> = typed(dir, "vehicle", &mounts)?;
+        let (cameras, camera_mounts) = camera::config::parse_tables(&cams, &mounts, dir)?;
         let rig = camera::Rig::from_files(&cameras, &camera_mounts).map_err(|e| {
             anyhow!(
                 "{} / {}: {e}",

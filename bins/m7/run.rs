@@ -93,7 +93,7 @@ pub(crate) fn progress(total_ns: u64) -> indicatif::ProgressBar {
     );
     pb.set_style(
         indicatif::ProgressStyle::with_template(
-            "{spinner} sim {msg} [{bar:30}] {percent}% ({elapsed} wall)",
+            "{spinner} sim {msg} [{bar:30}] {percent}% ({elapsed} wall, {eta} left)",
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );

@@ -206,24 +206,11 @@ impl Rig {
         let mut cams = read("cameras.toml")?;
         cams.remove("render");
         let vehicle = read("vehicle.toml")?;
-        let mounts = vehicle
-            .get("cameras")
-            .cloned()
-            .unwrap_or(toml::Value::Table(Default::default()));
-        fn de<T: serde::de::DeserializeOwned>(
-            dir: &std::path::Path,
-            file: &str,
-            v: toml::Value,
-        ) -> Result<T, CameraError> {
-            v.try_into()
-                .map_err(|e: toml::de::Error| CameraError::File {
-                    file: dir.join(file).display().to_string(),
-                    reason: e.message().to_string(),
-                })
-        }
-        let cameras: BTreeMap<String, CameraFile> =
-            de(dir, "cameras.toml", toml::Value::Table(cams))?;
-        let mounts: BTreeMap<String, MountFile> = de(dir, "vehicle.toml", mounts)?;
+        let mounts = match vehicle.get("cameras") {
+            Some(toml::Value::Table(t)) => t.clone(),
+            _ => toml::Table::new(),
+        };
+        let (cameras, mounts) = parse_tables(&cams, &mounts, dir)?;
         Rig::from_files(&cameras, &mounts)
     }
 
@@ -231,4 +218,32 @@ impl Rig {
     pub fn get(&self, name: &str) -> Option<&RigCamera> {
         self.cameras.iter().find(|c| c.model.name == name)
     }
+}
+
+/// Types the camera tables of `cameras.toml` (without `[render]`) and the `[cameras]` table of
+/// `vehicle.toml` one camera at a time, so that an error names the file, the camera and the key.
+pub fn parse_tables(
+    cameras: &toml::Table,
+    mounts: &toml::Table,
+    dir: &std::path::Path,
+) -> Result<(BTreeMap<String, CameraFile>, BTreeMap<String, MountFile>), CameraError> {
+    fn each<T: serde::de::DeserializeOwned>(
+        t: &toml::Table,
+        file: String,
+        prefix: &str,
+    ) -> Result<BTreeMap<String, T>, CameraError> {
+        let mut out = BTreeMap::new();
+        for (name, v) in t {
+            let typed = v.clone().try_into().map_err(|e: toml::de::Error| CameraError::File {
+                file: file.clone(),
+                reason: format!("[{prefix}{name}]: {}", e.message()),
+            })?;
+            out.insert(name.clone(), typed);
+        }
+        Ok(out)
+    }
+    Ok((
+        each(cameras, dir.join("cameras.toml").display().to_string(), "")?,
+        each(mounts, dir.join("vehicle.toml").display().to_string(), "cameras.")?,
+    ))
 }

@@ -1,13 +1,13 @@
 // m7 camera renderer: one compute invocation shades four horizontally adjacent pixels by ray
 // casting the Mission 7 arena (a floor plane with procedural, footprint-filtered grid lines,
 // robots and poles as vertical cylinders) and applies the sensor model. Rays come from a
-// per-camera lookup table of undistorted normalised coordinates at the pixel corners, built on
+// per-camera lookup table of undistorted normalised coordinates of the pixel centres, built on
 // the CPU from the radial-tangential model (`camera::Intrinsics::undistort`), so the lens
-// distortion in the picture is exactly the one the frame header publishes.
+// distortion in the picture is exactly the one the frame header publishes; sub-pixel rays
+// (motion blur, anti-aliasing) step along the table's local differences.
 //
 // Frames: world ENU (z up, floor at z = 0), camera optical (x right, y down, z forward).
-// Pixel centres are at integer coordinates (OpenCV); corner (i, j) of the table sits at
-// (i − 0.5, j − 0.5).
+// Pixel centres are at integer coordinates (OpenCV).
 
 struct Params {
     // Camera pose at the start and end of the exposure: columns of R (optical → world) and
@@ -255,8 +255,8 @@ fn cylinder(o: vec3<f32>, d: vec3<f32>, c: vec2<f32>, r: f32, z0: f32, z1: f32, 
     return best;
 }
 
-// Casts one ray; `corners` are the directions through the pixel's four corners (for the floor
-// footprint).
+// Casts one ray; `alpha` is the pixel's angular size (for the floor footprint), `px` the pixel
+// (for the robots' screen boxes).
 fn trace(o: vec3<f32>, d: vec3<f32>, alpha: f32, truth: bool, px: vec2<u32>) -> Hit {
     var hit: Hit;
     hit.t = FAR;

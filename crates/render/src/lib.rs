@@ -9,9 +9,9 @@
 //! ([`Scene::from_truth`]): one source of truth for physics and pictures.
 //!
 //! The sensor model ([`Effects`]): radial-tangential lens distortion exactly as published in
-//! the frame header (rays come from a per-camera table of undistorted corner rays built with
+//! the frame header (rays come from a per-camera table of undistorted pixel rays built with
 //! [`camera::Intrinsics::undistort`]), vignetting, per-frame exposure variation, Gaussian read
-//! noise after a gamma-2.2 response, and optional motion blur (samples spread over the
+//! noise after a gamma-1/2 response, and optional motion blur (samples spread over the
 //! exposure, the camera moving from its start to its end pose).
 //!
 //! Several cameras per call are one submission; their pixels come back through one mapped
@@ -136,7 +136,8 @@ pub struct Lighting {
     pub lamp_spacing: f32,
     /// Ceiling height `[m]`.
     pub lamp_height: f32,
-    /// Specular lobe exponent (floor gloss) `[-]`.
+    /// Floor gloss: the specular lobe is `1 / (1 + 0.598 n (1 − cos))²`, as wide at half
+    /// maximum as `cosⁿ` `[-]`.
     pub lamp_exponent: f32,
     /// Floor reflectance at normal incidence (Schlick's F0) `[-]`.
     pub fresnel_f0: f32,
@@ -383,6 +384,13 @@ struct GpuRobot {
 }
 
 const PARAMS_STRIDE: u64 = 1024;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    All,
+    Shade,
+    Readback,
+}
 const MAX_CULL: usize = 16;
 const NO_TRUTH: u32 = u32::MAX;
 
@@ -400,6 +408,7 @@ pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     adapter: String,
+    software: bool,
     pipeline: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
     params: wgpu::Buffer,
@@ -477,6 +486,7 @@ impl Renderer {
         .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
         let info = adapter.get_info();
         let name = format!("{} ({:?}, {})", info.name, info.device_type, info.driver);
+        let software = info.device_type == wgpu::DeviceType::Cpu;
         let mut slots = Vec::new();
         let (mut lut_len, mut out_len, mut px_len) = (0u64, 0u64, 0u64);
         let mut luts: Vec<[f32; 4]> = Vec::new();
@@ -631,6 +641,7 @@ impl Renderer {
             device,
             queue,
             adapter: name,
+            software,
             pipeline,
             layout,
             params,
@@ -716,6 +727,11 @@ impl Renderer {
     /// The cameras, in order.
     pub fn cameras(&self) -> impl Iterator<Item = &RenderCamera> {
         self.slots.iter().map(|s| &s.cam)
+    }
+
+    /// Whether the adapter is a CPU (software) one, such as lavapipe.
+    pub fn is_software(&self) -> bool {
+        self.software
     }
 
     /// The adapter in use (name, type, driver).
@@ -845,6 +861,32 @@ impl Renderer {
         scene: &Scene,
         requests: &[Request],
         truth: bool,
+        sink: impl FnMut(FrameView<'_>),
+    ) -> Result<(), RenderError> {
+        self.run(scene, requests, truth, Phase::All, sink)
+    }
+
+    /// Benchmarks: only the shading of `requests` (dispatch and wait, nothing read back).
+    pub fn shade_only(&mut self, scene: &Scene, requests: &[Request]) -> Result<(), RenderError> {
+        self.run(scene, requests, false, Phase::Shade, |_| {})
+    }
+
+    /// Benchmarks: only the readback of the cameras of `requests` (copy, map, hand to `sink`)
+    /// of whatever was shaded last.
+    pub fn readback_only(
+        &mut self,
+        requests: &[Request],
+        sink: impl FnMut(FrameView<'_>),
+    ) -> Result<(), RenderError> {
+        self.run(&Scene::default(), requests, false, Phase::Readback, sink)
+    }
+
+    fn run(
+        &mut self,
+        scene: &Scene,
+        requests: &[Request],
+        truth: bool,
+        phase: Phase,
         mut sink: impl FnMut(FrameView<'_>),
     ) -> Result<(), RenderError> {
         if requests.is_empty() {
@@ -1049,7 +1091,7 @@ impl Renderer {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("cameras"),
             });
-        {
+        if phase != Phase::Readback {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("cameras"),
                 timestamp_writes: None,
@@ -1061,7 +1103,7 @@ impl Renderer {
                 pass.dispatch_workgroups((k.width / 4).div_ceil(8), k.height.div_ceil(8), 1);
             }
         }
-        for r in requests {
+        for r in requests.iter().filter(|_| phase != Phase::Shade) {
             let s = &self.slots[r.camera];
             let bytes = s.cam.frame_bytes() as u64;
             enc.copy_buffer_to_buffer(&self.out, s.out_offset, &self.readback, s.out_offset, bytes);
@@ -1077,6 +1119,12 @@ impl Renderer {
         }
         self.queue.submit([enc.finish()]);
         check(&self.errors)?;
+        if phase == Phase::Shade {
+            self.device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| RenderError::Gpu(e.to_string()))?;
+            return Ok(());
+        }
         let mut maps = vec![&self.readback];
         if truth && let Some(t) = &self.truth {
             maps.push(&t.depth_rb);

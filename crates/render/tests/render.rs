@@ -4,12 +4,12 @@
 //! adapter wgpu finds (lavapipe in CI).
 
 use camera::CameraPose;
-use std::f64::consts::FRAC_PI_2;
 use render::truth::{disc_image_centroid, grid_nodes_in_view, plates_in_view};
 use render::{
     Effects, Lighting, PLATE_HSV_GREEN, PLATE_HSV_RED, RenderCamera, Renderer, Request, RobotShape,
     Scene, id, scenes,
 };
+use std::f64::consts::FRAC_PI_2;
 use std::sync::{Mutex, OnceLock};
 
 fn rig() -> Vec<RenderCamera> {
@@ -615,4 +615,52 @@ fn glare_at_low_altitude_hides_distant_lines() {
     let (low, high) = (contrast(0.6), contrast(3.0));
     eprintln!("Michelson contrast of lines 6–9 m ahead: {low:.3} at 0.6 m, {high:.3} at 3 m");
     assert!(low < 0.7 * high, "low {low:.3} vs high {high:.3}");
+}
+
+#[test]
+fn motion_blur_smears_along_the_motion_only() {
+    // The down camera moving 8 cm along world x during the exposure; the drone faces east
+    // (yaw 0), so the motion runs along the image's columns (image top = forward = +x).
+    let cams = rig();
+    let scene = Scene::default();
+    let blur = Effects {
+        motion_blur: true,
+        samples: 8,
+        ..golden_effects()
+    };
+    let still = Effects {
+        samples: 8,
+        ..golden_effects()
+    };
+    let start = scenes::pose_of(&cams[0], [10.5, 9.5, 1.5], 0.0, 0.0, 0.0);
+    let mut end = start;
+    end.position.x += 0.08;
+    let grab = |effects: Effects| {
+        with_renderer(effects, Lighting::default(), |r| {
+            let mut px = Vec::new();
+            r.render(&scene, &[Request { camera: 0, start, end, frame: 0 }], false, |f| {
+                px = f.pixels.to_vec()
+            })
+            .unwrap();
+            px
+        })
+    };
+    let (a, b) = (grab(still), grab(blur));
+    let w = cams[0].model.intrinsics.width as usize;
+    // Gradient energy (squared differences: a blur conserves total variation, not energy)
+    // along image rows (u) and columns (v).
+    let grad = |p: &[u8]| {
+        let (mut gu, mut gv) = (0.0, 0.0);
+        for i in w..p.len() - 1 {
+            gu += (p[i + 1] as f64 - p[i] as f64).powi(2);
+            gv += (p[i] as f64 - p[i - w] as f64).powi(2);
+        }
+        (gu, gv)
+    };
+    let ((su, sv), (bu, bv)) = (grad(&a), grad(&b));
+    eprintln!("gradient u: still {su:.0}, blurred {bu:.0}; v: still {sv:.0}, blurred {bv:.0}");
+    // Moving along +x (the image's up–down): the v gradients soften, the u ones barely change.
+    assert!(bv < 0.8 * sv, "v gradients {bv} vs {sv}");
+    assert!(bu > 0.8 * su, "u gradients {bu} vs {su}");
+    assert!(bv / sv < 0.7 * (bu / su), "blur not along the motion: u {bu}/{su}, v {bv}/{sv}");
 }
