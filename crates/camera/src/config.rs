@@ -220,13 +220,16 @@ impl Rig {
     }
 }
 
+/// The typed camera tables of both files: `cameras.toml`'s and `vehicle.toml [cameras]`.
+pub type RigTables = (BTreeMap<String, CameraFile>, BTreeMap<String, MountFile>);
+
 /// Types the camera tables of `cameras.toml` (without `[render]`) and the `[cameras]` table of
 /// `vehicle.toml` one camera at a time, so that an error names the file, the camera and the key.
 pub fn parse_tables(
     cameras: &toml::Table,
     mounts: &toml::Table,
     dir: &std::path::Path,
-) -> Result<(BTreeMap<String, CameraFile>, BTreeMap<String, MountFile>), CameraError> {
+) -> Result<RigTables, CameraError> {
     fn each<T: serde::de::DeserializeOwned>(
         t: &toml::Table,
         file: String,
@@ -234,16 +237,23 @@ pub fn parse_tables(
     ) -> Result<BTreeMap<String, T>, CameraError> {
         let mut out = BTreeMap::new();
         for (name, v) in t {
-            let typed = v.clone().try_into().map_err(|e: toml::de::Error| CameraError::File {
-                file: file.clone(),
-                reason: format!("[{prefix}{name}]: {}", e.message()),
-            })?;
+            let typed = v
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| CameraError::File {
+                    file: file.clone(),
+                    reason: format!("[{prefix}{name}]: {}", e.message()),
+                })?;
             out.insert(name.clone(), typed);
         }
         Ok(out)
     }
     Ok((
         each(cameras, dir.join("cameras.toml").display().to_string(), "")?,
-        each(mounts, dir.join("vehicle.toml").display().to_string(), "cameras.")?,
+        each(
+            mounts,
+            dir.join("vehicle.toml").display().to_string(),
+            "cameras.",
+        )?,
     ))
 }

@@ -16,7 +16,10 @@ fn shipped_rig_matches_the_specification() {
     assert_eq!(names, camera::CAMERA_NAMES);
     let down = rig.get("down").unwrap();
     let k = &down.model.intrinsics;
-    assert_eq!((k.width, k.height, down.rate, down.pixel_format), (640, 480, 150.0, 1));
+    assert_eq!(
+        (k.width, k.height, down.rate, down.pixel_format),
+        (640, 480, 150.0, 1)
+    );
     let h = k.hfov_deg().unwrap();
     assert!((95.0..=105.0).contains(&h), "down hfov {h}");
     // Straight down, image top forward.
@@ -25,13 +28,22 @@ fn shipped_rig_matches_the_specification() {
     for name in ["front", "left", "right", "back"] {
         let c = rig.get(name).unwrap();
         let k = &c.model.intrinsics;
-        assert_eq!((k.width, k.height, c.rate, c.pixel_format), (640, 480, 30.0, 2));
+        assert_eq!(
+            (k.width, k.height, c.rate, c.pixel_format),
+            (640, 480, 30.0, 2)
+        );
         // Tilted down toward the floor around the drone.
         let axis = c.model.mount.rotation * Vector3::z();
         assert!(axis.z < -0.5, "{name} looks at {axis:?}");
     }
-    let (l, r) = (rig.get("stereo_left").unwrap(), rig.get("stereo_right").unwrap());
-    assert_eq!((l.model.intrinsics.width, l.model.intrinsics.height), (752, 480));
+    let (l, r) = (
+        rig.get("stereo_left").unwrap(),
+        rig.get("stereo_right").unwrap(),
+    );
+    assert_eq!(
+        (l.model.intrinsics.width, l.model.intrinsics.height),
+        (752, 480)
+    );
     assert_eq!(l.model.intrinsics, r.model.intrinsics);
     assert_eq!(l.model.mount.rotation, r.model.mount.rotation);
     let b = l.model.mount.rotation.inverse() * (r.model.mount.position - l.model.mount.position);
@@ -52,11 +64,20 @@ fn a_bad_rig_file_is_an_error_that_names_the_camera() {
     };
     let e = case(&cams.replacen("width = 640", "width = 642", 1), &vehicle);
     assert!(e.contains("down") && e.contains("multiple of 4"), "{e}");
-    let e = case(&cams.replacen("exposure = 2.0", "exposure = 20.0", 1), &vehicle);
+    let e = case(
+        &cams.replacen("exposure = 2.0", "exposure = 20.0", 1),
+        &vehicle,
+    );
     assert!(e.contains("down") && e.contains("exposure"), "{e}");
-    let e = case(&cams.replacen("distortion = [-0.28,", "distortion = [-0.9,", 1), &vehicle);
+    let e = case(
+        &cams.replacen("distortion = [-0.28,", "distortion = [-0.9,", 1),
+        &vehicle,
+    );
     assert!(e.contains("down") && e.contains("not invertible"), "{e}");
-    let e = case(&cams.replacen("pixel_format = \"mono8\"", "pixel_format = \"bgr8\"", 1), &vehicle);
+    let e = case(
+        &cams.replacen("pixel_format = \"mono8\"", "pixel_format = \"bgr8\"", 1),
+        &vehicle,
+    );
     assert!(e.contains("bgr8"), "{e}");
     let e = case(&cams, &vehicle.replace("[cameras.back]", "[cameras.top]"));
     assert!(e.contains("back") && e.contains("missing"), "{e}");

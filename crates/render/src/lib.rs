@@ -417,6 +417,7 @@ pub struct Renderer {
     out: wgpu::Buffer,
     readback: wgpu::Buffer,
     truth: Option<TruthBuffers>,
+    bind: wgpu::BindGroup,
     errors: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
     slots: Vec<CameraSlot>,
     arena: ArenaLook,
@@ -426,6 +427,7 @@ pub struct Renderer {
 }
 
 struct TruthBuffers {
+    bind: wgpu::BindGroup,
     depth: wgpu::Buffer,
     ids: wgpu::Buffer,
     depth_rb: wgpu::Buffer,
@@ -637,7 +639,12 @@ impl Renderer {
 
         let out = buffer("pixels", out_len, U::STORAGE | U::COPY_SRC);
         let readback = buffer("readback", out_len, U::MAP_READ | U::COPY_DST);
+        // Depth and ids are bound to a stub until truth is first asked for.
+        let stub = buffer("no truth", 16, U::STORAGE);
+        let bind = Self::bind_group(&device, &layout, &params, &robots, &lut, &out, &stub, &stub);
+        check(&errors)?;
         Ok(Renderer {
+            bind,
             device,
             queue,
             adapter: name,
@@ -705,6 +712,44 @@ impl Renderer {
             }
         }
         Some(half_angle)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn bind_group(
+        device: &wgpu::Device,
+        layout: &wgpu::BindGroupLayout,
+        params: &wgpu::Buffer,
+        robots: &wgpu::Buffer,
+        lut: &wgpu::Buffer,
+        out: &wgpu::Buffer,
+        depth: &wgpu::Buffer,
+        ids: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        fn entry(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+            wgpu::BindGroupEntry {
+                binding,
+                resource: buffer.as_entire_binding(),
+            }
+        }
+        device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("camera"),
+            layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: params,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(std::mem::size_of::<Params>() as u64),
+                    }),
+                },
+                entry(1, robots),
+                entry(2, lut),
+                entry(3, out),
+                entry(4, depth),
+                entry(5, ids),
+            ],
+        })
     }
 
     /// The intrinsics a camera renders with: its own, without distortion when that effect is
@@ -846,9 +891,22 @@ impl Renderer {
                 mapped_at_creation: false,
             })
         };
+        let depth = make("depth", U::STORAGE | U::COPY_SRC);
+        let ids = make("ids", U::STORAGE | U::COPY_SRC);
+        let bind = Self::bind_group(
+            &self.device,
+            &self.layout,
+            &self.params,
+            &self.robots,
+            &self.lut,
+            &self.out,
+            &depth,
+            &ids,
+        );
         self.truth = Some(TruthBuffers {
-            depth: make("depth", U::STORAGE | U::COPY_SRC),
-            ids: make("ids", U::STORAGE | U::COPY_SRC),
+            bind,
+            depth,
+            ids,
             depth_rb: make("depth readback", U::MAP_READ | U::COPY_DST),
             ids_rb: make("ids readback", U::MAP_READ | U::COPY_DST),
         });
@@ -1039,53 +1097,10 @@ impl Renderer {
             params[at..at + std::mem::size_of::<Params>()].copy_from_slice(bytemuck::bytes_of(&p));
         }
         self.queue.write_buffer(&self.params, 0, &params);
-        let dummy;
-        let (depth_buf, ids_buf) = match &self.truth {
-            Some(t) => (&t.depth, &t.ids),
-            None => {
-                dummy = self.device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("no truth"),
-                    size: 16,
-                    usage: wgpu::BufferUsages::STORAGE,
-                    mapped_at_creation: false,
-                });
-                (&dummy, &dummy)
-            }
+        let bind = match &self.truth {
+            Some(t) => &t.bind,
+            None => &self.bind,
         };
-        let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("camera"),
-            layout: &self.layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &self.params,
-                        offset: 0,
-                        size: wgpu::BufferSize::new(std::mem::size_of::<Params>() as u64),
-                    }),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: self.robots.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: self.lut.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: self.out.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: depth_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 5,
-                    resource: ids_buf.as_entire_binding(),
-                },
-            ],
-        });
         let mut enc = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -1099,7 +1114,7 @@ impl Renderer {
             pass.set_pipeline(&self.pipeline);
             for (n, r) in requests.iter().enumerate() {
                 let k = &self.slots[r.camera].cam.model.intrinsics;
-                pass.set_bind_group(0, &bind, &[(n as u64 * PARAMS_STRIDE) as u32]);
+                pass.set_bind_group(0, bind, &[(n as u64 * PARAMS_STRIDE) as u32]);
                 pass.dispatch_workgroups((k.width / 4).div_ceil(8), k.height.div_ceil(8), 1);
             }
         }
@@ -1152,7 +1167,7 @@ impl Renderer {
                 "reading the frames back failed: {e}"
             )));
         }
-        {
+        let handed = (|| -> Result<(), RenderError> {
             let gpu = |e: wgpu::MapRangeError| RenderError::Gpu(format!("mapped range: {e}"));
             let px = self.readback.slice(..).get_mapped_range().map_err(gpu)?;
             let tv = match (&self.truth, truth) {
@@ -1184,10 +1199,11 @@ impl Renderer {
                     ids,
                 });
             }
-        }
+            Ok(())
+        })();
         for b in &maps {
             b.unmap();
         }
-        Ok(())
+        handed
     }
 }

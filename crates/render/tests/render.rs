@@ -638,9 +638,17 @@ fn motion_blur_smears_along_the_motion_only() {
     let grab = |effects: Effects| {
         with_renderer(effects, Lighting::default(), |r| {
             let mut px = Vec::new();
-            r.render(&scene, &[Request { camera: 0, start, end, frame: 0 }], false, |f| {
-                px = f.pixels.to_vec()
-            })
+            r.render(
+                &scene,
+                &[Request {
+                    camera: 0,
+                    start,
+                    end,
+                    frame: 0,
+                }],
+                false,
+                |f| px = f.pixels.to_vec(),
+            )
             .unwrap();
             px
         })
@@ -662,5 +670,8 @@ fn motion_blur_smears_along_the_motion_only() {
     // Moving along +x (the image's up–down): the v gradients soften, the u ones barely change.
     assert!(bv < 0.8 * sv, "v gradients {bv} vs {sv}");
     assert!(bu > 0.8 * su, "u gradients {bu} vs {su}");
-    assert!(bv / sv < 0.7 * (bu / su), "blur not along the motion: u {bu}/{su}, v {bv}/{sv}");
+    assert!(
+        bv / sv < 0.7 * (bu / su),
+        "blur not along the motion: u {bu}/{su}, v {bv}/{sv}"
+    );
 }
