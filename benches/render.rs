@@ -1,6 +1,6 @@
 //! Camera frames per second on this machine's adapter (lavapipe without a GPU), read back into
-//! memory as `m7 sim` does into its loaned slices: the `down` camera alone, the whole rig in one
-//! submission, and the split between shading and readback. `cargo bench --bench render`.
+//! memory as `m7 sim` does into its loaned slices: each camera alone, the whole rig in one
+//! submission, and the split between shading and readback for `down`. `cargo bench --bench render`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use render::{Effects, Lighting, Renderer, Request, scenes};
@@ -53,6 +53,20 @@ fn bench(c: &mut Criterion) {
             black_box(&buf);
         })
     });
+    // Each other camera alone (the obliques are rgb8, the stereo pair 752 × 480).
+    for (i, cam) in cams.iter().enumerate().skip(1) {
+        g.bench_function(format!("{}_frame", cam.model.name), |b| {
+            b.iter(|| {
+                frame += 1;
+                let q = [Request { frame, ..reqs[i] }];
+                r.render(&scene, &q, false, |f| {
+                    buf[..f.pixels.len()].copy_from_slice(f.pixels)
+                })
+                .unwrap();
+                black_box(&buf);
+            })
+        });
+    }
     g.bench_function("down_shade_only", |b| {
         b.iter(|| r.shade_only(&scene, &reqs[..1]).unwrap())
     });

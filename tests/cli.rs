@@ -647,3 +647,23 @@ fn replay_profile_keeps_every_frame_with_its_intrinsics_and_replay_writes_them_a
         assert!(x.0 == y.0 && x.2 == y.2, "{} differs after replay", x.0);
     }
 }
+
+#[test]
+fn no_gpu_adapter_is_an_error_that_says_what_to_install() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("none.mcap");
+    let out = m7()
+        .args(["sim", "--duration", "0.1", "--log"])
+        .arg(&log)
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("mesa-vulkan-drivers") && err.contains("--no-render"),
+        "{err}"
+    );
+    assert!(!log.exists(), "a log was left behind");
+}

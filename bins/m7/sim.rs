@@ -159,6 +159,14 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
             vec![LinkKind::Onboard, LinkKind::Gcs],
         ),
     };
+    // Cameras: rendered in lockstep by `m7 sim` unless --no-render or [render] enabled = false;
+    // `m7 sitl` runs in real time for MAVLink peers and never renders.
+    // Before the log and the bus: a missing adapter leaves nothing behind.
+    let mut cameras = if !sitl && cfg.render.enabled && !args.no_render {
+        Some(SimCameras::new(&cfg)?)
+    } else {
+        None
+    };
     let clock = Arc::new(SimClock::new());
     let mut graph = Graph::new(&instance, mode, clock.clone())?;
     let rec = recorder(
@@ -191,13 +199,6 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
         outputs.push(MAVLINK_FROM_AUTOPILOT.info);
         inputs.push(MAVLINK_TO_AUTOPILOT.info);
     }
-    // Cameras: rendered in lockstep by `m7 sim` unless --no-render or [render] enabled = false;
-    // `m7 sitl` runs in real time for MAVLink peers and never renders.
-    let mut cameras = if !sitl && cfg.render.enabled && !args.no_render {
-        Some(SimCameras::new(&cfg)?)
-    } else {
-        None
-    };
     if let Some(c) = &cameras {
         outputs.extend(c.topics());
     }
