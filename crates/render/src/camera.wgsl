@@ -31,7 +31,7 @@ struct Params {
     arena: vec4<f32>,
     // grid-node neighbourhood radius [m], floor-noise amplitude [-], unused, unused
     arena2: vec4<f32>,
-    // read-noise seed of this frame, unused ×3
+    // read-noise seed of this frame, tile-mask offset [u32 words], unused ×2
     seeds: vec4<u32>,
     // per culled robot: its pixel bounding box (x0, y0, x1, y1), inclusive
     boxes: array<vec4<u32>, 16>,
@@ -55,6 +55,8 @@ struct Robot {
 @group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
 @group(0) @binding(4) var<storage, read_write> depth_out: array<f32>;
 @group(0) @binding(5) var<storage, read_write> id_out: array<u32>;
+// Per 16 × 16 pixel tile of each camera: which culled robots' screen boxes meet it.
+@group(0) @binding(6) var<storage, read> tiles: array<u32>;
 
 // Object-id classes (id = class << 24 | index), as `render::id` on the CPU.
 const ID_BACKGROUND: u32 = 0u;
@@ -257,7 +259,7 @@ fn cylinder(o: vec3<f32>, d: vec3<f32>, c: vec2<f32>, r: f32, z0: f32, z1: f32, 
 
 // Casts one ray; `alpha` is the pixel's angular size (for the floor footprint), `px` the pixel
 // (for the robots' screen boxes).
-fn trace(o: vec3<f32>, d: vec3<f32>, alpha: f32, truth: bool, px: vec2<u32>) -> Hit {
+fn trace(o: vec3<f32>, d: vec3<f32>, alpha: f32, truth: bool, px: vec2<u32>, tile_mask: u32) -> Hit {
     var hit: Hit;
     hit.t = FAR;
     hit.radiance = WALLS;
@@ -271,7 +273,11 @@ fn trace(o: vec3<f32>, d: vec3<f32>, alpha: f32, truth: bool, px: vec2<u32>) -> 
     hit.t = floor_t;
     var what = 0u; // 0 floor or background, else robot slot + 1
     var part = 0.0;
-    for (var i = 0u; i < P.offsets.w; i++) {
+    // Only the robots whose screen box meets this pixel's 16 × 16 tile (bit i: culled robot i).
+    var mask = tile_mask;
+    while (mask != 0u) {
+        let i = firstTrailingBit(mask);
+        mask &= mask - 1u;
         let bb = P.boxes[i];
         if (any(px < bb.xy) || any(px > bb.zw)) {
             continue;
@@ -353,7 +359,7 @@ struct Shaded {
     id: u32,
 };
 
-fn shade(x: u32, y: u32, truth: bool) -> Shaded {
+fn shade(x: u32, y: u32, truth: bool, tile_mask: u32) -> Shaded {
     let w = P.size.x;
     let h = P.size.y;
     let c = lut[P.offsets.x + y * w + x];
@@ -364,7 +370,7 @@ fn shade(x: u32, y: u32, truth: bool) -> Shaded {
     out.id = 0u;
     if (samples == 1u) {
         let d = world_dir(P.r0x.xyz, P.r0y.xyz, P.r0z.xyz, c.xy);
-        let hit = trace(P.p0.xyz, d, c.z, truth, vec2<u32>(x, y));
+        let hit = trace(P.p0.xyz, d, c.z, truth, vec2<u32>(x, y), tile_mask);
         acc = hit.radiance;
         if (hit.t < FAR) { out.depth = hit.t / length(vec3<f32>(c.xy, 1.0)); }
         out.id = hit.id;
@@ -384,7 +390,7 @@ fn shade(x: u32, y: u32, truth: bool) -> Shaded {
             let ry = normalize(mix(P.r0y.xyz, P.r1y.xyz, tau));
             let rz = normalize(mix(P.r0z.xyz, P.r1z.xyz, tau));
             let o = mix(P.p0.xyz, P.p1.xyz, tau);
-            let hit = trace(o, world_dir(rx, ry, rz, n), c.z, truth && s == 0u, vec2<u32>(x, y));
+            let hit = trace(o, world_dir(rx, ry, rz, n), c.z, truth && s == 0u, vec2<u32>(x, y), tile_mask);
             acc += hit.radiance;
         }
         acc = acc / f32(samples);
@@ -393,7 +399,7 @@ fn shade(x: u32, y: u32, truth: bool) -> Shaded {
             let rx = normalize(P.r0x.xyz + P.r1x.xyz);
             let ry = normalize(P.r0y.xyz + P.r1y.xyz);
             let rz = normalize(P.r0z.xyz + P.r1z.xyz);
-            let hit = trace(0.5 * (P.p0.xyz + P.p1.xyz), world_dir(rx, ry, rz, c.xy), c.z, true, vec2<u32>(x, y));
+            let hit = trace(0.5 * (P.p0.xyz + P.p1.xyz), world_dir(rx, ry, rz, c.xy), c.z, true, vec2<u32>(x, y), tile_mask);
             if (hit.t < FAR) { out.depth = hit.t / length(vec3<f32>(c.xy, 1.0)); }
             out.id = hit.id;
         }
@@ -428,6 +434,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let truth = P.offsets.z != 0xffffffffu;
     let rgb = P.size.z == 2u;
+    // The four pixels share one 16 × 16 tile (x0 is a multiple of 4).
+    let tile_mask = tiles[P.seeds.y + (y / 16u) * ((w + 15u) / 16u) + x0 / 16u];
     let px0 = y * w + x0;
     // Packed bytes of the four pixels (no private array: those are slow on CPU drivers).
     var w0 = 0u;
@@ -435,7 +443,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var w2 = 0u;
     for (var k = 0u; k < 4u; k++) {
         let px = px0 + k;
-        let s = shade(x0 + k, y, truth);
+        let s = shade(x0 + k, y, truth, tile_mask);
         if (truth) {
             depth_out[P.offsets.z + px] = s.depth;
             id_out[P.offsets.z + px] = s.id;

@@ -399,6 +399,7 @@ struct CameraSlot {
     lut_offset: u32,
     out_offset: u64,
     truth_offset: u64,
+    tile_offset: u32,
     /// Half-angle of the cone holding every ray of the camera `[rad]`.
     half_angle: f64,
 }
@@ -415,6 +416,8 @@ pub struct Renderer {
     robots: wgpu::Buffer,
     lut: wgpu::Buffer,
     out: wgpu::Buffer,
+    tiles: wgpu::Buffer,
+    tile_masks: Vec<u32>,
     readback: wgpu::Buffer,
     truth: Option<TruthBuffers>,
     bind: wgpu::BindGroup,
@@ -491,6 +494,7 @@ impl Renderer {
         let software = info.device_type == wgpu::DeviceType::Cpu;
         let mut slots = Vec::new();
         let (mut lut_len, mut out_len, mut px_len) = (0u64, 0u64, 0u64);
+        let mut tile_len = 0u32;
         let mut luts: Vec<[f32; 4]> = Vec::new();
         for cam in cameras {
             let k = Self::effective_intrinsics(&cam, &effects);
@@ -528,21 +532,23 @@ impl Renderer {
                 lut_offset: start as u32,
                 out_offset: out_len,
                 truth_offset: px_len,
+                tile_offset: tile_len,
                 half_angle,
             });
             lut_len = luts.len() as u64;
             out_len += bytes;
             px_len += px;
+            tile_len += k.width.div_ceil(16) * k.height.div_ceil(16);
         }
         if slots.is_empty() {
             return Err(RenderError::Request("no cameras to render".into()));
         }
         let limits = adapter.limits();
-        if limits.max_storage_buffers_per_shader_stage < 5 {
+        if limits.max_storage_buffers_per_shader_stage < 6 {
             return Err(RenderError::Device {
                 adapter: name,
                 reason: format!(
-                    "it allows {} storage buffers per compute shader, the renderer needs 5",
+                    "it allows {} storage buffers per compute shader, the renderer needs 6",
                     limits.max_storage_buffers_per_shader_stage
                 ),
             });
@@ -599,6 +605,7 @@ impl Renderer {
                 storage(3, false),
                 storage(4, false),
                 storage(5, false),
+                storage(6, true),
             ],
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -638,10 +645,13 @@ impl Renderer {
         queue.write_buffer(&lut, 0, bytemuck::cast_slice(&luts));
 
         let out = buffer("pixels", out_len, U::STORAGE | U::COPY_SRC);
+        let tiles = buffer("tiles", tile_len as u64 * 4, U::STORAGE | U::COPY_DST);
         let readback = buffer("readback", out_len, U::MAP_READ | U::COPY_DST);
         // Depth and ids are bound to a stub until truth is first asked for.
         let stub = buffer("no truth", 16, U::STORAGE);
-        let bind = Self::bind_group(&device, &layout, &params, &robots, &lut, &out, &stub, &stub);
+        let bind = Self::bind_group(
+            &device, &layout, &params, &robots, &lut, &out, &stub, &stub, &tiles,
+        );
         check(&errors)?;
         Ok(Renderer {
             bind,
@@ -655,6 +665,8 @@ impl Renderer {
             robots,
             lut,
             out,
+            tiles,
+            tile_masks: vec![0; tile_len as usize],
             readback,
             truth: None,
             errors,
@@ -724,6 +736,7 @@ impl Renderer {
         out: &wgpu::Buffer,
         depth: &wgpu::Buffer,
         ids: &wgpu::Buffer,
+        tiles: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
         fn entry(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
             wgpu::BindGroupEntry {
@@ -748,6 +761,7 @@ impl Renderer {
                 entry(3, out),
                 entry(4, depth),
                 entry(5, ids),
+                entry(6, tiles),
             ],
         })
     }
@@ -902,6 +916,7 @@ impl Renderer {
             &self.out,
             &depth,
             &ids,
+            &self.tiles,
         );
         self.truth = Some(TruthBuffers {
             bind,
@@ -1019,6 +1034,8 @@ impl Renderer {
         }
         // Per-request parameters.
         let mut params = vec![0u8; PARAMS_STRIDE as usize * requests.len()];
+        let mut tiles = std::mem::take(&mut self.tile_masks);
+        let mut touched = Vec::with_capacity(requests.len());
         let mut gains = Vec::with_capacity(requests.len());
         let (e, l, a) = (self.effects, self.lighting, self.arena);
         for (n, r) in requests.iter().enumerate() {
@@ -1043,6 +1060,21 @@ impl Renderer {
                 cl[i / 4][i % 4] = *c;
                 boxes[i] = Self::pixel_box(k, [&r.start, &r.end], &scene.robots[*c as usize]);
             }
+            // Tile masks: bit i where culled robot i's box meets the tile.
+            let (tw, th) = (k.width.div_ceil(16), k.height.div_ceil(16));
+            let base = slot.tile_offset as usize;
+            tiles[base..base + (tw * th) as usize].fill(0);
+            for (i, b) in boxes.iter().take(cull.len()).enumerate() {
+                if b[0] > b[2] || b[1] > b[3] {
+                    continue;
+                }
+                for ty in b[1] / 16..=b[3] / 16 {
+                    for tx in b[0] / 16..=b[2] / 16 {
+                        tiles[base + (ty * tw + tx) as usize] |= 1 << i;
+                    }
+                }
+            }
+            touched.push((base, (tw * th) as usize));
             let gain = self.gain(r.camera, r.frame);
             gains.push(gain);
             let (end_r, end_p) = if e.motion_blur {
@@ -1090,13 +1122,21 @@ impl Renderer {
                     a.pad_half_size as f32,
                 ],
                 arena2: [a.node_radius as f32, a.floor_noise as f32, 0.0, 0.0],
-                seeds: [noise_seed, 0, 0, 0],
+                seeds: [noise_seed, slot.tile_offset, 0, 0],
                 boxes,
             };
             let at = n * PARAMS_STRIDE as usize;
             params[at..at + std::mem::size_of::<Params>()].copy_from_slice(bytemuck::bytes_of(&p));
         }
         self.queue.write_buffer(&self.params, 0, &params);
+        for (base, n) in touched {
+            self.queue.write_buffer(
+                &self.tiles,
+                base as u64 * 4,
+                bytemuck::cast_slice(&tiles[base..base + n]),
+            );
+        }
+        self.tile_masks = tiles;
         let bind = match &self.truth {
             Some(t) => &t.bind,
             None => &self.bind,
