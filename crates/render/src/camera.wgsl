@@ -58,6 +58,13 @@ struct Robot {
 // Per 16 × 16 pixel tile of each camera: which culled robots' screen boxes meet it.
 @group(0) @binding(6) var<storage, read> tiles: array<u32>;
 
+// Pipeline specialisations (the CPU picks them): several rays per pixel (motion blur,
+// anti-aliasing), writing the truth buffers, colour output. Compiled out when false: an unused path still
+// costs a CPU driver registers and time.
+override MULTI_SAMPLE: bool = false;
+override TRUTH: bool = false;
+override RGB: bool = false;
+
 // Object-id classes (id = class << 24 | index), as `render::id` on the CPU.
 const ID_BACKGROUND: u32 = 0u;
 const ID_FLOOR: u32 = 1u;
@@ -368,7 +375,7 @@ fn shade(x: u32, y: u32, truth: bool, tile_mask: u32) -> Shaded {
     var out: Shaded;
     out.depth = bitcast<f32>(0x7f800000u); // +inf: nothing hit
     out.id = 0u;
-    if (samples == 1u) {
+    if (!MULTI_SAMPLE) {
         let d = world_dir(P.r0x.xyz, P.r0y.xyz, P.r0z.xyz, c.xy);
         let hit = trace(P.p0.xyz, d, c.z, truth, vec2<u32>(x, y), tile_mask);
         acc = hit.radiance;
@@ -432,8 +439,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (x0 >= w || y >= h) {
         return;
     }
-    let truth = P.offsets.z != 0xffffffffu;
-    let rgb = P.size.z == 2u;
+    let truth = TRUTH;
+    let rgb = RGB;
     // The four pixels share one 16 × 16 tile (x0 is a multiple of 4).
     let tile_mask = tiles[P.seeds.y + (y / 16u) * ((w + 15u) / 16u) + x0 / 16u];
     let px0 = y * w + x0;

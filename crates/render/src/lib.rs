@@ -410,7 +410,8 @@ pub struct Renderer {
     queue: wgpu::Queue,
     adapter: String,
     software: bool,
-    pipeline: wgpu::ComputePipeline,
+    /// Mono without and with the truth buffers, then colour without and with.
+    pipelines: [wgpu::ComputePipeline; 4],
     layout: wgpu::BindGroupLayout,
     params: wgpu::Buffer,
     robots: wgpu::Buffer,
@@ -613,13 +614,23 @@ impl Renderer {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("camera"),
-            layout: Some(&pl),
-            module: &shader,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
+        let multi = if effects.motion_blur || effects.samples > 1 {
+            1.0
+        } else {
+            0.0
+        };
+        let pipelines = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].map(|(truth, rgb)| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("camera"),
+                layout: Some(&pl),
+                module: &shader,
+                entry_point: Some("main"),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[("MULTI_SAMPLE", multi), ("TRUTH", truth), ("RGB", rgb)],
+                    ..Default::default()
+                },
+                cache: None,
+            })
         });
         check(&errors)?;
         let buffer = |label, size: u64, usage| {
@@ -659,7 +670,7 @@ impl Renderer {
             queue,
             adapter: name,
             software,
-            pipeline,
+            pipelines,
             layout,
             params,
             robots,
@@ -1151,9 +1162,11 @@ impl Renderer {
                 label: Some("cameras"),
                 timestamp_writes: None,
             });
-            pass.set_pipeline(&self.pipeline);
             for (n, r) in requests.iter().enumerate() {
-                let k = &self.slots[r.camera].cam.model.intrinsics;
+                let slot = &self.slots[r.camera];
+                let rgb = slot.cam.pixel_format == msgs::pixel_format::RGB8;
+                pass.set_pipeline(&self.pipelines[usize::from(truth) + 2 * usize::from(rgb)]);
+                let k = &slot.cam.model.intrinsics;
                 pass.set_bind_group(0, bind, &[(n as u64 * PARAMS_STRIDE) as u32]);
                 pass.dispatch_workgroups((k.width / 4).div_ceil(8), k.height.div_ceil(8), 1);
             }
