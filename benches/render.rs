@@ -3,19 +3,12 @@
 //! submission, and the split between shading and readback for `down`. `cargo bench --bench render`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use render::{Effects, Lighting, Renderer, Request, scenes};
+use render::{Request, scenes};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
-    let cams = scenes::asset_rig().expect("assets rig");
-    let mut r = match Renderer::new(
-        cams.clone(),
-        scenes::mission7_look(),
-        Effects::default(),
-        Lighting::default(),
-        1,
-    ) {
-        Ok(r) => r,
+    let (mut r, cams) = match scenes::asset_renderer(1) {
+        Ok(x) => x,
         Err(e) => {
             eprintln!("render bench skipped: {e}");
             return;
@@ -24,19 +17,7 @@ fn bench(c: &mut Criterion) {
     eprintln!("adapter: {}", r.adapter());
     // Mid-game: 10 targets about the centre, the drone at 2.5 m looking north.
     let scene = scenes::arena_scene(1, 3.0);
-    let reqs: Vec<Request> = cams
-        .iter()
-        .enumerate()
-        .map(|(i, cam)| {
-            let p = scenes::pose_of(cam, [10.5, 8.5, 2.5], 0.0, 0.0, std::f64::consts::FRAC_PI_2);
-            Request {
-                camera: i,
-                start: p,
-                end: p,
-                frame: 0,
-            }
-        })
-        .collect();
+    let reqs = scenes::rig_requests(&cams, [10.5, 8.5, 2.5], std::f64::consts::FRAC_PI_2);
     let mut buf = vec![0u8; cams.iter().map(|c| c.frame_bytes()).max().unwrap_or(0)];
     let mut g = c.benchmark_group("render");
     g.sample_size(20);

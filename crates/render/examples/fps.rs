@@ -2,7 +2,7 @@
 //! is `cargo bench --bench render`).
 //!
 //! `cargo run -p m7-render --release --example fps -- [frames]`
-use render::{Effects, Lighting, Renderer, Request, scenes};
+use render::{Request, scenes};
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -11,29 +11,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|s| s.parse())
         .transpose()?
         .unwrap_or(50);
-    let cams = scenes::asset_rig()?;
-    let mut r = Renderer::new(
-        cams.clone(),
-        scenes::mission7_look(),
-        Effects::default(),
-        Lighting::default(),
-        1,
-    )?;
-    println!("adapter: {}", r.adapter());
+    let (mut r, cams) = scenes::asset_renderer(1)?;
+    eprintln!("adapter: {}", r.adapter());
     let scene = scenes::arena_scene(1, 3.0);
-    let reqs: Vec<Request> = cams
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let p = scenes::pose_of(c, [10.5, 8.5, 2.5], 0.0, 0.0, 1.57);
-            Request {
-                camera: i,
-                start: p,
-                end: p,
-                frame: 0,
-            }
-        })
-        .collect();
+    let reqs = scenes::rig_requests(&cams, [10.5, 8.5, 2.5], std::f64::consts::FRAC_PI_2);
     let mut sum = 0u64;
     for (name, set) in [("down", &reqs[..1]), ("rig", &reqs[..])] {
         r.render(&scene, set, false, |_| {})?;

@@ -1,7 +1,7 @@
 //! Renders every camera of the rig once and writes the frames as PGM/PPM files.
 //!
 //! `cargo run -p m7-render --release --example snapshot -- OUT_DIR [x y z yaw_deg] [seconds]`
-use render::{Effects, Lighting, Renderer, Request, scenes};
+use render::scenes;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -16,29 +16,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let yaw = num(4, 90.0)?.to_radians();
     let seconds = num(5, 3.0)?;
     std::fs::create_dir_all(&out)?;
-    let cams = scenes::asset_rig()?;
-    let mut r = Renderer::new(
-        cams.clone(),
-        scenes::mission7_look(),
-        Effects::default(),
-        Lighting::default(),
-        1,
-    )?;
+    let (mut r, cams) = scenes::asset_renderer(1)?;
     eprintln!("adapter: {}", r.adapter());
     let scene = scenes::arena_scene(1, seconds);
-    let reqs: Vec<Request> = cams
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let p = scenes::pose_of(c, pos, 0.0, 0.0, yaw);
-            Request {
-                camera: i,
-                start: p,
-                end: p,
-                frame: 0,
-            }
-        })
-        .collect();
+    let reqs = scenes::rig_requests(&cams, pos, yaw);
     let mut err = None;
     r.render(&scene, &reqs, false, |f| {
         let c = &cams[f.camera];

@@ -1,7 +1,7 @@
 //! Fixed scenes and poses for tests, benches and snapshots: the rig from the repository's
 //! `assets/`, the standard start of the arena, and a body pose above the field.
 
-use crate::{ArenaLook, RenderCamera, Scene};
+use crate::{ArenaLook, Effects, Lighting, RenderCamera, RenderError, Renderer, Request, Scene};
 use camera::{CameraPose, Rig, world_from_camera};
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -56,4 +56,37 @@ pub fn pose_of(
 ) -> CameraPose {
     let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
     world_from_camera(Vector3::from(position), q, &cam.model.mount)
+}
+
+/// A renderer for the asset rig with default effects and lighting, seed `seed`.
+pub fn asset_renderer(seed: u64) -> Result<(Renderer, Vec<RenderCamera>), RenderError> {
+    let cams = asset_rig().map_err(|e| RenderError::Camera {
+        camera: "assets".into(),
+        why: e.to_string(),
+    })?;
+    let r = Renderer::new(
+        cams.clone(),
+        mission7_look(),
+        Effects::default(),
+        Lighting::default(),
+        seed,
+    )?;
+    Ok((r, cams))
+}
+
+/// One still frame of every camera for a level body at `position` (world ENU `[m]`) with `yaw`
+/// `[rad]`.
+pub fn rig_requests(cams: &[RenderCamera], position: [f64; 3], yaw: f64) -> Vec<Request> {
+    cams.iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let p = pose_of(c, position, 0.0, 0.0, yaw);
+            Request {
+                camera: i,
+                start: p,
+                end: p,
+                frame: 0,
+            }
+        })
+        .collect()
 }
