@@ -821,7 +821,25 @@ impl Config {
 
     /// The merged configuration as TOML, one section per file.
     pub fn to_toml(&self) -> Result<String> {
-        Ok(toml::to_string_pretty(self)?)
+        // Laid out as the files are: the mounts under vehicle.cameras, [render] in cameras.
+        let table = |v: toml::Value| match v {
+            toml::Value::Table(t) => t,
+            _ => toml::Table::new(),
+        };
+        let mut vehicle = table(toml::Value::try_from(&self.vehicle)?);
+        vehicle.insert(
+            "cameras".into(),
+            toml::Value::try_from(&self.camera_mounts)?,
+        );
+        let mut cameras = table(toml::Value::try_from(&self.cameras)?);
+        cameras.insert("render".into(), toml::Value::try_from(&self.render)?);
+        let mut all = toml::Table::new();
+        all.insert("arena".into(), toml::Value::try_from(&self.arena)?);
+        all.insert("vehicle".into(), toml::Value::Table(vehicle));
+        all.insert("cameras".into(), toml::Value::Table(cameras));
+        all.insert("mission".into(), toml::Value::try_from(&self.mission)?);
+        all.insert("mavlink".into(), toml::Value::try_from(&self.mavlink)?);
+        Ok(toml::to_string_pretty(&all)?)
     }
 }
 
