@@ -667,3 +667,30 @@ fn no_gpu_adapter_is_an_error_that_says_what_to_install() {
     );
     assert!(!log.exists(), "a log was left behind");
 }
+
+#[test]
+fn two_rendered_runs_with_one_seed_give_identical_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, seed: &str| {
+        let log = dir.path().join(format!("{name}.mcap"));
+        run_ok(
+            m7().args(["sim", "--duration", "0.1", "--seed", seed])
+                .args(["--set", "mission.log_profile=replay", "--log"])
+                .arg(&log),
+        );
+        let r = log::LogReader::open(&log).unwrap();
+        let mut frames = Vec::new();
+        for m in r.messages() {
+            let m = m.unwrap();
+            if m.topic.starts_with("camera/") {
+                frames.push((m.topic.clone(), m.log_time, m.data.into_owned()));
+            }
+        }
+        frames
+    };
+    let (a, b, c) = (run("a", "5"), run("b", "5"), run("c", "6"));
+    assert!(a.len() >= 7 * 3, "{} frames", a.len());
+    assert!(a == b, "same seed, different frames");
+    // Another seed: other sensor noise (and, later, another game).
+    assert!(a.len() == c.len() && a.iter().zip(&c).any(|(x, y)| x.2 != y.2));
+}
