@@ -30,8 +30,11 @@ pub struct PlateView {
     pub color: u32,
     /// Plate centre, world ENU `[m]`.
     pub world: [f64; 3],
-    /// Its pixel `[px]`.
+    /// The projection of its centre `[px]`.
     pub pixel: [f64; 2],
+    /// The centroid of the plate's image (perspective and distortion included) `[px]`: what
+    /// a detector measures.
+    pub centroid: [f64; 2],
     /// Depth along the optical axis `[m]`.
     pub depth: f64,
 }
@@ -143,7 +146,8 @@ pub fn grid_nodes_in_view(
     out
 }
 
-/// Target plates whose centre is visible in a frame (camera above the plate, inside the image
+/// Target plates whose centre is visible in a frame, with the pixel of the centre and the
+/// centroid of the plate's image (camera above the plate, inside the image
 /// by `margin` px, not hidden).
 pub fn plates_in_view(
     k: &Intrinsics,
@@ -159,11 +163,14 @@ pub fn plates_in_view(
             // A hair above the plate, so the robot's own top does not hide it.
             let p = Point3::new(r.position[0], r.position[1], r.height + 1e-5);
             let (pixel, depth) = view(k, pose, scene, p, margin)?;
+            let world = [p.x, p.y, r.height];
+            let centroid = disc_image_centroid(k, pose, world, r.plate_radius).unwrap_or(pixel);
             Some(PlateView {
                 robot: r.id,
                 color: r.color,
-                world: [p.x, p.y, r.height],
+                world,
                 pixel,
+                centroid,
                 depth,
             })
         })

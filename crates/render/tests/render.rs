@@ -194,6 +194,7 @@ fn grid_nodes_and_plates_project_where_the_camera_model_says() {
                     }
                     let exp =
                         disc_image_centroid(&k, &poses[ci], p.world, render::PLATE_RADIUS).unwrap();
+                    assert_eq!(exp, p.centroid, "the helper's centroid");
                     let e = (c[0] - exp[0]).hypot(c[1] - exp[1]);
                     worst = worst.max(e);
                     assert!(
