@@ -5,13 +5,15 @@
 //! residuals and a clear error, plus a documented repair, when a covariance stops being
 //! positive definite. Cross-checked against `filterpy` to 1e-9 (`tests/filterpy.rs`).
 //! [`assign`]: global nearest-neighbour association (Kuhn–Munkres under a χ² gate).
+//! [`target`]: a target's firmware motion and its prediction over a horizon as a mixture
+//! split at the firmware's branch points (the 20 s reversal).
 //!
-//! Not yet: the robot models (target firmware modes, the shared 20 s timer phase, obstacles),
-//! the Gaussian mixture over the firmware's branches, track management, the `ukf` stage and the
-//! evaluation command. They are issue 6's remaining work.
+//! Not yet: bumps and top touches as branches, obstacles, the joint estimate of the shared
+//! timer phase, track management, the `ukf` stage and the evaluation command. They are issue 6's remaining work.
 #![warn(missing_docs)]
 
 pub mod assign;
+pub mod target;
 pub mod unscented;
 
 pub use unscented::{
