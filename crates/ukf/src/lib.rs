@@ -6,13 +6,15 @@
 //! positive definite. Cross-checked against `filterpy` to 1e-9 (`tests/filterpy.rs`).
 //! [`assign`]: global nearest-neighbour association (Kuhn–Munkres under a χ² gate).
 //! [`target`]: a target's firmware motion and its prediction over a horizon as a mixture
-//! split at the firmware's branch points (the 20 s reversal).
+//! split at the firmware's branch points (the 20 s reversal). [`phase`]: the shared 20 s timer
+//! phase estimated jointly from every target's observed reversals, bump spins gated out.
 //!
-//! Not yet: bumps and top touches as branches, obstacles, the joint estimate of the shared
-//! timer phase, track management, the `ukf` stage and the evaluation command. They are issue 6's remaining work.
+//! Not yet: bumps and top touches as branches, obstacles, detecting spin starts in tracks (the
+//! phase estimator takes their times), track management, the `ukf` stage and the evaluation command. They are issue 6's remaining work.
 #![warn(missing_docs)]
 
 pub mod assign;
+pub mod phase;
 pub mod target;
 pub mod unscented;
 

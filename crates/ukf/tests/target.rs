@@ -154,3 +154,63 @@ fn the_firmware_lands_inside_the_predicted_distribution() {
     );
     assert!(coverage >= 0.90, "coverage {coverage}");
 }
+
+#[test]
+fn the_shared_phase_comes_from_every_target_and_ignores_bump_spins() {
+    // Ten targets under the real firmware, bumped at random times; the tracker would observe
+    // each 180° spin start with 0.15 s of noise. Timer reversals and bump spins both look like
+    // 180° spins: the estimator must find the timer's 0 s and reject the bumps.
+    use rand::RngExt;
+    use ukf::phase::{Sample, SharedPhase};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+    let mut est = SharedPhase::new(20.0);
+    let (mut timer_spins, mut bump_spins, mut bumps_rejected) = (0, 0, 0);
+    let dt = 0.005;
+    for robot in 0..10u64 {
+        let mut fw = TargetFirmware::new(Profile::Firmware);
+        let mut frng = rand_pcg::Pcg64Mcg::seed_from_u64(100 + robot);
+        let mut was_spinning = false;
+        let bump_at: Vec<f64> = (0..3).map(|_| rng.random_range(5.0..95.0)).collect();
+        let mut t = 0.0f64;
+        while t < 100.0 {
+            let bump = bump_at.iter().any(|b| (t - b).abs() < dt / 2.0);
+            let sw = Switches {
+                front_bump: bump,
+                ..Default::default()
+            };
+            fw.step((t * 1e9).round() as u64, sw, &mut frng);
+            let mode = fw.mode();
+            let spinning = matches!(mode, arena_sim::TargetMode::Spin { .. });
+            if spinning && !was_spinning {
+                let timer = matches!(
+                    mode,
+                    arena_sim::TargetMode::Spin {
+                        cause: arena_sim::firmware::SpinCause::Timer,
+                        ..
+                    }
+                );
+                let observed = t + 0.15 * rng.random_range(-1.7..1.7);
+                let r = est.add(observed, 0.15);
+                if timer {
+                    timer_spins += 1;
+                } else {
+                    bump_spins += 1;
+                    bumps_rejected += usize::from(r == Sample::Rejected);
+                }
+            }
+            was_spinning = spinning;
+            t += dt;
+        }
+    }
+    let (t0, sd) = est.estimate().unwrap();
+    let err = t0.min(20.0 - t0);
+    eprintln!(
+        "timer spins {timer_spins}, bump spins {bump_spins} ({bumps_rejected} rejected): t0 = {t0:.3} s ± {sd:.3} s"
+    );
+    assert!(timer_spins >= 40 && bump_spins >= 10);
+    assert!(err < 0.05, "phase off by {err} s");
+    assert!(
+        bumps_rejected as f64 >= 0.8 * bump_spins as f64,
+        "{bumps_rejected}/{bump_spins}"
+    );
+}
