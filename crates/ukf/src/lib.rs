@@ -8,12 +8,14 @@
 //! [`target`]: a target's firmware motion and its prediction over a horizon as a mixture
 //! split at the firmware's branch points (the 20 s reversal). [`phase`]: the shared 20 s timer
 //! phase estimated jointly from every target's observed reversals, bump spins gated out.
+//! [`obstacle`]: an obstacle on its circle (angle, radius, speed), a UKF on position detections.
 //!
-//! Not yet: bumps and top touches as branches, obstacles, detecting spin starts in tracks (the
+//! Not yet: bumps and top touches as branches, detecting spin starts in tracks (the
 //! phase estimator takes their times), track management, the `ukf` stage and the evaluation command. They are issue 6's remaining work.
 #![warn(missing_docs)]
 
 pub mod assign;
+pub mod obstacle;
 pub mod phase;
 pub mod target;
 pub mod unscented;

@@ -1,0 +1,70 @@
+//! Tracking the simulator's obstacles (rapier world, firmware, contacts) from noisy, sparse
+//! position detections with the obstacle UKF: error against the simulator's truth.
+
+use arena_sim::{Arena, ArenaConfig};
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use ukf::obstacle::ObstacleModel;
+
+#[test]
+fn obstacles_are_tracked_within_a_few_centimetres() {
+    let mut cfg = ArenaConfig::mission7(4);
+    cfg.drone = false;
+    let tick = cfg.tick_ns as f64 * 1e-9;
+    let mut arena = Arena::new(cfg);
+    let model = ObstacleModel::mission7([10.0, 10.0], 0.10);
+    let noise = Normal::new(0.0, 0.10).unwrap();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(11);
+    let obstacles: Vec<u32> = (0..arena.truth().robot_count)
+        .filter(|&i| arena.truth().robots[i as usize].kind == msgs::robot_kind::OBSTACLE)
+        .collect();
+    assert_eq!(obstacles.len(), 4);
+    let mut filters: Vec<Option<ukf::Ukf>> = vec![None; obstacles.len()];
+    let mut last_update = vec![0.0f64; obstacles.len()];
+    let (mut sq, mut n) = (0.0, 0usize);
+    let mut worst: f64 = 0.0;
+    let frames = 30 * 120; // 120 s at 30 Hz
+    let ticks_per_frame = (1.0 / 30.0 / tick).round() as usize;
+    for frame in 0..frames {
+        for _ in 0..ticks_per_frame {
+            arena.step();
+        }
+        let t = frame as f64 / 30.0;
+        let truth = arena.truth();
+        for (k, &id) in obstacles.iter().enumerate() {
+            let r = &truth.robots[id as usize];
+            let p = [r.position[0] as f64, r.position[1] as f64];
+            // Seen in 90 % of frames, with 0.10 m noise.
+            let seen = rng.random_range(0.0..1.0) < 0.9;
+            match (&mut filters[k], seen) {
+                (None, true) => {
+                    let z = [p[0] + noise.sample(&mut rng), p[1] + noise.sample(&mut rng)];
+                    filters[k] = Some(model.start(z, 0.33));
+                    last_update[k] = t;
+                }
+                (Some(f), _) => {
+                    model.predict(f, t - last_update[k]).unwrap();
+                    last_update[k] = t;
+                    if seen {
+                        let z = [p[0] + noise.sample(&mut rng), p[1] + noise.sample(&mut rng)];
+                        model.update(f, z).unwrap();
+                    }
+                    if t > 10.0 {
+                        let est = model.position(&f.x);
+                        let e = (est[0] - p[0]).hypot(est[1] - p[1]);
+                        sq += e * e;
+                        n += 1;
+                        worst = worst.max(e);
+                    }
+                }
+                (None, false) => {}
+            }
+        }
+    }
+    let rmse = (sq / n as f64).sqrt();
+    eprintln!(
+        "obstacle position RMSE {rmse:.3} m over {n} frames, worst {worst:.3} m (detections σ 0.10 m)"
+    );
+    assert!(rmse < 0.05, "rmse {rmse}");
+    assert!(worst < 0.25, "worst {worst}");
+}
