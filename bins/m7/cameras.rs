@@ -20,6 +20,8 @@ pub struct SimCameras {
     /// Index of the next frame per camera.
     next: Vec<u64>,
     headers: Vec<FrameHeader>,
+    /// Mount and exposure time `[s]` per camera.
+    mounts: Vec<(camera::Mount, f64)>,
     /// Frames rendered per camera.
     pub frames: Vec<u64>,
 }
@@ -97,6 +99,7 @@ impl SimCameras {
             period_ns: cfg.rig.cameras.iter().map(|c| 1e9 / c.rate).collect(),
             next: vec![0; n],
             headers,
+            mounts: cams.iter().map(|c| (c.model.mount, c.exposure)).collect(),
             frames: vec![0; n],
         })
     }
@@ -147,7 +150,6 @@ impl SimCameras {
             d.angular_velocity[1] as f64,
             d.angular_velocity[2] as f64,
         );
-        let cams: Vec<RenderCamera> = self.renderer.cameras().cloned().collect();
         // The body over the exposure (constant velocity and body rate), ±half of it.
         let pose_at = |mount: &camera::Mount, dt: f64| -> CameraPose {
             let qd = q * UnitQuaternion::from_scaled_axis(w * dt);
@@ -156,11 +158,11 @@ impl SimCameras {
         let reqs: Vec<Request> = due
             .iter()
             .map(|&i| {
-                let half = 0.5 * cams[i].exposure;
+                let (mount, exposure) = &self.mounts[i];
                 Request {
                     camera: i,
-                    start: pose_at(&cams[i].model.mount, -half),
-                    end: pose_at(&cams[i].model.mount, half),
+                    start: pose_at(mount, -0.5 * exposure),
+                    end: pose_at(mount, 0.5 * exposure),
                     frame: self.next[i],
                 }
             })
