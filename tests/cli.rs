@@ -555,14 +555,7 @@ fn sim_renders_every_camera_into_the_bus_and_the_log() {
     let frames = &v["camera_frames"];
     // Frames k/rate for k = 0..=rate inside [0, 1] s.
     assert_eq!(frames["camera/down"], 151, "{v}");
-    for cam in [
-        "front",
-        "left",
-        "right",
-        "back",
-        "stereo_left",
-        "stereo_right",
-    ] {
+    for cam in &camera::CAMERA_NAMES[1..] {
         assert_eq!(frames[format!("camera/{cam}")], 31, "{cam}: {v}");
     }
     let r = log::LogReader::open(&log).unwrap();

@@ -141,17 +141,21 @@ fn single_coverage(a: f32, b: f32, c: f32, hw: f32) -> f32 {
     return max(min(b, c + hw) - max(a, c - hw), 0.0) / (b - a);
 }
 
+// Whether a floor point lies on the square start pad at the field's centre.
+fn on_pad(p: vec2<f32>) -> bool {
+    let d = abs(p - vec2<f32>(0.5 * P.arena.x));
+    return d.x <= P.arena.w && d.y <= P.arena.w;
+}
+
 // Floor albedo at p, box-filtered over the pixel's footprint (extent e along x and y) [m].
 fn floor_albedo(p: vec2<f32>, e: vec2<f32>) -> vec3<f32> {
     let size = P.arena.x;
     let s = P.arena.y;
     let hw = P.arena.z;
-    let pad = P.arena.w;
-    let centre = 0.5 * size;
-    if (abs(p.x - centre) <= pad && abs(p.y - centre) <= pad) {
+    if (on_pad(p)) {
         return PAD_ALBEDO;
     }
-    // Mild texture: fine grain (4 cm, faded out as the footprint grows) and broad blotches.
+    // Mild texture: fine grain (2 cm, faded out as the footprint grows) and broad blotches.
     let fine = (cell_hash(floor(p / 0.02), 17u) - 0.5) * clamp(1.0 - max(e.x, e.y) / 0.02, 0.0, 1.0);
     let broad = value_noise(p / 0.6, 91u) - 0.5;
     let amp = P.arena2.y;
@@ -189,9 +193,7 @@ fn floor_id(p: vec2<f32>) -> u32 {
     let size = P.arena.x;
     let s = P.arena.y;
     let hw = P.arena.z;
-    let pad = P.arena.w;
-    let centre = 0.5 * size;
-    if (abs(p.x - centre) <= pad && abs(p.y - centre) <= pad) {
+    if (on_pad(p)) {
         return ID_PAD << 24u;
     }
     let n = round(p / s);
