@@ -687,3 +687,48 @@ fn two_rendered_runs_with_one_seed_give_identical_frames() {
     // Another seed: other sensor noise (and, later, another game).
     assert!(a.len() == c.len() && a.iter().zip(&c).any(|(x, y)| x.2 != y.2));
 }
+
+#[test]
+fn eval_tracking_scores_a_game_writes_json_and_csv_and_is_reproducible() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let json = dir.path().join(format!("{name}.json"));
+        let csv = dir.path().join(format!("{name}.csv"));
+        let mut c = m7();
+        c.args(["eval", "tracking", "--seed", "2", "--duration", "45"])
+            .arg("--summary-json")
+            .arg(&json)
+            .arg("--csv")
+            .arg(&csv);
+        let out = run_ok(&mut c);
+        assert!(String::from_utf8_lossy(&out.stdout).contains("seed 2: position RMSE"));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        (v, std::fs::read_to_string(&csv).unwrap())
+    };
+    let (a, csv_a) = run("a");
+    for k in [
+        "position_rmse_m",
+        "heading_rmse_deg",
+        "reversal_spike_ratio",
+        "timer_phase_error_s",
+        "coverage_95",
+        "id_swaps",
+    ] {
+        assert!(a[k].as_f64().is_some_and(f64::is_finite), "{k}: {a}");
+    }
+    assert!(a["position_rmse_m"].as_f64().unwrap() < 0.12, "{a}");
+    // Ten targets and four obstacles, 30 frames a second for 45 s.
+    assert_eq!(csv_a.lines().count(), 1 + 14 * 45 * 30);
+    let (mut b, csv_b) = run("b");
+    assert_eq!(csv_a, csv_b);
+    b["wall_seconds"] = a["wall_seconds"].clone();
+    assert_eq!(a, b);
+    // A bad argument is an error that names it.
+    let out = m7()
+        .args(["eval", "tracking", "--duration=-3"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
+}

@@ -6,6 +6,7 @@
 mod cameras;
 mod config;
 mod demo;
+mod eval;
 mod run;
 mod sim;
 mod tools;
@@ -101,6 +102,11 @@ enum Command {
         #[command(subcommand)]
         cmd: TopicsCmd,
     },
+    /// Evaluate a part of the stack on simulated games (`m7 eval tracking --seed N`).
+    Eval {
+        #[command(subcommand)]
+        cmd: eval::EvalCmd,
+    },
     /// Show the configuration.
     Config {
         /// Print the merged configuration (files + --set) as TOML.
@@ -189,6 +195,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             schemas,
         }) => tools::info(&log_file, json, schemas),
         Some(Command::Topics { cmd }) => tools::topics(cmd),
+        Some(Command::Eval { cmd }) => eval::run(cmd),
         Some(Command::Config { print, config }) => {
             let dir = config
                 .config_dir

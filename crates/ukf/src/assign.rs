@@ -102,13 +102,8 @@ pub fn mahalanobis2(p: &Predicted, z: &DVector<f64>) -> Option<f64> {
 /// Returns, per track, the detection it takes.
 pub fn gnn(tracks: &[Predicted], detections: &[DVector<f64>], gate: f64) -> Vec<Option<usize>> {
     let (nt, nd) = (tracks.len(), detections.len());
-    if nt == 0 || nd == 0 {
-        return vec![None; nt];
-    }
-    // Columns: the detections, then one "miss" column per track, priced at the gate: any pair
-    // inside the gate beats leaving the track empty, and conflicts resolve globally.
-    let big = 1e9;
-    let mut cost = DMatrix::from_element(nt, nd + nt, big);
+    let mut cost = DMatrix::from_element(nt, nd, f64::INFINITY);
+    let mut miss = vec![0.0; nt];
     for (i, t) in tracks.iter().enumerate() {
         let ln_det =
             t.s.clone()
@@ -122,12 +117,40 @@ pub fn gnn(tracks: &[Predicted], detections: &[DVector<f64>], gate: f64) -> Vec<
                 cost[(i, j)] = d2 + ln_det;
             }
         }
-        cost[(i, nd + i)] = gate + ln_det;
+        miss[i] = gate + ln_det;
     }
-    hungarian(&cost)
+    gnn_costs(&cost, &miss)
+}
+
+/// Global nearest neighbour on precomputed costs: `cost[(track, detection)]` (infinite or NaN
+/// outside the gate) and each track's cost of taking nothing, `miss` (any pair cheaper than
+/// its track's miss cost beats leaving the track empty; conflicts resolve globally).
+/// Returns, per track, the detection it takes.
+pub fn gnn_costs(cost: &DMatrix<f64>, miss: &[f64]) -> Vec<Option<usize>> {
+    let (nt, nd) = cost.shape();
+    if nt == 0 || nd == 0 {
+        return vec![None; nt];
+    }
+    // Columns: the detections, then one "miss" column per track.
+    let big = 1e9;
+    let mut full = DMatrix::from_element(nt, nd + nt, big);
+    for i in 0..nt {
+        for j in 0..nd {
+            let c = cost[(i, j)];
+            if c.is_finite() {
+                full[(i, j)] = c;
+            }
+        }
+        full[(i, nd + i)] = if miss[i].is_finite() {
+            miss[i]
+        } else {
+            big / 2.0
+        };
+    }
+    hungarian(&full)
         .into_iter()
         .enumerate()
-        .map(|(i, c)| c.filter(|&j| j < nd && cost[(i, j)] < big))
+        .map(|(i, c)| c.filter(|&j| j < nd && full[(i, j)] < big))
         .collect()
 }
 

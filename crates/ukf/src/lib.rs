@@ -10,14 +10,26 @@
 //! phase estimated jointly from every target's observed reversals, bump spins gated out.
 //! [`obstacle`]: an obstacle on its circle (angle, radius, speed), a UKF on position detections.
 //!
-//! Not yet: bumps and top touches as branches, detecting spin starts in tracks (the
-//! phase estimator takes their times), track management, the `ukf` stage and the evaluation command. They are issue 6's remaining work.
+//! [`tracker`]: the multi-robot tracker — per target a Gaussian mixture over
+//! `[x, y, heading]` with firmware modes that branches where the firmware does (reversals at
+//! the shared phase, unexplained spins, known drone events, predicted contacts), at most 8
+//! components; obstacles on their circle; GNN association on mixture likelihoods; spawn,
+//! confirm, re-identify, retire with fate; `predict_ahead` for the planner.
+//! [`footprint`]: what the cameras see on the floor. [`eval`]: the documented detection model
+//! and the scores of `m7 eval tracking`.
+//!
+//! Not yet (issue 6 stays open): the `ukf` stage on the bus and `tracks` in `m7 sim`; the
+//! heading (≈18° RMSE against ≤10°), identity-swap (≈80 per game against ≤1) and coverage
+//! (0.83–0.91 against 0.90–0.99) targets; robot-robot contacts enter only as a bump hazard.
 #![warn(missing_docs)]
 
 pub mod assign;
+pub mod eval;
+pub mod footprint;
 pub mod obstacle;
 pub mod phase;
 pub mod target;
+pub mod tracker;
 pub mod unscented;
 
 pub use unscented::{

@@ -30,7 +30,7 @@ impl ObstacleModel {
             centre,
             angle_diffusion: 1e-5,
             radius_diffusion: 1e-4,
-            speed_diffusion: 0.02,
+            speed_diffusion: 0.002,
             position_sigma,
         }
     }

@@ -6,7 +6,10 @@
 //! [`SharedPhase`] finds the consensus of the samples on the 20 s circle (the largest set that
 //! agrees with one of them within the gate, RANSAC-like over every sample) and takes its
 //! weighted circular mean: bump spins fall at random phases, rarely agree with each other, and
-//! cannot drag the clock whenever they arrive. O(n²) in the samples kept.
+//! cannot drag the clock whenever they arrive. A consensus is ranked first by how many distinct
+//! periods its samples come from (true reversals recur every period; two robots bumping into
+//! each other spin at one instant and would otherwise form a pair), then by its size, then by
+//! its spread. O(n²) in the samples kept.
 
 /// Estimate of the timer's offset `t₀` modulo the period.
 #[derive(Debug, Clone, PartialEq)]
@@ -17,6 +20,8 @@ pub struct SharedPhase {
     pub gate_sigmas: f64,
     /// Observed spin starts modulo the period, with their σ `[s]`.
     samples: Vec<(f64, f64)>,
+    /// The period index (`floor(t / period)`) of each sample.
+    periods: Vec<i64>,
 }
 
 /// What became of a sample.
@@ -35,6 +40,7 @@ impl SharedPhase {
             period,
             gate_sigmas: 3.0,
             samples: Vec::new(),
+            periods: Vec::new(),
         }
     }
 
@@ -51,7 +57,7 @@ impl SharedPhase {
     /// agreeing, ties to the tightest), by index.
     fn inliers(&self) -> Vec<usize> {
         let mut best: Vec<usize> = Vec::new();
-        let mut best_spread = f64::INFINITY;
+        let mut best_key = (0usize, 0usize, f64::NEG_INFINITY);
         for &c in &self.samples {
             let set: Vec<usize> = (0..self.samples.len())
                 .filter(|&j| self.agree(c, self.samples[j]))
@@ -60,9 +66,16 @@ impl SharedPhase {
                 .iter()
                 .map(|&j| self.diff(self.samples[j].0, c.0).powi(2))
                 .sum();
-            if set.len() > best.len() || (set.len() == best.len() && spread < best_spread) {
+            let mut ks: Vec<i64> = set.iter().map(|&j| self.periods[j]).collect();
+            ks.sort_unstable();
+            ks.dedup();
+            let key = (ks.len(), set.len(), -spread);
+            if key.0 > best_key.0
+                || (key.0 == best_key.0
+                    && (key.1 > best_key.1 || (key.1 == best_key.1 && key.2 > best_key.2)))
+            {
                 best = set;
-                best_spread = spread;
+                best_key = key;
             }
         }
         best
@@ -75,6 +88,7 @@ impl SharedPhase {
             return Sample::Rejected;
         }
         self.samples.push((t.rem_euclid(self.period), sigma));
+        self.periods.push((t / self.period).floor() as i64);
         let last = self.samples.len() - 1;
         if self.inliers().contains(&last) {
             Sample::Accepted
@@ -108,6 +122,11 @@ impl SharedPhase {
     pub fn phase_at(&self, t: f64) -> Option<f64> {
         self.estimate()
             .map(|(t0, _)| (t - t0).rem_euclid(self.period))
+    }
+
+    /// Every sample kept: `(start mod period, σ)` `[s]`.
+    pub fn samples(&self) -> &[(f64, f64)] {
+        &self.samples
     }
 
     /// Samples in the consensus and samples outside it (bump spins).

@@ -233,7 +233,7 @@ fn pdf(x: f64) -> f64 {
 }
 
 /// Standard normal CDF (Abramowitz–Stegun 7.1.26 on erf, |error| < 1.5e-7).
-fn phi(x: f64) -> f64 {
+pub(crate) fn phi(x: f64) -> f64 {
     let z = x.abs() / std::f64::consts::SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
     let poly = t
