@@ -52,6 +52,7 @@ fn tracker(c: &mut Criterion) {
         tr.update(Frame {
             detections: &d,
             footprint: &everywhere,
+            classes: &ukf::tracker::ALL_CLASSES,
         });
     }
     while arena.time_ns() < 40_033_333_333 {
@@ -75,6 +76,7 @@ fn tracker(c: &mut Criterion) {
                 t.update(Frame {
                     detections: &next,
                     footprint: &everywhere,
+                    classes: &ukf::tracker::ALL_CLASSES,
                 });
             },
             BatchSize::SmallInput,

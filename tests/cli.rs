@@ -732,3 +732,59 @@ fn eval_tracking_scores_a_game_writes_json_and_csv_and_is_reproducible() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
 }
+
+#[test]
+fn sim_tracks_every_robot_it_sees_beside_the_truth() {
+    // The stand-in detector and the ukf stage run in `m7 sim`; `tracks` (and `/viz/tracks`
+    // for Foxglove) are logged at the camera tick and follow the truth.
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("track.mcap");
+    let mut c = m7();
+    c.args(["sim", "--no-render", "--duration", "30", "--log"])
+        .arg(&log);
+    run_ok(&mut c);
+    let r = log::LogReader::open(&log).unwrap();
+    let truth = r.read_topic(msgs::topics::TRUTH).unwrap();
+    let tracks = r.read_topic(msgs::topics::TRACKS).unwrap();
+    assert!(tracks.len() >= 25 * 29, "{} tracks messages", tracks.len());
+    let viz = r
+        .messages()
+        .map(|m| m.unwrap())
+        .filter(|m| m.topic == "/viz/tracks")
+        .count();
+    assert_eq!(viz, tracks.len());
+    let (mut errors, mut last_count) = (Vec::new(), 0);
+    for t in &tracks {
+        let Some(gt) = truth
+            .iter()
+            .find(|g| g.header.stamp_ns == t.header.stamp_ns)
+        else {
+            continue;
+        };
+        last_count = t.count;
+        for tr in t.tracks.iter().take(t.count as usize) {
+            let d = gt
+                .robots
+                .iter()
+                .take(gt.robot_count as usize)
+                .filter(|g| {
+                    g.kind == tr.kind
+                        && (tr.kind == msgs::robot_kind::OBSTACLE || g.color == tr.color)
+                })
+                .map(|g| (g.position[0] - tr.position[0]).hypot(g.position[1] - tr.position[1]))
+                .fold(f32::INFINITY, f32::min);
+            if t.header.stamp_ns - tr.last_seen_ns < 100_000_000 {
+                errors.push(d);
+            }
+        }
+    }
+    errors.sort_by(f32::total_cmp);
+    assert!(errors.len() > 1000, "{} samples", errors.len());
+    let median = errors[errors.len() / 2];
+    let p95 = errors[errors.len() * 95 / 100];
+    eprintln!(
+        "tracks within 0.1 s of a detection: median {median:.3} m, 95th percentile {p95:.3} m, {last_count} tracks at the end"
+    );
+    assert!(median < 0.1 && p95 < 0.3, "median {median}, p95 {p95}");
+    assert!(last_count >= 8, "{last_count}");
+}

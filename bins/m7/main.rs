@@ -10,6 +10,7 @@ mod eval;
 mod run;
 mod sim;
 mod tools;
+mod tracking;
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};

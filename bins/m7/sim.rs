@@ -10,6 +10,7 @@ use crate::run::{
     Finished, TRUTH_RATE, arena_config, default_log_path, finish, load_config, progress, recorder,
     stop_flag, wrap_up,
 };
+use crate::tracking::{SimDetectorStage, UkfStage};
 use anyhow::{Context, Result, bail};
 use arena_sim::autopilot::Sensors;
 use arena_sim::{Arena, Autopilot, LinkKind};
@@ -192,6 +193,9 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
             graph.spawn(Box::new(stage))?;
             demo = Some(report);
         }
+        // Tracking: the stand-in detector (until `vision`) and the tracker.
+        graph.spawn(Box::new(SimDetectorStage::new(&cfg.rig, seed)))?;
+        graph.spawn(Box::new(UkfStage::new(&cfg.rig)))?;
     }
     let mut outputs = vec![CLOCK.info, IMU.info, RANGE.info, TRUTH.info, EVENTS.info];
     let mut inputs = vec![];

@@ -388,6 +388,7 @@ impl Evaluation {
         self.tracker.update(Frame {
             detections: &dets,
             footprint: &footprint,
+            classes: &crate::tracker::ALL_CLASSES,
         });
         self.score(t, truth, &footprint);
         self.frames += 1;

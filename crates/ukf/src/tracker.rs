@@ -116,6 +116,9 @@ pub struct Detection {
     pub covariance: [f64; 4],
 }
 
+/// Every class, for a [`Frame`] that looked for all of them.
+pub const ALL_CLASSES: [Class; 3] = [Class::Red, Class::Green, Class::Obstacle];
+
 /// A perception cycle: the detections and where the cameras looked.
 #[derive(Debug, Clone, Copy)]
 pub struct Frame<'a> {
@@ -123,6 +126,9 @@ pub struct Frame<'a> {
     pub detections: &'a [Detection],
     /// Where robots could have been seen.
     pub footprint: &'a Footprint,
+    /// The classes this cycle looked for: tracks of other classes are left alone (no miss),
+    /// as when target and obstacle detections arrive as separate messages.
+    pub classes: &'a [Class],
 }
 
 /// A known input from the drone.
@@ -659,7 +665,7 @@ impl Tracker {
     /// Fuses one perception cycle (detections at the current time).
     pub fn update(&mut self, frame: Frame<'_>) {
         let t = self.t;
-        for class in [Class::Red, Class::Green, Class::Obstacle] {
+        for &class in frame.classes {
             let dets: Vec<&Detection> = frame
                 .detections
                 .iter()

@@ -112,6 +112,7 @@ fn touch_run(tell: bool) -> f64 {
             tracker.update(Frame {
                 detections: &d,
                 footprint: &fp,
+                classes: &ukf::tracker::ALL_CLASSES,
             });
             let after = touch_ns as f64 * 1e-9 + 0.614;
             if t > after && t < after + 2.0 {
@@ -159,6 +160,7 @@ fn clutter_never_makes_more_tracks_than_robots() {
         tracker.update(Frame {
             detections: &dets,
             footprint: &fp,
+            classes: &ukf::tracker::ALL_CLASSES,
         });
     }
     let e = tracker.estimates();
@@ -193,6 +195,7 @@ fn a_target_driving_over_the_green_edge_is_retired_as_scored_and_bad_input_is_ig
         tracker.update(Frame {
             detections: seen,
             footprint: &fp,
+            classes: &ukf::tracker::ALL_CLASSES,
         });
     }
     let e = tracker.estimates();
