@@ -68,7 +68,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
             let mut w = std::io::BufWriter::new(f);
             writeln!(
                 w,
-                "seed,t,robot,track,in_view,true_x,true_y,true_heading,est_x,est_y,est_heading,position_error,heading_error,position_sigma"
+                "seed,t,robot,track,in_view,true_x,true_y,true_heading,est_x,est_y,est_heading,position_error,heading_error,position_sigma,mode,heading_scored"
             )?;
             Some(w)
         }
@@ -94,15 +94,19 @@ fn tracking(a: TrackingArgs) -> Result<()> {
         let s = arena.score();
         let r = ev.report((s.over_green, s.lost));
         println!(
-            "seed {seed}: position RMSE {:.3} m, heading RMSE {:.1} deg, reversal spike {:.2} (worst {:.2}), \
-             timer phase error {:.3} s, coverage {:.3} ({} samples), id swaps {}, obstacle RMSE {:.3} m ({:.1} s wall)",
+            "seed {seed}: position RMSE {:.3} m, heading RMSE {:.1} deg ({:.1} by track age), reversal spike {:.2} (worst {:.2}), \
+             timer phase error {:.3} s, coverage {:.3} ({} samples; {:.3}/{:.3}/{:.3} at <2/2-5/5-10 s), id swaps {}, obstacle RMSE {:.3} m ({:.1} s wall)",
             r.position_rmse_m,
             r.heading_rmse_deg,
+            r.heading_rmse_track_age_deg,
             r.reversal_spike_ratio,
             r.reversal_spike_ratio_worst,
             r.timer_phase_error_s,
             r.coverage_95,
             r.coverage_samples,
+            r.coverage_95_by_horizon[0],
+            r.coverage_95_by_horizon[1],
+            r.coverage_95_by_horizon[2],
             r.id_swaps,
             r.obstacle_rmse_m,
             wall
@@ -111,7 +115,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
             for row in &ev.series {
                 writeln!(
                     w,
-                    "{seed},{:.4},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                    "{seed},{:.4},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{}",
                     row.t,
                     row.robot,
                     if row.track == u32::MAX {
@@ -128,7 +132,9 @@ fn tracking(a: TrackingArgs) -> Result<()> {
                     row.estimate[2],
                     row.position_error,
                     row.heading_error,
-                    row.position_sigma
+                    row.position_sigma,
+                    row.mode,
+                    row.heading_scored as u8
                 )?;
             }
         }

@@ -18,7 +18,9 @@
 //! in view (Kuhn–Munkres on distance, gated at 1 m); a robot keeps its last matched track while
 //! out of view. An identity swap is a track matched to a different robot than before.
 //! - `position_rmse_m`: robots in view, their track's mean position.
-//! - `heading_rmse_deg`: the same, once the track has been confirmed for 3 s.
+//! - `heading_rmse_deg`: the same, once the robot has been in view for 3 s without a break;
+//!   `heading_rmse_track_age_deg`: once its track's current state is 3 s old (birth or
+//!   re-identification), so the first seconds after a robot comes back into view count.
 //! - `reversal_spike_ratio`: per 20 s reversal, the worst per-frame RMS position error (robots
 //!   in view) in the 5 s after it over the worst in the 5 s before; the median over the game's
 //!   reversals (`reversal_spike_ratio_worst`: the largest).
@@ -249,6 +251,10 @@ pub struct SeriesRow {
     pub heading_error: f64,
     /// Track's position σ (square root of the covariance's larger eigenvalue) `[m]`.
     pub position_sigma: f64,
+    /// The robot's firmware mode (`msgs::robot_mode`).
+    pub mode: u32,
+    /// The sample counts in the heading score (in view for ≥ 3 s without a break).
+    pub heading_scored: bool,
 }
 
 /// The scores of one game.
@@ -264,8 +270,11 @@ pub struct Report {
     pub false_alarms: u64,
     /// Position RMSE of targets in view `[m]`.
     pub position_rmse_m: f64,
-    /// Heading RMSE of targets in view tracked ≥ 3 s `[deg]`.
+    /// Heading RMSE of targets in view for ≥ 3 s without a break `[deg]`.
     pub heading_rmse_deg: f64,
+    /// Heading RMSE of targets in view whose track state is ≥ 3 s old (birth or
+    /// re-identification; a robot coming back into view counts at once) `[deg]`.
+    pub heading_rmse_track_age_deg: f64,
     /// Median over reversals of worst-after / worst-before `[-]`.
     pub reversal_spike_ratio: f64,
     /// The largest of those ratios `[-]`.
@@ -280,6 +289,8 @@ pub struct Report {
     pub coverage_95: f64,
     /// Samples behind `coverage_95` `[-]`.
     pub coverage_samples: u64,
+    /// `coverage_95` by time since the last detection: < 2 s, 2–5 s, 5–10 s `[-]`.
+    pub coverage_95_by_horizon: [f64; 3],
     /// Identity swaps `[-]`.
     pub id_swaps: u32,
     /// Position RMSE of obstacles in view `[m]`.
@@ -288,6 +299,9 @@ pub struct Report {
     pub in_view_tracked: f64,
     /// Target tracks confirmed by the end `[-]`.
     pub target_tracks: u32,
+    /// Track management: new ids, re-identifications, duplicates dropped, tentative tracks
+    /// expired (targets and obstacles) `[-]`.
+    pub management: [u32; 4],
     /// Target tracks retired as scored / lost `[-]`.
     pub retired_scored: u32,
     /// Target tracks retired as lost `[-]`.
@@ -321,12 +335,15 @@ pub struct Evaluation {
     false_alarms: u64,
     pos_sq: (f64, u64),
     head_sq: (f64, u64),
+    head_age_sq: (f64, u64),
+    in_view_since: Vec<Option<f64>>,
     obst_sq: (f64, u64),
     in_view: (u64, u64),
     frame_err: Vec<(f64, f64)>,
     phase_err: f64,
     phase_known: f64,
     coverage: (u64, u64),
+    coverage_bins: [(u64, u64); 3],
     swaps: u32,
     last_t: f64,
     truth_offset: Option<f64>,
@@ -352,12 +369,15 @@ impl Evaluation {
             false_alarms: 0,
             pos_sq: (0.0, 0),
             head_sq: (0.0, 0),
+            head_age_sq: (0.0, 0),
+            in_view_since: Vec::new(),
             obst_sq: (0.0, 0),
             in_view: (0, 0),
             frame_err: Vec::new(),
             phase_err: 0.0,
             phase_known: f64::NAN,
             coverage: (0, 0),
+            coverage_bins: [(0, 0); 3],
             swaps: 0,
             last_t: 0.0,
             truth_offset: None,
@@ -403,6 +423,16 @@ impl Evaluation {
             .collect();
         if self.last_track.len() < robots.len() {
             self.last_track.resize(robots.len(), None);
+            self.in_view_since.resize(robots.len(), None);
+        }
+        for (i, r) in robots.iter().enumerate() {
+            let inside = r.mode != robot_mode::LEFT_FIELD
+                && footprint.contains([r.position[0] as f64, r.position[1] as f64]);
+            self.in_view_since[i] = match (inside, self.in_view_since[i]) {
+                (false, _) => None,
+                (true, None) => Some(t),
+                (true, since) => since,
+            };
         }
         // The truth's timer offset, from any live target.
         if self.truth_offset.is_none()
@@ -480,6 +510,7 @@ impl Evaluation {
                 self.in_view.1 += 1;
             }
             let (mut pe, mut he, mut sig) = (f64::NAN, f64::NAN, f64::NAN);
+            let mut heading_scored = false;
             if let Some(e) = est {
                 pe = (e.mean[0] - p[0]).hypot(e.mean[1] - p[1]);
                 he = wrap_angle(e.mean[2] - r.heading as f64);
@@ -492,15 +523,22 @@ impl Evaluation {
                         self.pos_sq.1 += 1;
                         frame_sq.0 += pe * pe;
                         frame_sq.1 += 1;
-                        let confirmed = self
+                        // Seen for 3 s: in view without a break for 3 s (the score), and,
+                        // stricter, the track's current state 3 s old (re-entries count).
+                        if self.in_view_since[i].is_some_and(|a| t - a >= 3.0) {
+                            heading_scored = true;
+                            self.head_sq.0 += he * he;
+                            self.head_sq.1 += 1;
+                        }
+                        let acquired = self
                             .tracker
                             .tracks()
                             .iter()
                             .find(|x| x.id == e.id)
-                            .and_then(|x| x.confirmed_at);
-                        if confirmed.is_some_and(|c| t - c >= 3.0) {
-                            self.head_sq.0 += he * he;
-                            self.head_sq.1 += 1;
+                            .map(|x| x.acquired);
+                        if acquired.is_some_and(|a| t - a >= 3.0) {
+                            self.head_age_sq.0 += he * he;
+                            self.head_age_sq.1 += 1;
                         }
                     } else {
                         self.obst_sq.0 += pe * pe;
@@ -512,9 +550,19 @@ impl Evaluation {
                     && let Some(tr) = self.tracker.tracks().iter().find(|x| x.id == e.id)
                 {
                     let hit = inside_hpd(&tr.components, p, 0.95, &mut self.score_rng);
+                    let h = t - e.last_seen;
+                    let bin = &mut self.coverage_bins[if h < 2.0 {
+                        0
+                    } else if h < 5.0 {
+                        1
+                    } else {
+                        2
+                    }];
                     self.coverage.1 += 1;
+                    bin.1 += 1;
                     if hit {
                         self.coverage.0 += 1;
+                        bin.0 += 1;
                     }
                 }
             }
@@ -529,6 +577,8 @@ impl Evaluation {
                     position_error: pe,
                     heading_error: he,
                     position_sigma: sig,
+                    mode: r.mode,
+                    heading_scored,
                 });
             }
         }
@@ -593,6 +643,7 @@ impl Evaluation {
             false_alarms: self.false_alarms,
             position_rmse_m: rms(self.pos_sq),
             heading_rmse_deg: rms(self.head_sq).to_degrees(),
+            heading_rmse_track_age_deg: rms(self.head_age_sq).to_degrees(),
             reversal_spike_ratio: median,
             reversal_spike_ratio_worst: ratios.last().copied().unwrap_or(f64::NAN),
             reversals: ratios.len() as u32,
@@ -608,12 +659,23 @@ impl Evaluation {
                 self.coverage.0 as f64 / self.coverage.1 as f64
             },
             coverage_samples: self.coverage.1,
+            coverage_95_by_horizon: self.coverage_bins.map(|(a, n)| {
+                if n == 0 {
+                    f64::NAN
+                } else {
+                    a as f64 / n as f64
+                }
+            }),
             id_swaps: self.swaps,
             obstacle_rmse_m: rms(self.obst_sq),
             in_view_tracked: if self.in_view.1 == 0 {
                 f64::NAN
             } else {
                 self.in_view.0 as f64 / self.in_view.1 as f64
+            },
+            management: {
+                let c = self.tracker.counters();
+                [c.confirmed, c.reidentified, c.duplicates, c.expired]
             },
             target_tracks: ests.iter().filter(|e| e.class != Class::Obstacle).count() as u32,
             retired_scored: count(Status::Retired(crate::tracker::Fate::Scored)),

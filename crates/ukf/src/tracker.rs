@@ -302,6 +302,9 @@ pub struct Track {
     pub last_seen: f64,
     /// Time it was confirmed `[s]`.
     pub confirmed_at: Option<f64>,
+    /// Time its current state began: birth, or the birth of the tentative track it was
+    /// re-identified from `[s]`.
+    pub acquired: f64,
     last_branch: f64,
 }
 
@@ -372,6 +375,20 @@ pub struct Tracker {
     phase_applied: bool,
     /// [`Self::timer_offset`], recomputed whenever a sample is added.
     offset: Option<(f64, f64)>,
+    counters: Counters,
+}
+
+/// What track management did so far.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Tracks confirmed with a new id `[-]`.
+    pub confirmed: u32,
+    /// Tentative tracks that took over a confirmed (or retired) track of a full class `[-]`.
+    pub reidentified: u32,
+    /// Tracks dropped as duplicates of another on the same robot `[-]`.
+    pub duplicates: u32,
+    /// Tentative tracks dropped unconfirmed `[-]`.
+    pub expired: u32,
 }
 
 /// Mixture density of the position marginal.
@@ -430,6 +447,7 @@ impl Tracker {
             gamma: (3.0 + sp.lambda()).sqrt(),
             phase_applied: false,
             offset: None,
+            counters: Counters::default(),
         }
     }
 
@@ -470,6 +488,11 @@ impl Tracker {
                 c.mode_since = last;
             }
         }
+    }
+
+    /// What track management did so far.
+    pub fn counters(&self) -> Counters {
+        self.counters
     }
 
     /// The time the estimates refer to `[s]`.
@@ -887,6 +910,7 @@ impl Tracker {
             born: t,
             last_seen: t,
             confirmed_at: None,
+            acquired: t,
             last_branch: t,
         });
     }
@@ -925,6 +949,9 @@ impl Tracker {
         drop.sort_unstable();
         drop.dedup();
         for k in drop.into_iter().rev() {
+            if self.tracks[k].status != Status::Tentative {
+                self.counters.duplicates += 1;
+            }
             self.tracks.remove(k);
         }
         let mut i = 0;
@@ -936,6 +963,7 @@ impl Tracker {
             }
             if t - tr.born > self.config.tentative_timeout {
                 self.tracks.remove(i);
+                self.counters.expired += 1;
                 continue;
             }
             if tr.hits < self.config.confirm_hits {
@@ -959,6 +987,7 @@ impl Tracker {
                 tr.confirmed_at = Some(t);
                 tr.id = self.next_id;
                 self.next_id += 1;
+                self.counters.confirmed += 1;
                 i += 1;
                 continue;
             }
@@ -992,6 +1021,8 @@ impl Tracker {
                     old.hits += new.hits;
                     old.last_seen = new.last_seen;
                     old.last_branch = new.last_branch;
+                    old.acquired = new.born;
+                    self.counters.reidentified += 1;
                     old.status = Status::Confirmed;
                 }
                 None => i += 1,
@@ -1196,6 +1227,7 @@ impl Tracker {
             gamma: self.gamma,
             phase_applied: self.phase_applied,
             offset: self.offset,
+            counters: self.counters,
         };
         let mut evs: Vec<PlannedEvent> = events
             .iter()
@@ -1591,6 +1623,7 @@ mod tests {
             born: 0.0,
             last_seen: 0.0,
             confirmed_at: Some(0.0),
+            acquired: 0.0,
             last_branch: 0.0,
         });
         tr.fuse(0, [3.3, 4.1], Matrix2::identity() * 0.01);
