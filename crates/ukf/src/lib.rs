@@ -18,7 +18,7 @@
 //! [`footprint`]: what the cameras see on the floor. [`eval`]: the documented detection model
 //! and the scores of `m7 eval tracking`.
 //!
-//! Not yet (issue 6 stays open): the heading (11° RMSE against ≤ 10°), identity-swap (≈ 80
+//! Not yet (issue 6 stays open): the heading (10.3° RMSE against ≤ 10°), identity-swap (≈ 73
 //! per game against ≤ 1) and coverage (0.83–0.91 against 0.90–0.99) targets; robot-robot
 //! contacts enter only as a bump hazard. The bus stage is in the binary (`bins/m7/tracking.rs`).
 #![warn(missing_docs)]
