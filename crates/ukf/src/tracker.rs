@@ -400,6 +400,36 @@ pub struct Counters {
     pub expired: u32,
 }
 
+/// Six driving hypotheses at `z` `[m]` with headings 60° apart (σ 30°) and position
+/// covariance `r`, sharing `weight`: what one detection says about a robot.
+fn heading_hypotheses(
+    z: [f64; 2],
+    r: &Matrix2<f64>,
+    weight: f64,
+    t: f64,
+    hits: u32,
+) -> impl Iterator<Item = Component> + '_ {
+    (0..6).map(move |k| {
+        let mut cov = Matrix3::zeros();
+        cov.fixed_view_mut::<2, 2>(0, 0).copy_from(r);
+        cov[(2, 2)] = (std::f64::consts::PI / 6.0).powi(2);
+        Component {
+            weight: weight / 6.0,
+            mean: Vector3::new(
+                z[0],
+                z[1],
+                wrap_angle(k as f64 * std::f64::consts::FRAC_PI_3),
+            ),
+            cov,
+            mode: Mode::Drive,
+            mode_since: t,
+            queued: false,
+            contact: false,
+            hits_at_mode: hits,
+        }
+    })
+}
+
 /// Mixture density of the position marginal.
 pub fn position_density(components: &[Component], p: [f64; 2]) -> f64 {
     components
@@ -838,25 +868,9 @@ impl Tracker {
             for c in &mut tr.components {
                 c.weight *= 1.0 - w_new;
             }
-            for k in 0..6 {
-                let mut cov = Matrix3::zeros();
-                cov.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
-                cov[(2, 2)] = (std::f64::consts::PI / 6.0).powi(2);
-                tr.components.push(Component {
-                    weight: w_new / 6.0,
-                    mean: Vector3::new(
-                        z[0],
-                        z[1],
-                        wrap_angle(k as f64 * std::f64::consts::FRAC_PI_3),
-                    ),
-                    cov,
-                    mode: Mode::Drive,
-                    mode_since: t,
-                    queued: false,
-                    contact: false,
-                    hits_at_mode: tr.hits,
-                });
-            }
+            let hits = tr.hits;
+            tr.components
+                .extend(heading_hypotheses(z, &r, w_new, t, hits));
         }
         let z = Vector2::new(z[0], z[1]);
         let mut max_log = f64::NEG_INFINITY;
@@ -914,28 +928,7 @@ impl Tracker {
             f.r = DMatrix::from_column_slice(2, 2, r.as_slice());
             (Some(f), Vec::new())
         } else {
-            let hs = (std::f64::consts::PI / 6.0).powi(2);
-            let comps = (0..6)
-                .map(|k| {
-                    let mut cov = Matrix3::zeros();
-                    cov.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
-                    cov[(2, 2)] = hs;
-                    Component {
-                        weight: 1.0 / 6.0,
-                        mean: Vector3::new(
-                            d.position[0],
-                            d.position[1],
-                            wrap_angle(k as f64 * std::f64::consts::FRAC_PI_3),
-                        ),
-                        cov,
-                        mode: Mode::Drive,
-                        mode_since: t,
-                        queued: false,
-                        contact: false,
-                        hits_at_mode: 1,
-                    }
-                })
-                .collect();
+            let comps = heading_hypotheses(d.position, &r, 1.0, t, 1).collect();
             (None, comps)
         };
         self.tracks.push(Track {
