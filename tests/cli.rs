@@ -722,6 +722,24 @@ fn eval_tracking_scores_a_game_writes_json_and_csv_and_is_reproducible() {
     assert_eq!(csv_a.lines().count(), 1 + 14 * 45 * 30);
     let (mut b, csv_b) = run("b");
     assert_eq!(csv_a, csv_b);
+    // The analysis script reads it.
+    let csv_path = dir.path().join("a.csv");
+    let out = Command::new("python3")
+        .arg("python/tracking_report.py")
+        .arg(&csv_path)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("seed 2:") && text.contains(">= 5 s after coming into view"),
+        "{text}"
+    );
     b["wall_seconds"] = a["wall_seconds"].clone();
     assert_eq!(a, b);
     // A bad argument is an error that names it.
