@@ -56,10 +56,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
     } else {
         a.seed.clone()
     };
-    let cameras: Vec<camera::CameraModel> = ["down", "front", "left", "right", "back"]
-        .iter()
-        .filter_map(|n| cfg.rig.get(n).map(|c| c.model.clone()))
-        .collect();
+    let cameras = crate::tracking::detection_cameras(&cfg.rig);
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let mut csv = match &a.csv {
         Some(p) => {

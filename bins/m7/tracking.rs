@@ -28,6 +28,9 @@ use ukf::tracker::{Class, Detection, DroneEvent, Frame, Tracker, TrackerConfig};
 /// The cameras whose footprint counts for detection (`vision`'s colour cameras).
 pub const DETECTION_CAMERAS: [&str; 5] = ["down", "front", "left", "right", "back"];
 
+/// The classes of a `targets` message.
+const TARGET_CLASSES: [Class; 2] = [Class::Red, Class::Green];
+
 /// The rig's detection cameras.
 pub fn detection_cameras(rig: &camera::Rig) -> Vec<CameraModel> {
     DETECTION_CAMERAS
@@ -37,7 +40,7 @@ pub fn detection_cameras(rig: &camera::Rig) -> Vec<CameraModel> {
 }
 
 /// The floor footprint of `cams` for a body at `p` (world ENU `[m]`) with attitude `q`
-/// (`[x, y, z, w]`, body FLU → world ENU).
+/// (`[x, y, z, w]`, body FLU → world ENU): the one conversion from the message arrays.
 fn footprint(model: &DetectionModel, cams: &[CameraModel], p: [f32; 3], q: [f32; 4]) -> Footprint {
     let att = UnitQuaternion::from_quaternion(Quaternion::new(
         q[3] as f64,
@@ -45,13 +48,10 @@ fn footprint(model: &DetectionModel, cams: &[CameraModel], p: [f32; 3], q: [f32;
         q[1] as f64,
         q[2] as f64,
     ));
-    Footprint::of_cameras(
+    model.footprint(
         cams,
         Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64),
         att,
-        model.plate_height,
-        model.max_range,
-        12,
     )
 }
 
@@ -195,11 +195,19 @@ impl UkfStage {
         }
     }
 
-    fn footprint(&self) -> Footprint {
-        match self.pose {
+    /// Predicts to `stamp_ns` and fuses one message's detections of `classes`, with the
+    /// footprint at the vehicle's latest pose.
+    fn fuse(&mut self, stamp_ns: u64, detections: &[Detection], classes: &[Class]) {
+        self.advance(stamp_ns);
+        let fp = match self.pose {
             Some((p, q)) => footprint(&self.model, &self.cameras, p, q),
             None => Footprint::empty(),
-        }
+        };
+        self.tracker.update(Frame {
+            detections,
+            footprint: &fp,
+            classes,
+        });
     }
 }
 
@@ -337,24 +345,18 @@ impl Stage for UkfStage {
             if let Some(p) = r.get(VEHICLE_LOCAL_POSITION) {
                 self.pose = Some((p.position, p.orientation));
             } else if let Some(t) = r.get(TARGETS) {
-                self.advance(t.header.stamp_ns);
-                let dets = detections_of_targets(&t);
-                let fp = self.footprint();
-                self.tracker.update(Frame {
-                    detections: &dets,
-                    footprint: &fp,
-                    classes: &[Class::Red, Class::Green],
-                });
+                self.fuse(
+                    t.header.stamp_ns,
+                    &detections_of_targets(&t),
+                    &TARGET_CLASSES,
+                );
                 out.publish(TRACKS, &tracks_message(&self.tracker, t.header.stamp_ns))?;
             } else if let Some(o) = r.get(OBSTACLES) {
-                self.advance(o.header.stamp_ns);
-                let dets = detections_of_obstacles(&o);
-                let fp = self.footprint();
-                self.tracker.update(Frame {
-                    detections: &dets,
-                    footprint: &fp,
-                    classes: &[Class::Obstacle],
-                });
+                self.fuse(
+                    o.header.stamp_ns,
+                    &detections_of_obstacles(&o),
+                    &[Class::Obstacle],
+                );
             } else if let Some(e) = r.get(EVENTS) {
                 self.on_events(&e);
             }

@@ -144,17 +144,18 @@ pub fn class_of(kind: u32, colour: u32) -> Option<Class> {
 }
 
 impl DetectionModel {
-    /// The footprint of `cameras` with the drone at `position` and `yaw` (level).
+    /// The footprint of `cameras` with the drone at `position` (world ENU `[m]`) and
+    /// `attitude` (body FLU → world ENU).
     pub fn footprint(
         &self,
         cameras: &[CameraModel],
         position: Vector3<f64>,
-        yaw: f64,
+        attitude: UnitQuaternion<f64>,
     ) -> Footprint {
         Footprint::of_cameras(
             cameras,
             position,
-            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+            attitude,
             self.plate_height,
             self.max_range,
             12,
@@ -399,7 +400,11 @@ impl Evaluation {
     pub fn frame(&mut self, truth: &Truth) {
         let t = truth.game_time as f64;
         let (pos, yaw) = self.sweep.pose_at(t);
-        let footprint = self.model.footprint(&self.cameras, pos, yaw);
+        let footprint = self.model.footprint(
+            &self.cameras,
+            pos,
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
         let (dets, fa) = self.model.detect(truth, &footprint, &mut self.rng);
         self.detections += (dets.len() - fa) as u64;
         self.false_alarms += fa as u64;

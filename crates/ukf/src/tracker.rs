@@ -1127,15 +1127,13 @@ impl Tracker {
             probs[6] = 1.0;
         }
         if let Some(f) = &tr.obstacle {
-            let m = self.config.obstacle.position(&f.x);
             let v = f.x[2];
             let tangent = f.x[0] - std::f64::consts::FRAC_PI_2; // clockwise direction
             let (pm, pp) = obstacle_position(&self.config.obstacle, f);
             let stopped = v.abs() < 0.1;
-            if tr.status == Status::Confirmed || tr.status == Status::Tentative {
+            if !matches!(tr.status, Status::Retired(_)) {
                 probs[if stopped { 5 } else { 0 }] = 1.0;
             }
-            let _ = m;
             return Estimate {
                 id: tr.id,
                 class: tr.class,
