@@ -1,0 +1,287 @@
+//! Differential flatness of the quadrotor: from position, yaw and their derivatives to the
+//! attitude, body rates, angular accelerations, collective thrust, body torque and the four
+//! motor forces that fly them.
+//!
+//! The model is the simulator's (`arena_sim::world` and `arena_sim::vehicle`):
+//! `m a = F z_b − m g e_z − c v` (isotropic linear drag, world frame) and
+//! `τ = J ω̇ + ω × J ω + c_ω ω` (body frame, principal inertia, angular drag). Motor lag is not
+//! modelled: the forces are what the motors must produce at each instant.
+//!
+//! With `t = a + g e_z + (c/m) v`, `u = |t|`, `z = t/u` (the body z axis):
+//! - `ṫ = j + (c/m) a`, `ẗ = s + (c/m) j`; `u̇ = z·ṫ`;
+//! - `ż = (ṫ − z u̇)/u`;
+//! - `z̈ = (P ẗ − z (ż·ṫ))/u − 2 ż u̇/u` with `P = I − z zᵀ`. (The public code of the seed paper
+//!   got this term wrong; a finite-difference test pins it.)
+//!
+//! Attitude (Mellinger & Kumar): `x_c = (cos ψ, sin ψ, 0)`, `y_b = z × x_c / |z × x_c|`,
+//! `x_b = y_b × z`. From `Ṙ = R [ω]×`: `ω_x = −y_b·ż`, `ω_y = x_b·ż`, and, differentiating the
+//! construction's invariant `y_b·x_c = 0`, `ω_z = (ω_x z·x_c + ψ̇ y_b·y_c)/(x_b·x_c)` with
+//! `y_c = (−sin ψ, cos ψ, 0)`. Differentiating once more gives `ω̇`.
+
+use crate::poly::Sample;
+use crate::{GRAVITY, PlanError};
+use nalgebra::{Matrix3, Matrix4, Rotation3, UnitQuaternion, Vector3, Vector4};
+
+/// The quadrotor's parameters the planner needs (the binary fills them from `vehicle.toml`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Vehicle {
+    /// Mass `[kg]`.
+    pub mass: f64,
+    /// Centre-to-motor distance, X frame `[m]`.
+    pub arm_length: f64,
+    /// Principal inertia about body x, y, z (FLU) `[kg m^2]`.
+    pub inertia: [f64; 3],
+    /// Least thrust of one motor while flying `[N]`.
+    pub motor_min_thrust: f64,
+    /// Most thrust of one motor `[N]`.
+    pub motor_max_thrust: f64,
+    /// Yaw torque per newton of a motor's thrust `[m]`.
+    pub yaw_moment_coefficient: f64,
+    /// Linear drag, force = −c v, world frame `[N s/m]`.
+    pub linear_drag: f64,
+    /// Angular drag, torque = −c ω `[N m s/rad]`.
+    pub angular_drag: f64,
+}
+
+impl Vehicle {
+    /// The shipped `assets/vehicle.toml` values.
+    pub fn m7() -> Vehicle {
+        Vehicle {
+            mass: 4.5,
+            arm_length: 0.33,
+            inertia: [0.09, 0.09, 0.16],
+            motor_min_thrust: 0.5,
+            motor_max_thrust: 25.0,
+            yaw_moment_coefficient: 0.016,
+            linear_drag: 0.35,
+            angular_drag: 0.02,
+        }
+    }
+
+    /// Motor positions in the body frame (FLU) `[m]`, PX4 quad-X order (1 front-right,
+    /// 2 back-left, 3 front-left, 4 back-right).
+    pub fn motor_positions(&self) -> [[f64; 2]; 4] {
+        let d = self.arm_length / std::f64::consts::SQRT_2;
+        [[d, -d], [-d, d], [d, d], [-d, -d]]
+    }
+
+    /// Yaw reaction sign of each motor (+1: pushes the body counter-clockwise).
+    pub const MOTOR_YAW_SIGN: [f64; 4] = [-1.0, -1.0, 1.0, 1.0];
+
+    /// The mixer: `[collective N, τx, τy, τz N m] = A · f`.
+    pub fn mixer(&self) -> Matrix4<f64> {
+        let p = self.motor_positions();
+        let mut a = Matrix4::zeros();
+        for i in 0..4 {
+            a[(0, i)] = 1.0;
+            a[(1, i)] = p[i][1];
+            a[(2, i)] = -p[i][0];
+            a[(3, i)] = Self::MOTOR_YAW_SIGN[i] * self.yaw_moment_coefficient;
+        }
+        a
+    }
+}
+
+/// The planner's model of a vehicle: its parameters and the mixer's inverse.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// The parameters.
+    pub vehicle: Vehicle,
+    inv_mixer: Matrix4<f64>,
+    inertia: Vector3<f64>,
+    drag_per_mass: f64,
+}
+
+/// What the flatness map gives at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlatState {
+    /// Collective thrust along body z `[N]`.
+    pub collective_thrust: f64,
+    /// Attitude, body FLU → world ENU, quaternion `[w, x, y, z]`.
+    pub attitude: [f64; 4],
+    /// Body z axis in the world (the thrust direction), ENU `[-]`.
+    pub thrust_direction: [f64; 3],
+    /// Body rates, body FLU `[rad/s]`.
+    pub body_rate: [f64; 3],
+    /// Angular acceleration, body FLU `[rad/s^2]`.
+    pub angular_acceleration: [f64; 3],
+    /// Body torque, FLU `[N m]`.
+    pub torque: [f64; 3],
+    /// Thrust of motors 1–4 (PX4 quad-X order) `[N]`.
+    pub motor_forces: [f64; 4],
+}
+
+/// The flatness map's intermediate results.
+struct Core {
+    collective: f64,
+    xb: Vector3<f64>,
+    yb: Vector3<f64>,
+    z: Vector3<f64>,
+    w: Vector3<f64>,
+    wd: Vector3<f64>,
+    torque: Vector3<f64>,
+}
+
+impl Model {
+    /// The model of `vehicle`; an error when it cannot hover or its mixer is singular.
+    pub fn new(vehicle: &Vehicle) -> Result<Model, PlanError> {
+        let v = vehicle;
+        let finite = [
+            v.mass,
+            v.arm_length,
+            v.inertia[0],
+            v.inertia[1],
+            v.inertia[2],
+            v.motor_min_thrust,
+            v.motor_max_thrust,
+            v.yaw_moment_coefficient,
+            v.linear_drag,
+            v.angular_drag,
+        ];
+        if finite.iter().any(|x| !x.is_finite()) {
+            return Err(PlanError::BadVehicle("a parameter is not finite".into()));
+        }
+        if v.mass <= 0.0 || v.inertia.iter().any(|&j| j <= 0.0) || v.arm_length <= 0.0 {
+            return Err(PlanError::BadVehicle(
+                "mass, inertia and arm length must be positive".into(),
+            ));
+        }
+        if !(0.0..v.motor_max_thrust).contains(&v.motor_min_thrust) {
+            return Err(PlanError::BadVehicle(format!(
+                "motor thrust range [{}, {}] N is empty",
+                v.motor_min_thrust, v.motor_max_thrust
+            )));
+        }
+        let hover = v.mass * GRAVITY;
+        if 4.0 * v.motor_max_thrust <= hover || 4.0 * v.motor_min_thrust >= hover {
+            return Err(PlanError::BadVehicle(format!(
+                "cannot hover: {hover:.2} N needed, the motors give {:.2}..{:.2} N",
+                4.0 * v.motor_min_thrust,
+                4.0 * v.motor_max_thrust
+            )));
+        }
+        let inv_mixer = v
+            .mixer()
+            .try_inverse()
+            .ok_or_else(|| PlanError::BadVehicle("the mixer matrix is singular".into()))?;
+        Ok(Model {
+            vehicle: v.clone(),
+            inv_mixer,
+            inertia: Vector3::from(v.inertia),
+            drag_per_mass: v.linear_drag / v.mass,
+        })
+    }
+
+    /// The motor forces for a collective thrust `[N]` and body torque `[N m]`.
+    pub fn motor_forces(&self, collective: f64, torque: [f64; 3]) -> [f64; 4] {
+        let f = self.inv_mixer * Vector4::new(collective, torque[0], torque[1], torque[2]);
+        [f[0], f[1], f[2], f[3]]
+    }
+
+    /// The collective thrust `[N]` a specific-thrust vector `a + g e_z + (c/m) v` needs.
+    pub fn collective_for(&self, velocity: [f64; 3], acceleration: [f64; 3]) -> f64 {
+        let t = Vector3::from(acceleration)
+            + Vector3::new(0.0, 0.0, GRAVITY)
+            + Vector3::from(velocity) * self.drag_per_mass;
+        self.vehicle.mass * t.norm()
+    }
+
+    /// The flatness map at one sample; `None` where the thrust (nearly) vanishes or the body
+    /// would pitch through 90° relative to the yaw direction, where attitude is undefined.
+    pub fn flat_state(&self, s: &Sample) -> Option<FlatState> {
+        let c = self.core(s)?;
+        let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[c.xb, c.yb, c.z]));
+        let q = UnitQuaternion::from_rotation_matrix(&rot);
+        let tau = [c.torque.x, c.torque.y, c.torque.z];
+        Some(FlatState {
+            collective_thrust: c.collective,
+            attitude: [q.w, q.i, q.j, q.k],
+            thrust_direction: [c.z.x, c.z.y, c.z.z],
+            body_rate: [c.w.x, c.w.y, c.w.z],
+            angular_acceleration: [c.wd.x, c.wd.y, c.wd.z],
+            torque: tau,
+            motor_forces: self.motor_forces(c.collective, tau),
+        })
+    }
+
+    fn core(&self, s: &Sample) -> Option<Core> {
+        let k = self.drag_per_mass;
+        let v = Vector3::from(s.velocity);
+        let a = Vector3::from(s.acceleration);
+        let j = Vector3::from(s.jerk);
+        let sn = Vector3::from(s.snap);
+        let t = a + Vector3::new(0.0, 0.0, GRAVITY) + v * k;
+        let td = j + a * k;
+        let tdd = sn + j * k;
+        let u = t.norm();
+        if u.is_nan() || u <= 1e-6 {
+            return None;
+        }
+        let z = t / u;
+        let ud = z.dot(&td);
+        let zd = (td - z * ud) / u;
+        let p_tdd = tdd - z * z.dot(&tdd);
+        let zdd = (p_tdd - z * zd.dot(&td)) / u - zd * (2.0 * ud / u);
+
+        let (sy, cy) = s.yaw.sin_cos();
+        let xc = Vector3::new(cy, sy, 0.0);
+        let yc = Vector3::new(-sy, cy, 0.0);
+        let yb_raw = z.cross(&xc);
+        let n = yb_raw.norm();
+        if n.is_nan() || n <= 1e-6 {
+            return None;
+        }
+        let yb = yb_raw / n;
+        let xb = yb.cross(&z);
+        let den = xb.dot(&xc);
+        if den.abs() < 1e-6 {
+            return None;
+        }
+        let (psi_d, psi_dd) = (s.yaw_rate, s.yaw_acceleration);
+        let wx = -yb.dot(&zd);
+        let wy = xb.dot(&zd);
+        let num = wx * z.dot(&xc) + psi_d * yb.dot(&yc);
+        let wz = num / den;
+        // Angular acceleration.
+        let wxd = wz * wy - yb.dot(&zdd);
+        let wyd = xb.dot(&zdd) - wz * wx;
+        let xbd = yb * wz - z * wy;
+        let ybd = -xb * wz + z * wx;
+        let xcd = yc * psi_d;
+        let ycd = -xc * psi_d;
+        let num_d = wxd * z.dot(&xc)
+            + wx * (zd.dot(&xc) + z.dot(&xcd))
+            + psi_dd * yb.dot(&yc)
+            + psi_d * (ybd.dot(&yc) + yb.dot(&ycd));
+        let den_d = xbd.dot(&xc) + xb.dot(&xcd);
+        let wzd = (num_d - wz * den_d) / den;
+
+        let w = Vector3::new(wx, wy, wz);
+        let wd = Vector3::new(wxd, wyd, wzd);
+        let jw = self.inertia.component_mul(&w);
+        let tau = self.inertia.component_mul(&wd) + w.cross(&jw) + w * self.vehicle.angular_drag;
+        Some(Core {
+            collective: self.vehicle.mass * u,
+            xb,
+            yb,
+            z,
+            w,
+            wd,
+            torque: tau,
+        })
+    }
+
+    /// Only the motor forces at one sample (the verification's inner loop, without the
+    /// quaternion); `None` as in [`Model::flat_state`].
+    #[inline]
+    pub fn motor_forces_at(&self, s: &Sample) -> Option<[f64; 4]> {
+        let c = self.core(s)?;
+        let f = self.inv_mixer * Vector4::new(c.collective, c.torque.x, c.torque.y, c.torque.z);
+        Some([f[0], f[1], f[2], f[3]])
+    }
+
+    /// Hover thrust of one motor `[N]`.
+    pub fn hover_motor_force(&self) -> f64 {
+        self.vehicle.mass * GRAVITY / 4.0
+    }
+}

@@ -1,0 +1,374 @@
+//! Minimum time: segment durations as short as the motors allow, verified before returning.
+//!
+//! The forces a segment asks for above or below hover grow as its duration shrinks
+//! (acceleration ∝ T⁻², the torques from snap ∝ T⁻⁴). With `e_i` the segment's worst motor
+//! excursion from hover as a fraction of the room to the limit (`e ≤ 1` is feasible):
+//!
+//! 1. **Balance.** `T_i ← T_i · e_i^(1/3)` (clamped to ×0.5..×2), re-solving the minimum-snap
+//!    problem each time, until every segment is within 2 % of its limit or the iteration
+//!    budget ends: each segment then runs as close to a motor limit as its neighbours let it,
+//!    the first-order condition of `min ΣT_i` when every segment has an active constraint.
+//! 2. **Scale.** One factor `σ` on all durations, bisected so that the worst excursion on the
+//!    coarse samples is just inside the limits.
+//! 3. **Verify.** Every motor force at every `verify_step` (1 ms by default) and at each
+//!    segment's end. If any is outside `[f_min, f_max]` the durations grow by 0.5 % and the
+//!    check runs again; a trajectory is only returned once it passes, otherwise the result is
+//!    a [`PlanError`].
+//!
+//! The coarse samples only steer the search; the dense check decides.
+
+use crate::flat::Model;
+use crate::minsnap::{self, Problem};
+use crate::poly::{Sample, Trajectory};
+use crate::{GRAVITY, PlanError};
+
+/// Tuning of the minimum-time search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MinTimeOptions {
+    /// Spacing of the final dense check of the motor forces `[s]`.
+    pub verify_step: f64,
+    /// Samples per segment that steer the search.
+    pub coarse_samples: usize,
+    /// Most balancing iterations.
+    pub max_iterations: usize,
+    /// Motor force limits used instead of the vehicle's `[N]` (e.g. to keep control
+    /// authority in reserve); each must lie within the vehicle's own limits.
+    pub force_limits: Option<[f64; 2]>,
+    /// Durations to start from `[s]` (the paper's style: a 10 s allocation); `None` = from
+    /// distances and the thrust-limited acceleration.
+    pub initial_durations: Option<Vec<f64>>,
+}
+
+impl Default for MinTimeOptions {
+    fn default() -> Self {
+        MinTimeOptions {
+            verify_step: 1e-3,
+            coarse_samples: 24,
+            max_iterations: 20,
+            force_limits: None,
+            initial_durations: None,
+        }
+    }
+}
+
+/// The result of a minimum-time plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MinTimeReport {
+    /// The verified trajectory.
+    pub trajectory: Trajectory,
+    /// Its duration `[s]`.
+    pub total_time: f64,
+    /// Minimum-snap solves done.
+    pub solves: usize,
+    /// Largest motor force on the dense check `[N]`.
+    pub peak_motor_force: f64,
+    /// Smallest motor force on the dense check `[N]`.
+    pub min_motor_force: f64,
+    /// Instants the dense check evaluated.
+    pub verified_samples: usize,
+    /// The limits the trajectory was verified against `[N]`.
+    pub force_limits: [f64; 2],
+}
+
+/// The dense check's findings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verification {
+    /// Largest motor force `[N]`.
+    pub peak: f64,
+    /// Smallest motor force `[N]`.
+    pub min: f64,
+    /// Instants evaluated.
+    pub samples: usize,
+    /// Time of the worst violation `[s]`, if any.
+    pub violation_at: Option<f64>,
+}
+
+/// Checks every motor force at spacing `step` `[s]` (and at every segment end) against
+/// `limits` `[N]`. Free fall (no defined attitude) counts as a violation.
+pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Verification {
+    let mut v = Verification {
+        peak: f64::NEG_INFINITY,
+        min: f64::INFINITY,
+        samples: 0,
+        violation_at: None,
+    };
+    let mut worst = 0.0;
+    let mut t0 = 0.0;
+    for (i, &d) in tr.durations.iter().enumerate() {
+        let n = (d / step).ceil().max(1.0) as usize;
+        for k in 0..=n {
+            let tau = (k as f64 * step).min(d);
+            let s = tr.sample_segment(i, tau, t0 + tau);
+            v.samples += 1;
+            match model.motor_forces_at(&s) {
+                Some(f) => {
+                    for x in f {
+                        v.peak = v.peak.max(x);
+                        v.min = v.min.min(x);
+                        let over = (x - limits[1]).max(limits[0] - x);
+                        if over > worst {
+                            worst = over;
+                            v.violation_at = Some(t0 + tau);
+                        }
+                    }
+                }
+                None => {
+                    v.min = v.min.min(0.0);
+                    if f64::INFINITY > worst {
+                        worst = f64::INFINITY;
+                        v.violation_at = Some(t0 + tau);
+                    }
+                }
+            }
+        }
+        t0 += d;
+    }
+    v
+}
+
+/// Worst motor excursion from hover per segment on `n` samples each, as a fraction of the
+/// room to the limit (≤ 1 is within limits).
+fn excursions(model: &Model, tr: &Trajectory, limits: [f64; 2], n: usize, out: &mut Vec<f64>) {
+    let h = model.hover_motor_force();
+    let (up, down) = (limits[1] - h, h - limits[0]);
+    out.clear();
+    for (i, &d) in tr.durations.iter().enumerate() {
+        let mut e: f64 = 0.0;
+        for k in 0..n {
+            let tau = d * k as f64 / (n - 1) as f64;
+            let s = tr.sample_segment(i, tau, 0.0);
+            match model.motor_forces_at(&s) {
+                Some(f) => {
+                    for x in f {
+                        e = e.max((x - h) / up).max((h - x) / down);
+                    }
+                }
+                None => e = e.max(10.0),
+            }
+        }
+        out.push(e);
+    }
+}
+
+fn check_end_thrust(
+    model: &Model,
+    at: &'static str,
+    b: &minsnap::Boundary,
+    limits: [f64; 2],
+) -> Result<(), PlanError> {
+    if let Some(a) = b.acceleration {
+        let needed = model.collective_for(b.velocity.unwrap_or([0.0; 3]), a);
+        let (min, max) = (4.0 * limits[0], 4.0 * limits[1]);
+        if !(needed >= min && needed <= max) {
+            return Err(PlanError::ThrustInsufficient {
+                at,
+                needed,
+                min,
+                max,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The fastest verified trajectory for `problem` (see the module notes).
+pub fn plan_min_time(
+    problem: &Problem,
+    model: &Model,
+    opts: &MinTimeOptions,
+) -> Result<MinTimeReport, PlanError> {
+    problem.validate()?;
+    let v = &model.vehicle;
+    let limits = match opts.force_limits {
+        Some(l) => {
+            if !(l[0] >= v.motor_min_thrust && l[1] <= v.motor_max_thrust && l[0] < l[1]) {
+                return Err(PlanError::BadVehicle(format!(
+                    "force limits [{}, {}] N must lie within the motors' [{}, {}] N",
+                    l[0], l[1], v.motor_min_thrust, v.motor_max_thrust
+                )));
+            }
+            l
+        }
+        None => [v.motor_min_thrust, v.motor_max_thrust],
+    };
+    let h = model.hover_motor_force();
+    if !(limits[0] < h && h < limits[1]) {
+        return Err(PlanError::BadVehicle(format!(
+            "hover needs {h:.2} N per motor, outside the limits [{}, {}] N",
+            limits[0], limits[1]
+        )));
+    }
+    if !(opts.verify_step > 0.0 && opts.verify_step.is_finite()) || opts.coarse_samples < 2 {
+        return Err(PlanError::NoFeasibleTiming(
+            "verify_step must be > 0 and coarse_samples >= 2".into(),
+        ));
+    }
+    check_end_thrust(model, "start", &problem.start, limits)?;
+    check_end_thrust(model, "end", &problem.end, limits)?;
+
+    let m = problem.segments();
+    let a_max = ((4.0 * limits[1] / v.mass).powi(2) - GRAVITY * GRAVITY).sqrt();
+    let mut durations: Vec<f64> = match &opts.initial_durations {
+        Some(d) => {
+            if d.len() != m {
+                return Err(PlanError::Infeasible(format!(
+                    "{} initial durations for {m} segments",
+                    d.len()
+                )));
+            }
+            for (i, &x) in d.iter().enumerate() {
+                if !(x.is_finite() && x > 0.0) {
+                    return Err(PlanError::BadDuration {
+                        segment: i,
+                        value: x,
+                    });
+                }
+            }
+            d.clone()
+        }
+        None => problem
+            .waypoints
+            .windows(2)
+            .map(|w| {
+                let d = (0..3)
+                    .map(|k| (w[1].position[k] - w[0].position[k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                (7.5 * d / a_max).sqrt().max(0.1)
+            })
+            .collect(),
+    };
+    let mut solves = 0;
+    let mut e = Vec::with_capacity(m);
+    let n = opts.coarse_samples;
+
+    // 1. Allocation: the relative durations that minimise the snap cost at a fixed total
+    //    (Richter, Bry & Roy), by gradient descent on log-durations with a numerical gradient.
+    if m > 1 {
+        let total: f64 = durations.iter().sum();
+        let cost = |d: &[f64], solves: &mut usize| -> Result<f64, PlanError> {
+            *solves += 1;
+            Ok(minsnap::snap_cost(&minsnap::solve(problem, d)?))
+        };
+        let mut j = cost(&durations, &mut solves)?;
+        let mut step = 0.5;
+        for _ in 0..opts.max_iterations {
+            let mut g = vec![0.0; m];
+            for i in 0..m {
+                let mut d = durations.clone();
+                d[i] *= 1.0 + 1e-4;
+                let s: f64 = d.iter().sum();
+                d.iter_mut().for_each(|x| *x *= total / s);
+                g[i] = (cost(&d, &mut solves)? - j) / (1e-4 * j.max(1e-300));
+            }
+            let gn = g.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if gn.is_nan() || gn <= 1e-6 {
+                break;
+            }
+            let mut improved = false;
+            while step > 1e-3 {
+                let mut d: Vec<f64> = durations
+                    .iter()
+                    .zip(&g)
+                    .map(|(x, gi)| x * (-step * gi / gn).exp())
+                    .collect();
+                let s: f64 = d.iter().sum();
+                d.iter_mut().for_each(|x| *x *= total / s);
+                let jn = cost(&d, &mut solves)?;
+                if jn < j {
+                    durations = d;
+                    j = jn;
+                    improved = true;
+                    step *= 1.5;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !improved {
+                break;
+            }
+        }
+    }
+
+    // 2. Scale: bracket then bisect on the worst coarse excursion.
+    let worst = |durations: &[f64], s: f64, solves: &mut usize, e: &mut Vec<f64>| {
+        let d: Vec<f64> = durations.iter().map(|x| x * s).collect();
+        let tr = minsnap::solve(problem, &d)?;
+        *solves += 1;
+        excursions(model, &tr, limits, n, e);
+        Ok::<f64, PlanError>(e.iter().cloned().fold(0.0, f64::max))
+    };
+    let w1 = worst(&durations, 1.0, &mut solves, &mut e)?;
+    let (mut lo, mut hi) = if w1 > 1.0 {
+        let mut s = 1.0;
+        loop {
+            s *= 1.25;
+            if worst(&durations, s, &mut solves, &mut e)? <= 1.0 {
+                break (s / 1.25, s);
+            }
+            if s > 1e4 {
+                return Err(PlanError::NoFeasibleTiming(
+                    "even 10⁴ times slower the motors leave their limits (check the end states)"
+                        .into(),
+                ));
+            }
+        }
+    } else {
+        let mut s = 1.0;
+        loop {
+            s /= 1.25;
+            if worst(&durations, s, &mut solves, &mut e)? > 1.0 || s < 1e-3 {
+                break (s, s * 1.25);
+            }
+        }
+    };
+    for _ in 0..10 {
+        let mid = 0.5 * (lo + hi);
+        if worst(&durations, mid, &mut solves, &mut e)? <= 1.0 {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    for d in durations.iter_mut() {
+        *d *= hi;
+    }
+
+    // 3. Verify densely; grow until it passes.
+    for _ in 0..60 {
+        let tr = minsnap::solve(problem, &durations)?;
+        solves += 1;
+        let ver = verify(model, &tr, limits, opts.verify_step);
+        if ver.violation_at.is_none() {
+            let total_time = tr.duration();
+            return Ok(MinTimeReport {
+                trajectory: tr,
+                total_time,
+                solves,
+                peak_motor_force: ver.peak,
+                min_motor_force: ver.min,
+                verified_samples: ver.samples,
+                force_limits: limits,
+            });
+        }
+        for d in durations.iter_mut() {
+            *d *= 1.005;
+        }
+    }
+    Err(PlanError::NoFeasibleTiming(
+        "the dense check kept finding motor forces outside the limits".into(),
+    ))
+}
+
+/// The thrust-limited point-mass bound for a rest-to-rest straight horizontal move of `d`
+/// `[m]`: bang-bang at `a_max = sqrt((4 f_max/m)² − g²)`, `T* = 2 sqrt(d/a_max)` `[s]`.
+pub fn bang_bang_time(model: &Model, d: f64) -> f64 {
+    let v = &model.vehicle;
+    let a_max = ((4.0 * v.motor_max_thrust / v.mass).powi(2) - GRAVITY * GRAVITY).sqrt();
+    2.0 * (d / a_max).sqrt()
+}
+
+/// A sample's motor forces (convenience for callers that only hold a [`Sample`]).
+pub fn motor_forces(model: &Model, s: &Sample) -> Option<[f64; 4]> {
+    model.motor_forces_at(s)
+}

@@ -1,0 +1,225 @@
+//! Piecewise degree-7 polynomials in x, y, z and yaw, and sampling them.
+
+use crate::flat::{FlatState, Model};
+
+/// Coefficients per segment: 8 (degree 7).
+pub const N_COEFF: usize = 8;
+/// Axes: x, y, z (world ENU `[m]`) and yaw (`[rad]`, ENU: 0 = east, CCW positive).
+pub const N_AXES: usize = 4;
+
+/// `FALLING[r][k]` = k!/(k−r)! (0 for k < r): the factor of τ^(k−r) in the r-th derivative.
+pub const FALLING: [[f64; N_COEFF]; N_COEFF] = falling();
+
+const fn falling() -> [[f64; N_COEFF]; N_COEFF] {
+    let mut f = [[0.0; N_COEFF]; N_COEFF];
+    let mut r = 0;
+    while r < N_COEFF {
+        let mut k = r;
+        while k < N_COEFF {
+            let mut p = 1.0;
+            let mut i = 0;
+            while i < r {
+                p *= (k - i) as f64;
+                i += 1;
+            }
+            f[r][k] = p;
+            k += 1;
+        }
+        r += 1;
+    }
+    f
+}
+
+/// Derivatives 0..=`R` of `Σ c_k τ^k` at `tau`.
+#[inline]
+pub fn derivatives<const R: usize>(c: &[f64; N_COEFF], tau: f64) -> [f64; R] {
+    let mut pw = [1.0; N_COEFF];
+    for k in 1..N_COEFF {
+        pw[k] = pw[k - 1] * tau;
+    }
+    let mut out = [0.0; R];
+    for (r, o) in out.iter_mut().enumerate() {
+        let mut s = 0.0;
+        for k in r..N_COEFF {
+            s += FALLING[r][k] * c[k] * pw[k - r];
+        }
+        *o = s;
+    }
+    out
+}
+
+/// A trajectory: consecutive segments, each a polynomial per axis in the time since the
+/// segment began.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// Segment durations `[s]`.
+    pub durations: Vec<f64>,
+    /// `coeffs[segment][axis][k]`: coefficient of τ^k, τ `[s]` since the segment's start;
+    /// axes x, y, z `[m]` (world ENU) and yaw `[rad]`.
+    pub coeffs: Vec<[[f64; N_COEFF]; N_AXES]>,
+}
+
+/// The trajectory at one instant: the flat outputs and their derivatives, and the feed-forward
+/// the flatness map gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Time since the trajectory's start `[s]`.
+    pub t: f64,
+    /// Position, world ENU `[m]`.
+    pub position: [f64; 3],
+    /// Velocity, world ENU `[m/s]`.
+    pub velocity: [f64; 3],
+    /// Acceleration, world ENU `[m/s^2]`.
+    pub acceleration: [f64; 3],
+    /// Jerk, world ENU `[m/s^3]`.
+    pub jerk: [f64; 3],
+    /// Snap, world ENU `[m/s^4]`.
+    pub snap: [f64; 3],
+    /// Yaw, ENU (0 = east, CCW positive) `[rad]`.
+    pub yaw: f64,
+    /// Yaw rate `[rad/s]`.
+    pub yaw_rate: f64,
+    /// Yaw acceleration `[rad/s^2]`.
+    pub yaw_acceleration: f64,
+}
+
+impl Trajectory {
+    /// Total duration `[s]`.
+    pub fn duration(&self) -> f64 {
+        self.durations.iter().sum()
+    }
+
+    /// Number of segments.
+    pub fn segments(&self) -> usize {
+        self.durations.len()
+    }
+
+    /// Start time of each segment and the end, `[s]` (`segments() + 1` entries).
+    pub fn knot_times(&self) -> Vec<f64> {
+        let mut t = vec![0.0];
+        for d in &self.durations {
+            t.push(t.last().copied().unwrap_or(0.0) + d);
+        }
+        t
+    }
+
+    /// The segment and local time for `t` (clamped to the trajectory).
+    pub fn locate(&self, t: f64) -> (usize, f64) {
+        let t = if t.is_nan() { 0.0 } else { t.max(0.0) };
+        let mut start = 0.0;
+        for (i, d) in self.durations.iter().enumerate() {
+            if t < start + d || i + 1 == self.durations.len() {
+                return (i, (t - start).min(*d));
+            }
+            start += d;
+        }
+        (0, 0.0)
+    }
+
+    /// Derivatives 0..=`R` of every axis of segment `i` at local time `tau`.
+    #[inline]
+    pub fn segment_derivatives<const R: usize>(&self, i: usize, tau: f64) -> [[f64; R]; N_AXES] {
+        let c = &self.coeffs[i];
+        [
+            derivatives::<R>(&c[0], tau),
+            derivatives::<R>(&c[1], tau),
+            derivatives::<R>(&c[2], tau),
+            derivatives::<R>(&c[3], tau),
+        ]
+    }
+
+    /// The sample at segment `i`, local time `tau`.
+    pub fn sample_segment(&self, i: usize, tau: f64, t: f64) -> Sample {
+        let d = self.segment_derivatives::<5>(i, tau);
+        let v = |r: usize| [d[0][r], d[1][r], d[2][r]];
+        Sample {
+            t,
+            position: v(0),
+            velocity: v(1),
+            acceleration: v(2),
+            jerk: v(3),
+            snap: v(4),
+            yaw: d[3][0],
+            yaw_rate: d[3][1],
+            yaw_acceleration: d[3][2],
+        }
+    }
+
+    /// The sample at `t` `[s]` (clamped to `[0, duration]`).
+    pub fn sample(&self, t: f64) -> Sample {
+        let (i, tau) = self.locate(t);
+        let tc = if t.is_nan() {
+            0.0
+        } else {
+            t.clamp(0.0, self.duration())
+        };
+        self.sample_segment(i, tau, tc)
+    }
+
+    /// The sample at `t` with the flatness feed-forward (attitude, body rates, thrust, motor
+    /// forces); `None` where the thrust vanishes (free fall: the attitude is undefined).
+    pub fn sample_flat(&self, model: &Model, t: f64) -> (Sample, Option<FlatState>) {
+        let s = self.sample(t);
+        let f = model.flat_state(&s);
+        (s, f)
+    }
+
+    /// The same trajectory starting `offset` seconds later along itself: the remainder from
+    /// `offset` on, re-based to start at 0 (segments before it dropped).
+    pub fn remainder(&self, offset: f64) -> Trajectory {
+        let (i, tau) = self.locate(offset);
+        let mut durations = vec![self.durations[i] - tau];
+        let mut coeffs = vec![shift(&self.coeffs[i], tau)];
+        durations.extend_from_slice(&self.durations[i + 1..]);
+        coeffs.extend_from_slice(&self.coeffs[i + 1..]);
+        Trajectory { durations, coeffs }
+    }
+}
+
+/// The coefficients of `p(τ + a)` for each axis (Taylor shift).
+fn shift(c: &[[f64; N_COEFF]; N_AXES], a: f64) -> [[f64; N_COEFF]; N_AXES] {
+    let mut out = [[0.0; N_COEFF]; N_AXES];
+    for (ax, o) in out.iter_mut().enumerate() {
+        let d = derivatives::<N_COEFF>(&c[ax], a);
+        for r in 0..N_COEFF {
+            o[r] = d[r] / FALLING[r][r];
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn derivatives_match_the_expanded_polynomial() {
+        let c = [1.0, -2.0, 0.5, 3.0, -1.0, 0.25, 0.1, -0.05];
+        let t = 0.7_f64;
+        let p: f64 = (0..8).map(|k| c[k] * t.powi(k as i32)).sum();
+        let dp: f64 = (1..8).map(|k| k as f64 * c[k] * t.powi(k as i32 - 1)).sum();
+        let d = derivatives::<2>(&c, t);
+        assert!((d[0] - p).abs() < 1e-12 && (d[1] - dp).abs() < 1e-12);
+        // The 7th derivative is 7! c7.
+        let d = derivatives::<8>(&c, t);
+        assert!((d[7] - 5040.0 * c[7]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn remainder_is_the_same_curve() {
+        let c = [[1.0, -2.0, 0.5, 3.0, -1.0, 0.25, 0.1, -0.05]; 4];
+        let tr = Trajectory {
+            durations: vec![1.0, 2.0],
+            coeffs: vec![c, c],
+        };
+        let r = tr.remainder(0.4);
+        for t in [0.0, 0.3, 0.59, 1.2, 2.5] {
+            let a = tr.sample(t + 0.4);
+            let b = r.sample(t);
+            for k in 0..3 {
+                assert!((a.position[k] - b.position[k]).abs() < 1e-9, "{t}");
+                assert!((a.snap[k] - b.snap[k]).abs() < 1e-7, "{t}");
+            }
+        }
+    }
+}
