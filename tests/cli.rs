@@ -426,6 +426,17 @@ fn sim_flies_the_pattern_reproducibly() {
     assert!((alt - 2.0).abs() < 0.1, "max altitude {alt}");
     let secs = a["flight_seconds"].as_f64().unwrap();
     assert!((15.0..30.0).contains(&secs), "{secs} s in the air");
+    // It flew through `traj`: one minimum-time plan per goal (climb, six corners), followed
+    // closely by the simulated autopilot.
+    let t = &a["traj"];
+    assert_eq!(t["plans"], 7, "{t}");
+    assert_eq!(t["plan_failures"], 0, "{t}");
+    let rms = t["tracking_rms_m"].as_f64().unwrap();
+    let max = t["tracking_max_m"].as_f64().unwrap();
+    assert!(
+        rms > 0.0 && rms < 0.15 && max < 0.4,
+        "tracking error RMS {rms} m, max {max} m"
+    );
     let (mb, b) = run("b");
     for k in [
         "took_off",
@@ -434,10 +445,13 @@ fn sim_flies_the_pattern_reproducibly() {
         "flight_seconds",
         "demo_flight",
         "modes",
+        "traj",
     ] {
         assert_eq!(a[k], b[k], "{k}");
     }
     assert!(ma.iter().any(|m| m.0 == "setpoint") && ma.iter().any(|m| m.0 == "vehicle_command"));
+    assert_eq!(ma.iter().filter(|m| m.0 == "trajectory").count(), 7);
+    assert!(ma.iter().any(|m| m.0 == "decision"));
     // The autopilot's STATUSTEXT reaches the log.
     let texts: Vec<String> = ma
         .iter()
@@ -805,4 +819,66 @@ fn sim_tracks_every_robot_it_sees_beside_the_truth() {
     );
     assert!(median < 0.1 && p95 < 0.3, "median {median}, p95 {p95}");
     assert!(last_count >= 8, "{last_count}");
+}
+
+/// `m7 traj` plans from the shell: duration, solve time and motor forces, JSON and CSV; bad
+/// waypoints are an error that names them.
+#[test]
+fn traj_plans_waypoints_from_the_shell() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("t.csv");
+    let out = run_ok(
+        m7().args([
+            "traj",
+            "--waypoints",
+            "2,2,2; 6,3,2.5; 8,8,2; 12,9,3; 15,14,2",
+            "--json",
+            "--csv",
+        ])
+        .arg(&csv),
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let d = j["duration_s"].as_f64().unwrap();
+    assert_eq!(j["segments"], 4);
+    assert!((3.0..10.0).contains(&d), "{j}");
+    let peak = j["peak_motor_force_n"].as_f64().unwrap();
+    let min = j["min_motor_force_n"].as_f64().unwrap();
+    assert!(peak <= 25.0 && peak > 20.0 && min >= 0.5, "{j}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header[0], "t");
+    assert!(header.contains(&"f4") && header.contains(&"qw"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let last = rows.last().unwrap();
+    assert!((last[0] - d).abs() < 1e-5 && (last[1] - 15.0).abs() < 1e-5);
+    let f1 = header.iter().position(|h| *h == "f1").unwrap();
+    for r in &rows {
+        for f in &r[f1..f1 + 4] {
+            assert!((0.5 - 1e-3..=25.0 + 1e-3).contains(f), "{f}");
+        }
+    }
+    for (args, want) in [
+        (vec!["--waypoints", "2,2,2; 2,2,2"], "same position"),
+        (
+            vec!["--waypoints", "2,2,2; 4,x,2"],
+            "waypoint 2: `x` is not a number",
+        ),
+        (vec!["--waypoints", "2,2,2"], "at least two waypoints"),
+        (
+            vec!["--waypoints", "1,1,1; 5,1,1", "--keep-out", "3,1.1,0.2"],
+            "passes through keep-out column 0",
+        ),
+        (
+            vec!["--waypoints", "1,1,1; 5,1,9", "--altitude", "0.5,4"],
+            "outside the altitude limits",
+        ),
+    ] {
+        let out = m7().arg("traj").args(&args).output().unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
 }

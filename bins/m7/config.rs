@@ -88,6 +88,17 @@ pub struct Mission {
     pub log_profile: String,
     pub log_compress: bool,
     pub flight: Flight,
+    pub traj: TrajSettings,
+}
+
+/// The trajectory stage (`[traj]` in `mission.toml`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajSettings {
+    pub setpoint_rate: f64,
+    pub force_limits: [f64; 2],
+    pub replan_distance: f64,
+    pub altitude_limits: [f64; 2],
 }
 
 /// The demonstration flight (`[flight]` in `mission.toml`).
@@ -97,7 +108,6 @@ pub struct Flight {
     pub enabled: bool,
     pub altitude: f64,
     pub half_side: f64,
-    pub speed: f64,
     pub acceptance_radius: f64,
     pub hover: f64,
 }
@@ -550,7 +560,55 @@ impl Config {
             self.arena.size / 2.0 - 0.5,
             "m",
         );
-        c.range("mission", "flight.speed", f.speed, 0.1, 5.0, "m/s");
+        let t = &m.traj;
+        c.range(
+            "mission",
+            "traj.setpoint_rate",
+            t.setpoint_rate,
+            20.0,
+            1000.0,
+            "Hz",
+        );
+        c.range(
+            "mission",
+            "traj.force_limits[0]",
+            t.force_limits[0],
+            self.vehicle.motor_min_thrust,
+            self.vehicle.motor_max_thrust,
+            "N",
+        );
+        c.range(
+            "mission",
+            "traj.force_limits[1]",
+            t.force_limits[1],
+            t.force_limits[0],
+            self.vehicle.motor_max_thrust,
+            "N",
+        );
+        c.range(
+            "mission",
+            "traj.replan_distance",
+            t.replan_distance,
+            0.001,
+            5.0,
+            "m",
+        );
+        c.range(
+            "mission",
+            "traj.altitude_limits[0]",
+            t.altitude_limits[0],
+            -1.0,
+            50.0,
+            "m",
+        );
+        c.range(
+            "mission",
+            "traj.altitude_limits[1]",
+            t.altitude_limits[1],
+            t.altitude_limits[0],
+            50.0,
+            "m",
+        );
         c.range(
             "mission",
             "flight.acceptance_radius",

@@ -2,13 +2,18 @@
 //! square around the arena centre, land, disarm — through `mavlink_link`, closing the loop on
 //! the autopilot's own estimate (`vehicle_local_position`), as it would on the vehicle.
 //!
+//! It says where to go, as the planner will: a `decision` with action `GOTO` and the goal
+//! (the pad while arming, the climb point, each corner), published when the goal changes and
+//! once a second. The `traj` stage plans the minimum-time trajectory to it and streams the
+//! setpoints. `LAND` (once the autopilot accepted the command) stops the stream.
+//!
 //! [`DemoFlight`] is the pure state machine; [`DemoStage`] puts it on the bus.
 
 use bus::{Inbox, Outbox, Stage, StageError};
 use msgs::topics::*;
 use msgs::{
-    Header, Setpoint, TopicInfo, VehicleCommand, VehicleCommandAck, VehicleLocalPosition,
-    VehicleStatus, command_result, flight_mode, link_state, vehicle_command,
+    Decision, Header, TopicInfo, VehicleCommand, VehicleCommandAck, VehicleLocalPosition,
+    VehicleStatus, action, command_result, flight_mode, link_state, vehicle_command,
 };
 use std::sync::{Arc, Mutex};
 
@@ -21,8 +26,6 @@ pub struct DemoConfig {
     pub centre: [f32; 2],
     /// Half side of the square `[m]`.
     pub half_side: f32,
-    /// Setpoint speed along the legs `[m/s]`.
-    pub speed: f32,
     /// Distance that counts as arrived `[m]`.
     pub acceptance: f32,
     /// Hover before landing `[s]`.
@@ -51,14 +54,17 @@ enum Phase {
     Arming,
     Offboard,
     Climb,
-    Leg { index: usize, start_ns: u64 },
+    Leg { index: usize },
     Hover { until: u64 },
     Landing,
     Done,
     Stopped,
 }
 
-const SETPOINT_PERIOD_NS: u64 = 20_000_000;
+/// Repeat period of an unchanged goal `[ns]`.
+const GOAL_REPEAT_NS: u64 = 1_000_000_000;
+/// Speed below which a goal within the acceptance radius counts as reached `[m/s]`.
+const ARRIVAL_SPEED: f32 = 0.3;
 const MAX_ATTEMPTS: u32 = 5;
 const RETRY_DELAY_NS: u64 = 1_000_000_000;
 
@@ -72,7 +78,7 @@ pub struct DemoFlight {
     waiting_for: Option<(u32, u16)>,
     attempts: u32,
     next_request: u32,
-    last_setpoint_ns: Option<u64>,
+    last_goal: Option<(u64, u32, [f32; 3])>,
     hold: [f32; 3],
     retry: Option<(u16, u64)>,
     seen_offboard: bool,
@@ -121,7 +127,7 @@ impl DemoFlight {
             waiting_for: None,
             attempts: 0,
             next_request: 1,
-            last_setpoint_ns: None,
+            last_goal: None,
             hold: [0.0; 3],
             retry: None,
             seen_offboard: false,
@@ -250,8 +256,9 @@ impl DemoFlight {
         self.set_phase(Phase::Stopped);
     }
 
-    /// Advances at `now`; returns the setpoint to publish (at 50 Hz) and a command to send.
-    pub fn tick(&mut self, now: u64) -> (Option<Setpoint>, Option<VehicleCommand>) {
+    /// Advances at `now`; returns the goal to publish (on change and once a second) and a
+    /// command to send.
+    pub fn tick(&mut self, now: u64) -> (Option<Decision>, Option<VehicleCommand>) {
         let (Some(status), Some(local)) = (self.status, self.local) else {
             return (None, None);
         };
@@ -296,7 +303,12 @@ impl DemoFlight {
             self.retry = None;
             cmd = Some(self.request(c, now, false));
         }
-        let mut target: Option<([f32; 3], [f32; 3])> = None;
+        // The goal: (action, position).
+        let mut target: Option<(u32, [f32; 3])> = None;
+        let speed = {
+            let v = local.velocity;
+            (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+        };
         match self.phase.clone() {
             Phase::WaitLink => {
                 if link_up {
@@ -306,54 +318,26 @@ impl DemoFlight {
                 }
             }
             Phase::Prestream { since } => {
-                target = Some((self.hold, [0.0; 3]));
+                target = Some((action::GOTO, self.hold));
                 if now - since >= 500_000_000 {
                     self.set_phase(Phase::Arming);
                     cmd = Some(self.request(vehicle_command::ARM, now, true));
                 }
             }
-            Phase::Arming | Phase::Offboard => target = Some((self.hold, [0.0; 3])),
+            Phase::Arming | Phase::Offboard => target = Some((action::GOTO, self.hold)),
             Phase::Climb => {
-                target = Some((self.hold, [0.0; 3]));
-                if dist(p, self.hold) < self.cfg.acceptance {
-                    self.set_phase(Phase::Leg {
-                        index: 0,
-                        start_ns: now,
-                    });
+                target = Some((action::GOTO, self.hold));
+                if dist(p, self.hold) < self.cfg.acceptance && speed < ARRIVAL_SPEED {
+                    self.set_phase(Phase::Leg { index: 0 });
                 }
             }
-            Phase::Leg { index, start_ns } => {
+            Phase::Leg { index } => {
                 let wps = self.waypoints();
-                let from = if index == 0 {
-                    self.hold
-                } else {
-                    wps[index - 1]
-                };
                 let to = wps[index];
-                let len = dist(from, to).max(1e-3);
-                let s = ((now - start_ns) as f32 * 1e-9 * self.cfg.speed).min(len);
-                let u = s / len;
-                let carrot = [
-                    from[0] + (to[0] - from[0]) * u,
-                    from[1] + (to[1] - from[1]) * u,
-                    from[2] + (to[2] - from[2]) * u,
-                ];
-                let v = if s < len {
-                    [
-                        (to[0] - from[0]) / len * self.cfg.speed,
-                        (to[1] - from[1]) / len * self.cfg.speed,
-                        (to[2] - from[2]) / len * self.cfg.speed,
-                    ]
-                } else {
-                    [0.0; 3]
-                };
-                target = Some((carrot, v));
-                if s >= len && dist(p, to) < self.cfg.acceptance {
+                target = Some((action::GOTO, to));
+                if dist(p, to) < self.cfg.acceptance && speed < ARRIVAL_SPEED {
                     if index + 1 < wps.len() {
-                        self.set_phase(Phase::Leg {
-                            index: index + 1,
-                            start_ns: now,
-                        });
+                        self.set_phase(Phase::Leg { index: index + 1 });
                     } else {
                         self.hold = to;
                         self.set_phase(Phase::Hover {
@@ -363,7 +347,7 @@ impl DemoFlight {
                 }
             }
             Phase::Hover { until } => {
-                target = Some((self.hold, [0.0; 3]));
+                target = Some((action::GOTO, self.hold));
                 if now >= until {
                     self.set_phase(Phase::Landing);
                     cmd = Some(self.request(vehicle_command::LAND, now, true));
@@ -371,30 +355,42 @@ impl DemoFlight {
             }
             Phase::Landing => {
                 // PX4 flies the landing itself; keep streaming until LAND is accepted.
-                if self.waiting_for.is_some() {
-                    target = Some((self.hold, [0.0; 3]));
-                }
+                target = Some(if self.waiting_for.is_some() {
+                    (action::GOTO, self.hold)
+                } else {
+                    (action::LAND, self.hold)
+                });
                 if status.armed == 0 && status.landed == 1 {
                     self.report.completed = true;
                     self.report.finished_at = Some(now as f64 * 1e-9);
                     self.set_phase(Phase::Done);
                 }
             }
-            Phase::Done | Phase::Stopped => {}
+            // Stop the setpoint stream: no goal.
+            Phase::Done | Phase::Stopped => target = Some((action::NONE, self.hold)),
         }
-        let sp = target.and_then(|(pos, vel)| {
+        let decision = target.and_then(|(act, pos)| {
             let due = self
-                .last_setpoint_ns
-                .is_none_or(|t| now >= t + SETPOINT_PERIOD_NS);
+                .last_goal
+                .is_none_or(|(t, a, p)| a != act || p != pos || now >= t + GOAL_REPEAT_NS);
             due.then(|| {
-                self.last_setpoint_ns = Some(now);
-                let mut sp = Setpoint::unset(now);
-                sp.position = pos;
-                sp.velocity = vel;
-                sp
+                self.last_goal = Some((now, act, pos));
+                Decision {
+                    header: Header {
+                        stamp_ns: now,
+                        ..Default::default()
+                    },
+                    action: act,
+                    target_id: u32::MAX,
+                    goal_position: pos,
+                    goal_yaw: f32::NAN,
+                    goal_time_ns: 0,
+                    expected_value: f32::NAN,
+                    success_probability: f32::NAN,
+                }
             })
         });
-        (sp, cmd)
+        (decision, cmd)
     }
 }
 
@@ -432,7 +428,7 @@ impl Stage for DemoStage {
         ]
     }
     fn outputs(&self) -> Vec<&'static TopicInfo> {
-        vec![SETPOINT.info, VEHICLE_COMMAND.info]
+        vec![DECISION.info, VEHICLE_COMMAND.info]
     }
     fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
         let now = out.now_ns();
@@ -447,9 +443,9 @@ impl Stage for DemoStage {
                 out.publish(VEHICLE_COMMAND, &c)?;
             }
         }
-        let (sp, cmd) = self.flight.tick(now);
-        if let Some(sp) = sp {
-            out.publish(SETPOINT, &sp)?;
+        let (goal, cmd) = self.flight.tick(now);
+        if let Some(g) = goal {
+            out.publish(DECISION, &g)?;
         }
         if let Some(c) = cmd {
             out.publish(VEHICLE_COMMAND, &c)?;
@@ -468,7 +464,6 @@ mod tests {
             altitude: 2.0,
             centre: [10.0, 10.0],
             half_side: 2.5,
-            speed: 1.5,
             acceptance: 0.2,
             hover: 1.0,
         }
@@ -508,10 +503,10 @@ mod tests {
         d.on_status(&status(link_state::CONNECTED, flight_mode::HOLD, 0));
         d.on_local(&local([10.0, 10.0, 0.15]));
         let mut arm = None;
-        let mut setpoints = 0;
+        let mut goals = vec![];
         for k in 0..200u64 {
-            let (sp, c) = d.tick(k * 5_000_000);
-            setpoints += usize::from(sp.is_some());
+            let (g, c) = d.tick(k * 5_000_000);
+            goals.extend(g);
             if let Some(c) = c {
                 arm = Some((k, c));
                 break;
@@ -520,7 +515,9 @@ mod tests {
         let (k, arm) = arm.expect("asks to arm");
         assert_eq!(arm.command, vehicle_command::ARM);
         assert_eq!(k, 100, "after 0.5 s of setpoints");
-        assert_eq!(setpoints, 25, "at 50 Hz");
+        assert_eq!(goals.len(), 1, "the pad, once (repeated each second)");
+        assert_eq!(goals[0].action, action::GOTO);
+        assert_eq!(goals[0].goal_position, [10.0, 10.0, 0.15]);
         // Denied once: retried a second later.
         assert!(
             d.on_ack(&ack(&arm, command_result::DENIED), k * 5_000_000)
@@ -538,13 +535,22 @@ mod tests {
             d.on_ack(&ack(&off, command_result::ACCEPTED), 2_000_000_000)
                 .is_none()
         );
-        let (sp, _) = d.tick(2_100_000_000);
+        let (g, _) = d.tick(2_100_000_000);
         assert_eq!(
-            sp.unwrap().position,
+            g.unwrap().goal_position,
             [10.0, 10.0, 2.15],
             "climbs 2 m above the pad"
         );
         assert_eq!(d.report().phase, "climb");
+        // Not there yet: no leg. There and still: the first corner.
+        d.on_local(&local([10.0, 10.0, 1.9]));
+        d.tick(2_200_000_000);
+        assert_eq!(d.report().phase, "climb");
+        d.on_local(&local([10.0, 10.05, 2.1]));
+        d.tick(2_300_000_000);
+        assert_eq!(d.report().phase, "leg_0");
+        let (g, _) = d.tick(2_305_000_000);
+        assert_eq!(g.unwrap().goal_position, [7.5, 7.5, 2.15]);
     }
 
     #[test]
@@ -559,12 +565,15 @@ mod tests {
         assert!(c.is_some(), "arming");
         d.on_status(&status(link_state::LOST, flight_mode::HOLD, 0));
         for k in 0..100u64 {
-            let (sp, c) = d.tick(600_000_000 + k * 5_000_000);
-            assert!(sp.is_none() && c.is_none());
+            let (g, c) = d.tick(600_000_000 + k * 5_000_000);
+            assert!(c.is_none());
+            // The stream stops: the goal is withdrawn.
+            assert!(g.is_none_or(|g| g.action == action::NONE));
         }
         assert!(d.report().aborted.as_deref().unwrap().contains("link lost"));
         // It does not resume when the link returns: PX4's failsafe owns the vehicle.
         d.on_status(&status(link_state::CONNECTED, flight_mode::HOLD, 0));
-        assert_eq!(d.tick(2_000_000_000), (None, None));
+        let (g, c) = d.tick(2_000_000_000);
+        assert!(c.is_none() && g.is_none_or(|g| g.action == action::NONE));
     }
 }

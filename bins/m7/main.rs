@@ -11,6 +11,8 @@ mod run;
 mod sim;
 mod tools;
 mod tracking;
+mod traj_cmd;
+mod traj_stage;
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
@@ -108,6 +110,9 @@ enum Command {
         #[command(subcommand)]
         cmd: eval::EvalCmd,
     },
+    /// Plan a minimum-time trajectory through waypoints and print its duration, the solve
+    /// time and the motor forces (`m7 traj --waypoints "x,y,z; x,y,z"`).
+    Traj(traj_cmd::TrajArgs),
     /// Show the configuration.
     Config {
         /// Print the merged configuration (files + --set) as TOML.
@@ -197,6 +202,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         }) => tools::info(&log_file, json, schemas),
         Some(Command::Topics { cmd }) => tools::topics(cmd),
         Some(Command::Eval { cmd }) => eval::run(cmd),
+        Some(Command::Traj(a)) => traj_cmd::run(a),
         Some(Command::Config { print, config }) => {
             let dir = config
                 .config_dir

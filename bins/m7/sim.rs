@@ -11,6 +11,7 @@ use crate::run::{
     stop_flag, wrap_up,
 };
 use crate::tracking::{SimDetectorStage, UkfStage};
+use crate::traj_stage::{self, TrajStage};
 use anyhow::{Context, Result, bail};
 use arena_sim::autopilot::Sensors;
 use arena_sim::{Arena, Autopilot, LinkKind};
@@ -55,7 +56,6 @@ fn demo_config(cfg: &Config) -> DemoConfig {
         altitude: f.altitude as f32,
         centre: [c, c],
         half_side: f.half_side as f32,
-        speed: f.speed as f32,
         acceptance: f.acceptance_radius as f32,
         hover: f.hover as f32,
     }
@@ -183,6 +183,7 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
         ],
     )?;
     let mut demo = None;
+    let mut traj = None;
     if !sitl {
         graph.spawn(Box::new(LinkStage::new(
             link_config(&cfg, false),
@@ -192,6 +193,9 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
             let (stage, report) = DemoStage::new(demo_config(&cfg));
             graph.spawn(Box::new(stage))?;
             demo = Some(report);
+            let (stage, report) = TrajStage::new(&cfg)?;
+            graph.spawn(Box::new(stage))?;
+            traj = Some(report);
         }
         // Tracking: the stand-in detector (until `vision`) and the tracker.
         graph.spawn(Box::new(SimDetectorStage::new(&cfg.rig, seed)))?;
@@ -367,11 +371,19 @@ fn world(args: RunArgs, cfg: Config, links: Links) -> Result<()> {
         "failsafes": fl.failsafes,
         "modes": fl.modes.iter().map(|(t, m)| json!({"t": t, "mode": m})).collect::<Vec<_>>(),
         "demo_flight": report_json(&demo),
+        "traj": traj_stage::report_json(&traj),
     });
     println!(
         "flight: took off {}, landed {}, max altitude {:.2} m, {:.1} s in the air, failsafes {:?}",
         fl.took_off, fl.landed, fl.max_altitude, fl.flight_seconds, fl.failsafes
     );
+    if let Some(t) = &traj {
+        let t = t.lock().unwrap_or_else(|p| p.into_inner());
+        println!(
+            "traj: {} plans ({} failed), tracking error RMS {:.3} m, max {:.3} m (reference vs the autopilot's estimate)",
+            t.plans, t.plan_failures, t.tracking_rms_m, t.tracking_max_m
+        );
+    }
     let mut extra = json!({
         "ticks": tick,
         "rendered": cameras.is_some(),
@@ -439,10 +451,14 @@ pub fn fly(url: Option<String>, args: RunArgs) -> Result<()> {
     tracing::info!(%instance, log = %log_path.display(), "companion stack on {} ({})", endpoint, transport.describe());
     graph.spawn(Box::new(LinkStage::new(link_config(&cfg, true), transport)))?;
     let mut demo = None;
+    let mut traj = None;
     if cfg.mission.flight.enabled {
         let (stage, report) = DemoStage::new(demo_config(&cfg));
         graph.spawn(Box::new(stage))?;
         demo = Some(report);
+        let (stage, report) = TrajStage::new(&cfg)?;
+        graph.spawn(Box::new(stage))?;
+        traj = Some(report);
     } else {
         tracing::warn!("mission.flight.enabled = false: only the link runs (telemetry to the log)");
     }
@@ -515,7 +531,7 @@ pub fn fly(url: Option<String>, args: RunArgs) -> Result<()> {
             interrupted,
             recording,
             stages,
-            extra: json!({"mavlink": endpoint.to_string(), "demo_flight": report}),
+            extra: json!({"mavlink": endpoint.to_string(), "demo_flight": report, "traj": traj_stage::report_json(&traj)}),
         },
     )?;
     if let Some(why) = failed {

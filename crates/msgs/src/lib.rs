@@ -419,6 +419,8 @@ pub mod action {
     pub const WAIT: u32 = 4;
     /// Return to the start pad and land.
     pub const LAND: u32 = 5;
+    /// Fly to `goal_position` and hold there (the demonstration flight's waypoints).
+    pub const GOTO: u32 = 6;
 }
 
 pod_struct! {

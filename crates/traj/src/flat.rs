@@ -205,6 +205,11 @@ impl Model {
     }
 
     fn core(&self, s: &Sample) -> Option<Core> {
+        self.core_with(s, s.yaw.sin_cos())
+    }
+
+    /// [`Model::core`] with `(sin ψ, cos ψ)` given (constant-yaw segments compute it once).
+    fn core_with(&self, s: &Sample, (sy, cy): (f64, f64)) -> Option<Core> {
         let k = self.drag_per_mass;
         let v = Vector3::from(s.velocity);
         let a = Vector3::from(s.acceleration);
@@ -217,13 +222,13 @@ impl Model {
         if u.is_nan() || u <= 1e-6 {
             return None;
         }
-        let z = t / u;
+        let iu = 1.0 / u;
+        let z = t * iu;
         let ud = z.dot(&td);
-        let zd = (td - z * ud) / u;
+        let zd = (td - z * ud) * iu;
         let p_tdd = tdd - z * z.dot(&tdd);
-        let zdd = (p_tdd - z * zd.dot(&td)) / u - zd * (2.0 * ud / u);
+        let zdd = (p_tdd - z * zd.dot(&td)) * iu - zd * (2.0 * ud * iu);
 
-        let (sy, cy) = s.yaw.sin_cos();
         let xc = Vector3::new(cy, sy, 0.0);
         let yc = Vector3::new(-sy, cy, 0.0);
         let yb_raw = z.cross(&xc);
@@ -231,17 +236,18 @@ impl Model {
         if n.is_nan() || n <= 1e-6 {
             return None;
         }
-        let yb = yb_raw / n;
+        let yb = yb_raw * (1.0 / n);
         let xb = yb.cross(&z);
         let den = xb.dot(&xc);
         if den.abs() < 1e-6 {
             return None;
         }
+        let iden = 1.0 / den;
         let (psi_d, psi_dd) = (s.yaw_rate, s.yaw_acceleration);
         let wx = -yb.dot(&zd);
         let wy = xb.dot(&zd);
         let num = wx * z.dot(&xc) + psi_d * yb.dot(&yc);
-        let wz = num / den;
+        let wz = num * iden;
         // Angular acceleration.
         let wxd = wz * wy - yb.dot(&zdd);
         let wyd = xb.dot(&zdd) - wz * wx;
@@ -254,7 +260,7 @@ impl Model {
             + psi_dd * yb.dot(&yc)
             + psi_d * (ybd.dot(&yc) + yb.dot(&ycd));
         let den_d = xbd.dot(&xc) + xb.dot(&xcd);
-        let wzd = (num_d - wz * den_d) / den;
+        let wzd = (num_d - wz * den_d) * iden;
 
         let w = Vector3::new(wx, wy, wz);
         let wd = Vector3::new(wxd, wyd, wzd);
@@ -276,6 +282,14 @@ impl Model {
     #[inline]
     pub fn motor_forces_at(&self, s: &Sample) -> Option<[f64; 4]> {
         let c = self.core(s)?;
+        let f = self.inv_mixer * Vector4::new(c.collective, c.torque.x, c.torque.y, c.torque.z);
+        Some([f[0], f[1], f[2], f[3]])
+    }
+
+    /// [`Model::motor_forces_at`] with `(sin ψ, cos ψ)` of the sample's yaw given.
+    #[inline]
+    pub fn motor_forces_with(&self, s: &Sample, sin_cos_yaw: (f64, f64)) -> Option<[f64; 4]> {
+        let c = self.core_with(s, sin_cos_yaw)?;
         let f = self.inv_mixer * Vector4::new(c.collective, c.torque.x, c.torque.y, c.torque.z);
         Some([f[0], f[1], f[2], f[3]])
     }

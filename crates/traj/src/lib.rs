@@ -27,6 +27,7 @@ pub mod flat;
 pub mod minsnap;
 pub mod mintime;
 pub mod poly;
+pub mod stream;
 
 pub use flat::{FlatState, Model, Vehicle};
 pub use minsnap::{Boundary, Column, Constraints, Corridor, Problem, Waypoint};

@@ -417,48 +417,79 @@ fn to_tau(a: &[f64], durations: &[f64], seg: usize) -> [f64; N_COEFF] {
 /// The minimum-snap trajectory for `durations` `[s]`, ignoring `problem.constraints`
 /// (see [`solve`]).
 pub fn closed_form(problem: &Problem, durations: &[f64]) -> Result<Trajectory, PlanError> {
-    check_durations(problem, durations)?;
-    let m = durations.len();
-    let mut coeffs = vec![[[0.0; N_COEFF]; N_AXES]; m];
-    let pos_start = problem.start.axis(0).map(|o| o.is_some());
-    let pos_end = problem.end.axis(0).map(|o| o.is_some());
-    let lu_pos = system(durations, pos_start, pos_end).lu();
-    let yaw_start = problem.start.yaw().map(|o| o.is_some());
-    let yaw_end = problem.end.yaw().map(|o| o.is_some());
-    let lu_yaw = if (yaw_start, yaw_end) == (pos_start, pos_end) {
-        None
-    } else {
-        Some(system(durations, yaw_start, yaw_end).lu())
-    };
-    let yaws = problem.yaws();
-    for ax in 0..N_AXES {
-        let (w, s, e, lu): (Vec<f64>, _, _, _) = if ax < 3 {
-            (
-                problem.waypoints.iter().map(|p| p.position[ax]).collect(),
-                problem.start.axis(ax),
-                problem.end.axis(ax),
-                &lu_pos,
-            )
+    ClosedForm::new(problem, durations)?.solve(problem, 1.0)
+}
+
+type Lu = nalgebra::linalg::LU<f64, nalgebra::Dyn, nalgebra::Dyn>;
+
+/// The closed form's factorised system for one set of durations. The matrix depends only on
+/// the ratios of consecutive durations, so every uniform scaling `σ·T` of them reuses it
+/// (only the right-hand side changes): the minimum-time search's scale phase costs one
+/// factorisation.
+pub struct ClosedForm {
+    durations: Vec<f64>,
+    lu_pos: Lu,
+    lu_yaw: Option<Lu>,
+}
+
+impl ClosedForm {
+    /// Factorises the system for `problem`'s end-state pattern and `durations` `[s]`.
+    pub fn new(problem: &Problem, durations: &[f64]) -> Result<ClosedForm, PlanError> {
+        check_durations(problem, durations)?;
+        let pos_start = problem.start.axis(0).map(|o| o.is_some());
+        let pos_end = problem.end.axis(0).map(|o| o.is_some());
+        let lu_pos = system(durations, pos_start, pos_end).lu();
+        let yaw_start = problem.start.yaw().map(|o| o.is_some());
+        let yaw_end = problem.end.yaw().map(|o| o.is_some());
+        let lu_yaw = if (yaw_start, yaw_end) == (pos_start, pos_end) {
+            None
         } else {
-            (
-                yaws.clone(),
-                problem.start.yaw(),
-                problem.end.yaw(),
-                lu_yaw.as_ref().unwrap_or(&lu_pos),
-            )
+            Some(system(durations, yaw_start, yaw_end).lu())
         };
-        let b = DVector::from_vec(rhs(durations, &w, s, e));
-        let x = lu
-            .solve(&b)
-            .ok_or_else(|| PlanError::Solver("the minimum-snap system is singular".into()))?;
-        for (i, c) in coeffs.iter_mut().enumerate() {
-            c[ax] = to_tau(x.as_slice(), durations, i);
-        }
+        Ok(ClosedForm {
+            durations: durations.to_vec(),
+            lu_pos,
+            lu_yaw,
+        })
     }
-    Ok(Trajectory {
-        durations: durations.to_vec(),
-        coeffs,
-    })
+
+    /// The minimum-snap trajectory for durations `sigma · T` (`problem` must be the one
+    /// given to [`ClosedForm::new`]).
+    pub fn solve(&self, problem: &Problem, sigma: f64) -> Result<Trajectory, PlanError> {
+        if !(sigma.is_finite() && sigma > 0.0) {
+            return Err(PlanError::BadDuration {
+                segment: 0,
+                value: sigma,
+            });
+        }
+        let durations: Vec<f64> = self.durations.iter().map(|d| d * sigma).collect();
+        let m = durations.len();
+        let mut coeffs = vec![[[0.0; N_COEFF]; N_AXES]; m];
+        let yaws = problem.yaws();
+        let mut w = Vec::with_capacity(m + 1);
+        for ax in 0..N_AXES {
+            w.clear();
+            let (s, e, lu) = if ax < 3 {
+                w.extend(problem.waypoints.iter().map(|p| p.position[ax]));
+                (problem.start.axis(ax), problem.end.axis(ax), &self.lu_pos)
+            } else {
+                w.extend_from_slice(&yaws);
+                (
+                    problem.start.yaw(),
+                    problem.end.yaw(),
+                    self.lu_yaw.as_ref().unwrap_or(&self.lu_pos),
+                )
+            };
+            let b = DVector::from_vec(rhs(&durations, &w, s, e));
+            let x = lu
+                .solve(&b)
+                .ok_or_else(|| PlanError::Solver("the minimum-snap system is singular".into()))?;
+            for (i, c) in coeffs.iter_mut().enumerate() {
+                c[ax] = to_tau(x.as_slice(), &durations, i);
+            }
+        }
+        Ok(Trajectory { durations, coeffs })
+    }
 }
 
 /// `∫₀¹ p⁗(s)² ds = aᵀ Q a` for normalised coefficients.

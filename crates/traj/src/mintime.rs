@@ -2,24 +2,31 @@
 //!
 //! The forces a segment asks for above or below hover grow as its duration shrinks
 //! (acceleration ∝ T⁻², the torques from snap ∝ T⁻⁴). With `e_i` the segment's worst motor
-//! excursion from hover as a fraction of the room to the limit (`e ≤ 1` is feasible):
+//! excursion from hover as a fraction of the room to the limit (`e ≤ 1` is within limits):
 //!
-//! 1. **Balance.** `T_i ← T_i · e_i^(1/3)` (clamped to ×0.5..×2), re-solving the minimum-snap
-//!    problem each time, until every segment is within 2 % of its limit or the iteration
-//!    budget ends: each segment then runs as close to a motor limit as its neighbours let it,
-//!    the first-order condition of `min ΣT_i` when every segment has an active constraint.
-//! 2. **Scale.** One factor `σ` on all durations, bisected so that the worst excursion on the
-//!    coarse samples is just inside the limits.
+//! 1. **Allocation.** The relative durations: a few steps of gradient descent on the snap cost
+//!    at a fixed total (Richter, Bry & Roy), on log-durations with a numerical gradient. (A
+//!    first attempt balanced every segment to its own limit, `T_i ← T_i e_i^(1/3)`; segments
+//!    are coupled through their knots and it diverged, 12.2 s instead of 5.5 s on the
+//!    five-waypoint case.)
+//! 2. **Scale.** One factor `σ` on all durations, found by regula falsi (Illinois) on
+//!    `ln e(ln σ)` so that the worst excursion (16
+//!    samples per segment, the largest refined by a golden-section search) is just inside
+//!    the limits. The closed form's matrix depends only on
+//!    duration ratios, so the whole phase uses one factorisation.
 //! 3. **Verify.** Every motor force at every `verify_step` (1 ms by default) and at each
 //!    segment's end. If any is outside `[f_min, f_max]` the durations grow by 0.5 % and the
 //!    check runs again; a trajectory is only returned once it passes, otherwise the result is
 //!    a [`PlanError`].
 //!
+//! On the five-waypoint case this is 3.9 % slower than a coordinate search over the
+//! allocation with the true objective (5.48 s vs 5.28 s) at a fraction of the cost.
+//!
 //! The coarse samples only steer the search; the dense check decides.
 
 use crate::flat::Model;
 use crate::minsnap::{self, Problem};
-use crate::poly::{Sample, Trajectory};
+use crate::poly::{Sample, SegmentEval, Trajectory};
 use crate::{GRAVITY, PlanError};
 
 /// Tuning of the minimum-time search.
@@ -29,7 +36,8 @@ pub struct MinTimeOptions {
     pub verify_step: f64,
     /// Samples per segment that steer the search.
     pub coarse_samples: usize,
-    /// Most balancing iterations.
+    /// Most iterations of the allocation descent (4 gave the shortest total over 60 random
+    /// problems; more converge on the snap optimum, which is not the time optimum).
     pub max_iterations: usize,
     /// Motor force limits used instead of the vehicle's `[N]` (e.g. to keep control
     /// authority in reserve); each must lie within the vehicle's own limits.
@@ -43,8 +51,8 @@ impl Default for MinTimeOptions {
     fn default() -> Self {
         MinTimeOptions {
             verify_step: 1e-3,
-            coarse_samples: 24,
-            max_iterations: 20,
+            coarse_samples: 16,
+            max_iterations: 4,
             force_limits: None,
             initial_durations: None,
         }
@@ -95,12 +103,17 @@ pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Ve
     let mut worst = 0.0;
     let mut t0 = 0.0;
     for (i, &d) in tr.durations.iter().enumerate() {
+        let seg = SegmentEval::new(&tr.coeffs[i]);
         let n = (d / step).ceil().max(1.0) as usize;
         for k in 0..=n {
             let tau = (k as f64 * step).min(d);
-            let s = tr.sample_segment(i, tau, t0 + tau);
+            let s = seg.sample(tau, t0 + tau);
             v.samples += 1;
-            match model.motor_forces_at(&s) {
+            let forces = match seg.constant_yaw {
+                Some(sc) => model.motor_forces_with(&s, sc),
+                None => model.motor_forces_at(&s),
+            };
+            match forces {
                 Some(f) => {
                     for x in f {
                         v.peak = v.peak.max(x);
@@ -126,27 +139,58 @@ pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Ve
     v
 }
 
-/// Worst motor excursion from hover per segment on `n` samples each, as a fraction of the
-/// room to the limit (≤ 1 is within limits).
+/// Worst motor excursion from hover per segment, as a fraction of the room to the limit
+/// (≤ 1 is within limits): the largest of `n` samples, refined by a golden-section search
+/// around it (the peak usually falls between samples).
 fn excursions(model: &Model, tr: &Trajectory, limits: [f64; 2], n: usize, out: &mut Vec<f64>) {
     let h = model.hover_motor_force();
     let (up, down) = (limits[1] - h, h - limits[0]);
     out.clear();
     for (i, &d) in tr.durations.iter().enumerate() {
-        let mut e: f64 = 0.0;
+        let seg = SegmentEval::new(&tr.coeffs[i]);
+        let at = |tau: f64| -> f64 {
+            let s = seg.sample(tau, 0.0);
+            let f = match seg.constant_yaw {
+                Some(sc) => model.motor_forces_with(&s, sc),
+                None => model.motor_forces_at(&s),
+            };
+            match f {
+                Some(f) => f
+                    .iter()
+                    .fold(0.0_f64, |e, &x| e.max((x - h) / up).max((h - x) / down)),
+                None => 10.0,
+            }
+        };
+        let dt = d / (n - 1) as f64;
+        let (mut best, mut best_k) = (f64::NEG_INFINITY, 0);
         for k in 0..n {
-            let tau = d * k as f64 / (n - 1) as f64;
-            let s = tr.sample_segment(i, tau, 0.0);
-            match model.motor_forces_at(&s) {
-                Some(f) => {
-                    for x in f {
-                        e = e.max((x - h) / up).max((h - x) / down);
-                    }
-                }
-                None => e = e.max(10.0),
+            let e = at(dt * k as f64);
+            if e > best {
+                (best, best_k) = (e, k);
             }
         }
-        out.push(e);
+        // Golden-section search for the local maximum on the neighbouring intervals.
+        let (mut a, mut b) = (
+            (best_k as f64 - 1.0).max(0.0) * dt,
+            ((best_k + 1) as f64 * dt).min(d),
+        );
+        const G: f64 = 0.618_033_988_749_895;
+        let (mut x1, mut x2) = (b - G * (b - a), a + G * (b - a));
+        let (mut f1, mut f2) = (at(x1), at(x2));
+        for _ in 0..10 {
+            if f1 > f2 {
+                b = x2;
+                (x2, f2) = (x1, f1);
+                x1 = b - G * (b - a);
+                f1 = at(x1);
+            } else {
+                a = x1;
+                (x1, f1) = (x2, f2);
+                x2 = a + G * (b - a);
+                f2 = at(x2);
+            }
+        }
+        out.push(best.max(f1).max(f2));
     }
 }
 
@@ -290,22 +334,57 @@ pub fn plan_min_time(
         }
     }
 
-    // 2. Scale: bracket then bisect on the worst coarse excursion.
+    // 2. Scale: bracket, then regula falsi on the worst coarse excursion.
+    // Without inequality constraints one factorisation serves every scale.
+    let factored = if problem.constraints.is_empty() {
+        Some(minsnap::ClosedForm::new(problem, &durations)?)
+    } else {
+        None
+    };
     let worst = |durations: &[f64], s: f64, solves: &mut usize, e: &mut Vec<f64>| {
-        let d: Vec<f64> = durations.iter().map(|x| x * s).collect();
-        let tr = minsnap::solve(problem, &d)?;
+        let tr = match &factored {
+            Some(f) => f.solve(problem, s)?,
+            None => {
+                let d: Vec<f64> = durations.iter().map(|x| x * s).collect();
+                minsnap::solve(problem, &d)?
+            }
+        };
         *solves += 1;
         excursions(model, &tr, limits, n, e);
         Ok::<f64, PlanError>(e.iter().cloned().fold(0.0, f64::max))
     };
+    // Bracket [lo infeasible, hi feasible] in σ, starting from the power law e ∝ σ⁻² …
     let w1 = worst(&durations, 1.0, &mut solves, &mut e)?;
-    let (mut lo, mut hi) = if w1 > 1.0 {
-        let mut s = 1.0;
+    let guess = if w1 > 0.0 { w1.sqrt() } else { 0.5 };
+    let (mut lo, mut hi);
+    let mut s = if w1 > 1.0 { guess * 1.02 } else { guess * 0.98 };
+    let mut ws = worst(&durations, s, &mut solves, &mut e)?;
+    if ws <= 1.0 {
+        hi = (s, ws);
+        loop {
+            s /= 1.25;
+            let w = worst(&durations, s, &mut solves, &mut e)?;
+            if w > 1.0 {
+                lo = (s, w);
+                break;
+            }
+            hi = (s, w);
+            if s < 1e-4 {
+                return Err(PlanError::NoFeasibleTiming(
+                    "the search ran away to zero time (a degenerate problem)".into(),
+                ));
+            }
+        }
+    } else {
+        lo = (s, ws);
         loop {
             s *= 1.25;
-            if worst(&durations, s, &mut solves, &mut e)? <= 1.0 {
-                break (s / 1.25, s);
+            ws = worst(&durations, s, &mut solves, &mut e)?;
+            if ws <= 1.0 {
+                hi = (s, ws);
+                break;
             }
+            lo = (s, ws);
             if s > 1e4 {
                 return Err(PlanError::NoFeasibleTiming(
                     "even 10⁴ times slower the motors leave their limits (check the end states)"
@@ -313,30 +392,48 @@ pub fn plan_min_time(
                 ));
             }
         }
-    } else {
-        let mut s = 1.0;
-        loop {
-            s /= 1.25;
-            if worst(&durations, s, &mut solves, &mut e)? > 1.0 || s < 1e-3 {
-                break (s, s * 1.25);
-            }
+    }
+    // … then Illinois regula falsi on ln e(ln σ) = 0, keeping the bracket.
+    let (mut glo, mut ghi) = (lo.1.ln(), hi.1.ln());
+    let mut side = 0;
+    for _ in 0..12 {
+        if hi.0 / lo.0 - 1.0 < 1e-3 || hi.1 > 0.997 {
+            break;
         }
-    };
-    for _ in 0..10 {
-        let mid = 0.5 * (lo + hi);
-        if worst(&durations, mid, &mut solves, &mut e)? <= 1.0 {
-            hi = mid;
+        let (xl, xh) = (lo.0.ln(), hi.0.ln());
+        let mut x = xh - ghi * (xh - xl) / (ghi - glo);
+        if !(x > xl && x < xh) {
+            x = 0.5 * (xl + xh);
+        }
+        let sm = x.exp();
+        let w = worst(&durations, sm, &mut solves, &mut e)?;
+        if w <= 1.0 {
+            hi = (sm, w);
+            ghi = w.ln();
+            if side == 1 {
+                glo *= 0.5;
+            }
+            side = 1;
         } else {
-            lo = mid;
+            lo = (sm, w);
+            glo = w.ln();
+            if side == -1 {
+                ghi *= 0.5;
+            }
+            side = -1;
         }
     }
+    let mut hi = hi.0;
     for d in durations.iter_mut() {
         *d *= hi;
     }
 
     // 3. Verify densely; grow until it passes.
     for _ in 0..60 {
-        let tr = minsnap::solve(problem, &durations)?;
+        let tr = match &factored {
+            Some(f) => f.solve(problem, hi)?,
+            None => minsnap::solve(problem, &durations)?,
+        };
         solves += 1;
         let ver = verify(model, &tr, limits, opts.verify_step);
         if ver.violation_at.is_none() {
@@ -351,6 +448,7 @@ pub fn plan_min_time(
                 force_limits: limits,
             });
         }
+        hi *= 1.005;
         for d in durations.iter_mut() {
             *d *= 1.005;
         }

@@ -1,0 +1,254 @@
+//! `m7 traj`: the minimum-time planner from the shell (issue 7), on `vehicle.toml`'s vehicle.
+
+use crate::ConfigArgs;
+use crate::config::{self, Config};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use std::io::Write;
+use std::path::PathBuf;
+use traj::{Boundary, Column, MinTimeOptions, Model, Problem, Waypoint, plan_min_time};
+
+#[derive(Args, Debug)]
+pub struct TrajArgs {
+    /// Waypoints, world ENU [m]: "x,y,z; x,y,z; ..." (at least two; the first is the start).
+    #[arg(long, value_name = "X,Y,Z; ...")]
+    pub waypoints: String,
+    /// Velocity at the start, world ENU [m/s] [default: rest].
+    #[arg(long, value_name = "VX,VY,VZ")]
+    pub start_velocity: Option<String>,
+    /// Velocity at the end, world ENU [m/s] [default: rest].
+    #[arg(long, value_name = "VX,VY,VZ")]
+    pub end_velocity: Option<String>,
+    /// Leave the end velocity, acceleration and jerk free (the optimiser chooses).
+    #[arg(long, conflicts_with = "end_velocity")]
+    pub free_end: bool,
+    /// Altitude floor and ceiling, world ENU z [m]: "FLOOR,CEILING".
+    #[arg(long, value_name = "FLOOR,CEILING")]
+    pub altitude: Option<String>,
+    /// Keep-out columns (obstacle poles): "x,y,radius; ..." [m].
+    #[arg(long, value_name = "X,Y,R; ...")]
+    pub keep_out: Option<String>,
+    /// Clearance added to every keep-out radius [m].
+    #[arg(long, default_value_t = 0.3, value_name = "M")]
+    pub margin: f64,
+    /// Motor force band to plan within [N]: "MIN,MAX" [default: vehicle.toml's motor limits].
+    #[arg(long, value_name = "MIN,MAX")]
+    pub force_limits: Option<String>,
+    /// Start the search from this total time, spread over the segments by distance [s]
+    /// (the seed paper started from 10 s).
+    #[arg(long, value_name = "SECONDS")]
+    pub initial_time: Option<f64>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the sampled trajectory (with the flatness feed-forward) as CSV here.
+    #[arg(long, value_name = "PATH")]
+    pub csv: Option<PathBuf>,
+    /// Sample spacing of the CSV [s].
+    #[arg(long, default_value_t = 0.01, value_name = "SECONDS")]
+    pub csv_step: f64,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+fn numbers(s: &str, n: usize, what: &str) -> Result<Vec<f64>> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .with_context(|| format!("{what}: `{}` is not a number", x.trim()))
+        })
+        .collect::<Result<_>>()?;
+    if v.len() != n {
+        bail!(
+            "{what}: expected {n} comma-separated numbers, got {} in `{s}`",
+            v.len()
+        );
+    }
+    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+        bail!("{what}: {x} is not finite");
+    }
+    Ok(v)
+}
+
+fn triple(s: &str, what: &str) -> Result<[f64; 3]> {
+    let v = numbers(s, 3, what)?;
+    Ok([v[0], v[1], v[2]])
+}
+
+fn pair(s: &str, what: &str) -> Result<[f64; 2]> {
+    let v = numbers(s, 2, what)?;
+    Ok([v[0], v[1]])
+}
+
+fn list<T>(s: &str, what: &str, f: impl Fn(&str, &str) -> Result<T>) -> Result<Vec<T>> {
+    s.split(';')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+        .enumerate()
+        .map(|(i, p)| f(p, &format!("{what} {}", i + 1)))
+        .collect()
+}
+
+/// The problem the arguments describe.
+pub fn problem(a: &TrajArgs) -> Result<Problem> {
+    let points = list(&a.waypoints, "--waypoints: waypoint", triple)?;
+    if points.len() < 2 {
+        bail!(
+            "--waypoints: need at least two waypoints (start and goal) separated by ';', got {}",
+            points.len()
+        );
+    }
+    let mut p = Problem::rest_to_rest(&points);
+    p.waypoints = points.iter().map(|&q| Waypoint::at(q)).collect();
+    if let Some(v) = &a.start_velocity {
+        p.start.velocity = Some(triple(v, "--start-velocity")?);
+    }
+    if let Some(v) = &a.end_velocity {
+        p.end.velocity = Some(triple(v, "--end-velocity")?);
+    }
+    if a.free_end {
+        p.end = Boundary::free();
+    }
+    if let Some(s) = &a.altitude {
+        let [lo, hi] = pair(s, "--altitude")?;
+        if lo > hi {
+            bail!("--altitude: the floor {lo} m is above the ceiling {hi} m");
+        }
+        p.constraints.altitude = Some([lo, hi]);
+    }
+    if let Some(s) = &a.keep_out {
+        p.constraints.keep_out = list(s, "--keep-out: column", |x, w| {
+            let v = triple(x, w)?;
+            if v[2] <= 0.0 {
+                bail!("{w}: the radius must be positive, got {}", v[2]);
+            }
+            Ok(Column {
+                centre: [v[0], v[1]],
+                radius: v[2],
+            })
+        })?;
+    }
+    if !(a.margin.is_finite() && a.margin >= 0.0) {
+        bail!("--margin must be >= 0 m, got {}", a.margin);
+    }
+    p.constraints.keep_out_margin = a.margin;
+    Ok(p)
+}
+
+pub fn run(a: TrajArgs) -> Result<()> {
+    let dir = a
+        .config
+        .config_dir
+        .clone()
+        .unwrap_or_else(config::default_dir);
+    let cfg = Config::load(&dir, &a.config.overrides)?;
+    let problem = problem(&a)?;
+    let model = Model::new(&crate::traj_stage::planner_vehicle(&cfg.vehicle))
+        .map_err(|e| anyhow::anyhow!("vehicle.toml: {e}"))?;
+    let mut opts = MinTimeOptions::default();
+    if let Some(s) = &a.force_limits {
+        opts.force_limits = Some(pair(s, "--force-limits")?);
+    }
+    if let Some(t) = a.initial_time {
+        if !(t.is_finite() && t > 0.0) {
+            bail!("--initial-time must be a positive number of seconds, got {t}");
+        }
+        let d: Vec<f64> = problem
+            .waypoints
+            .windows(2)
+            .map(|w| {
+                (0..3)
+                    .map(|k| (w[1].position[k] - w[0].position[k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+                    .max(1e-3)
+            })
+            .collect();
+        let total: f64 = d.iter().sum();
+        opts.initial_durations = Some(d.iter().map(|x| x / total * t).collect());
+    }
+    if !(a.csv_step.is_finite() && a.csv_step > 0.0) {
+        bail!("--csv-step must be positive, got {}", a.csv_step);
+    }
+    let wall = std::time::Instant::now();
+    let r = plan_min_time(&problem, &model, &opts).context("planning failed")?;
+    let solve_ms = wall.elapsed().as_secs_f64() * 1e3;
+    if let Some(path) = &a.csv {
+        write_csv(path, &r.trajectory, &model, a.csv_step)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if a.json {
+        let j = serde_json::json!({
+            "segments": r.trajectory.segments(),
+            "duration_s": r.total_time,
+            "segment_durations_s": r.trajectory.durations,
+            "solve_ms": solve_ms,
+            "solves": r.solves,
+            "peak_motor_force_n": r.peak_motor_force,
+            "min_motor_force_n": r.min_motor_force,
+            "force_limits_n": r.force_limits,
+            "verified_samples": r.verified_samples,
+        });
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        println!(
+            "{} segments, {:.3} s ({}), solved in {:.2} ms ({} minimum-snap solves)",
+            r.trajectory.segments(),
+            r.total_time,
+            r.trajectory
+                .durations
+                .iter()
+                .map(|d| format!("{d:.3}"))
+                .collect::<Vec<_>>()
+                .join(" + "),
+            solve_ms,
+            r.solves
+        );
+        println!(
+            "motor force: peak {:.2} N, minimum {:.2} N (limits {:.2}..{:.2} N, checked at {} instants, 1 ms apart)",
+            r.peak_motor_force,
+            r.min_motor_force,
+            r.force_limits[0],
+            r.force_limits[1],
+            r.verified_samples
+        );
+    }
+    Ok(())
+}
+
+fn write_csv(path: &PathBuf, tr: &traj::Trajectory, model: &Model, step: f64) -> Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(
+        w,
+        "t,x,y,z,vx,vy,vz,ax,ay,az,jx,jy,jz,sx,sy,sz,yaw,yaw_rate,qw,qx,qy,qz,p,q,r,thrust,f1,f2,f3,f4"
+    )?;
+    let n = (tr.duration() / step).floor() as usize;
+    for k in 0..=n + 1 {
+        let t = (k as f64 * step).min(tr.duration());
+        let (s, f) = tr.sample_flat(model, t);
+        let mut row: Vec<f64> = vec![t];
+        for v in [s.position, s.velocity, s.acceleration, s.jerk, s.snap] {
+            row.extend(v);
+        }
+        row.push(s.yaw);
+        row.push(s.yaw_rate);
+        match f {
+            Some(f) => {
+                row.extend(f.attitude);
+                row.extend(f.body_rate);
+                row.push(f.collective_thrust);
+                row.extend(f.motor_forces);
+            }
+            None => row.extend([f64::NAN; 12]),
+        }
+        let line: Vec<String> = row.iter().map(|x| format!("{x:.6}")).collect();
+        writeln!(w, "{}", line.join(","))?;
+        if t >= tr.duration() {
+            break;
+        }
+    }
+    w.flush()?;
+    Ok(())
+}

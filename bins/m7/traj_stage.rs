@@ -1,0 +1,109 @@
+//! The `traj` stage on the bus (issue 7): `decision` goals and `vehicle_local_position` into
+//! `traj::stream::Streamer`; publishes `trajectory` on every replan and `setpoint` at the
+//! configured rate (50 Hz) for `mavlink_link`.
+
+use crate::config::{Config, Vehicle};
+use bus::{Inbox, Outbox, Stage, StageError};
+use msgs::TopicInfo;
+use msgs::topics::*;
+use std::sync::{Arc, Mutex};
+use traj::stream::{StreamConfig, StreamReport, Streamer};
+
+/// The planner's vehicle from `vehicle.toml`: the one place the simulator's parameter type
+/// becomes the planner's.
+pub fn planner_vehicle(v: &Vehicle) -> traj::Vehicle {
+    traj::Vehicle {
+        mass: v.mass,
+        arm_length: v.arm_length,
+        inertia: v.inertia,
+        motor_min_thrust: v.motor_min_thrust,
+        motor_max_thrust: v.motor_max_thrust,
+        yaw_moment_coefficient: v.yaw_moment_coefficient,
+        linear_drag: v.linear_drag,
+        angular_drag: v.angular_drag,
+    }
+}
+
+/// The stage's settings from `mission.toml [traj]`.
+pub fn stream_config(cfg: &Config) -> StreamConfig {
+    let t = &cfg.mission.traj;
+    StreamConfig {
+        setpoint_rate: t.setpoint_rate,
+        replan_distance: t.replan_distance,
+        force_limits: t.force_limits,
+        altitude: Some(t.altitude_limits),
+    }
+}
+
+/// The stage.
+pub struct TrajStage {
+    streamer: Streamer,
+    shared: Arc<Mutex<StreamReport>>,
+}
+
+impl TrajStage {
+    /// The stage and a handle on its report; an error when the vehicle cannot fly.
+    pub fn new(cfg: &Config) -> anyhow::Result<(TrajStage, Arc<Mutex<StreamReport>>)> {
+        let model = traj::Model::new(&planner_vehicle(&cfg.vehicle))
+            .map_err(|e| anyhow::anyhow!("vehicle.toml: {e}"))?;
+        let streamer = Streamer::new(model, stream_config(cfg));
+        let shared = Arc::new(Mutex::new(streamer.report().clone()));
+        Ok((
+            TrajStage {
+                streamer,
+                shared: shared.clone(),
+            },
+            shared,
+        ))
+    }
+}
+
+impl Stage for TrajStage {
+    fn name(&self) -> String {
+        "traj".into()
+    }
+    fn inputs(&self) -> Vec<&'static TopicInfo> {
+        vec![CLOCK.info, DECISION.info, VEHICLE_LOCAL_POSITION.info]
+    }
+    fn outputs(&self) -> Vec<&'static TopicInfo> {
+        vec![TRAJECTORY.info, SETPOINT.info]
+    }
+    fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
+        let now = out.now_ns();
+        for r in inbox {
+            if let Some(d) = r.get(DECISION) {
+                self.streamer.on_decision(&d);
+            } else if let Some(l) = r.get(VEHICLE_LOCAL_POSITION) {
+                self.streamer.on_local(&l);
+            }
+        }
+        let (sp, plan) = self.streamer.tick(now);
+        if let Some(p) = plan {
+            out.publish(TRAJECTORY, &p)?;
+        }
+        if let Some(sp) = sp {
+            out.publish(SETPOINT, &sp)?;
+        }
+        *self.shared.lock().unwrap_or_else(|p| p.into_inner()) = self.streamer.report().clone();
+        Ok(())
+    }
+}
+
+/// The report as the run summary's `traj` object.
+pub fn report_json(r: &Option<Arc<Mutex<StreamReport>>>) -> serde_json::Value {
+    match r {
+        None => serde_json::Value::Null,
+        Some(r) => {
+            let r = r.lock().unwrap_or_else(|p| p.into_inner());
+            serde_json::json!({
+                "plans": r.plans,
+                "plan_failures": r.plan_failures,
+                "last_error": r.last_error,
+                "planned_seconds": r.planned_seconds,
+                "tracking_samples": r.tracking_samples,
+                "tracking_rms_m": r.tracking_rms_m,
+                "tracking_max_m": r.tracking_max_m,
+            })
+        }
+    }
+}

@@ -1,0 +1,440 @@
+//! The `traj` stage's logic, pure: goals in (`decision`), the autopilot's estimate in
+//! (`vehicle_local_position`), trajectories and a setpoint stream out.
+//!
+//! - A goal comes with every [`Decision`] whose action flies somewhere (`GOTO`, `SEARCH`,
+//!   `TOUCH`, `BLOCK`, `WAIT`). `NONE` and `LAND` stop the stream (the autopilot lands on its
+//!   own).
+//! - When the goal moves by more than `replan_distance` (or there is no plan), a minimum-time
+//!   trajectory is planned from the current state: position and velocity from the estimate,
+//!   acceleration and jerk from the reference of the plan being flown (zero without one), to
+//!   the goal at rest, within `force_limits`.
+//! - Setpoints (position, velocity, acceleration, jerk, yaw, yaw rate) are sampled from the
+//!   plan at `setpoint_rate`; after its end the goal is held.
+//! - If planning fails the error is kept, counted and logged, and the stream falls back to a
+//!   plain position setpoint at the goal, so the autopilot's own position controller flies
+//!   there: the vehicle is never left without setpoints while a goal stands.
+//! - The tracking error (reference position − estimate) is accumulated while a plan runs and
+//!   for 1 s after it ends.
+
+use crate::flat::Model;
+use crate::minsnap::{Boundary, Constraints, Problem, Waypoint};
+use crate::mintime::{MinTimeOptions, plan_min_time};
+use crate::poly::Trajectory;
+use msgs::{
+    Decision, Header, MAX_TRAJ_SEGMENTS, Setpoint, TRAJ_COEFFS, VehicleLocalPosition, action,
+};
+
+/// The stage's settings (`[traj]` in `mission.toml`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamConfig {
+    /// Setpoint rate `[Hz]`.
+    pub setpoint_rate: f64,
+    /// Goal movement that triggers a replan `[m]`.
+    pub replan_distance: f64,
+    /// The motor force band plans may use `[N]`.
+    pub force_limits: [f64; 2],
+    /// Altitude floor and ceiling for plans, world ENU z `[m]`; `None` = unconstrained.
+    pub altitude: Option<[f64; 2]>,
+}
+
+/// Tracking and planning statistics for the run's summary.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StreamReport {
+    /// Trajectories planned.
+    pub plans: u32,
+    /// Plans that failed (the stream fell back to a position setpoint).
+    pub plan_failures: u32,
+    /// The last planning error.
+    pub last_error: Option<String>,
+    /// Tracking samples (estimate vs reference) `[-]`.
+    pub tracking_samples: u64,
+    /// RMS of |reference − estimate| position `[m]`.
+    pub tracking_rms_m: f64,
+    /// Largest |reference − estimate| position `[m]`.
+    pub tracking_max_m: f64,
+    /// Sum of the planned durations `[s]`.
+    pub planned_seconds: f64,
+    sum_sq: f64,
+}
+
+struct Active {
+    trajectory: Trajectory,
+    start_ns: u64,
+    goal: [f64; 3],
+}
+
+/// Goals to setpoints.
+pub struct Streamer {
+    cfg: StreamConfig,
+    model: Model,
+    goal: Option<([f64; 3], Option<f64>)>,
+    plan: Option<Active>,
+    /// A goal held by a plain position setpoint (already there, or planning failed).
+    hold: Option<[f64; 3]>,
+    local: Option<VehicleLocalPosition>,
+    last_setpoint_ns: Option<u64>,
+    report: StreamReport,
+}
+
+fn f64s(a: [f32; 3]) -> [f64; 3] {
+    a.map(f64::from)
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Yaw (ENU, about z) of a body FLU → world ENU quaternion `[x, y, z, w]` `[rad]`.
+pub fn yaw_of(q: [f32; 4]) -> f64 {
+    let [x, y, z, w] = q.map(f64::from);
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+impl Streamer {
+    /// A streamer for `model` with `cfg`.
+    pub fn new(model: Model, cfg: StreamConfig) -> Streamer {
+        Streamer {
+            cfg,
+            model,
+            goal: None,
+            plan: None,
+            hold: None,
+            local: None,
+            last_setpoint_ns: None,
+            report: StreamReport::default(),
+        }
+    }
+
+    /// The statistics so far.
+    pub fn report(&self) -> &StreamReport {
+        &self.report
+    }
+
+    /// The trajectory being flown and its start time `[ns]`.
+    pub fn active(&self) -> Option<(&Trajectory, u64)> {
+        self.plan.as_ref().map(|a| (&a.trajectory, a.start_ns))
+    }
+
+    /// A planner decision: a new goal, or stop.
+    pub fn on_decision(&mut self, d: &Decision) {
+        match d.action {
+            action::GOTO | action::SEARCH | action::TOUCH | action::BLOCK | action::WAIT => {
+                let p = f64s(d.goal_position);
+                if p.iter().all(|x| x.is_finite()) {
+                    let yaw = d.goal_yaw.is_finite().then_some(f64::from(d.goal_yaw));
+                    self.goal = Some((p, yaw));
+                } else {
+                    tracing::warn!("traj: ignoring a decision whose goal is not finite");
+                }
+            }
+            _ => {
+                self.goal = None;
+                self.plan = None;
+                self.hold = None;
+            }
+        }
+    }
+
+    /// The autopilot's newest estimate; scores the tracking error against the reference.
+    pub fn on_local(&mut self, l: &VehicleLocalPosition) {
+        if !l.position.iter().chain(&l.velocity).all(|x| x.is_finite()) {
+            return;
+        }
+        self.local = Some(*l);
+        if let Some(a) = &self.plan {
+            let t = l.header.stamp_ns.saturating_sub(a.start_ns) as f64 * 1e-9;
+            if l.header.stamp_ns >= a.start_ns && t <= a.trajectory.duration() + 1.0 {
+                let r = a.trajectory.sample(t).position;
+                let e = dist(r, f64s(l.position));
+                let rep = &mut self.report;
+                rep.tracking_samples += 1;
+                rep.sum_sq += e * e;
+                rep.tracking_rms_m = (rep.sum_sq / rep.tracking_samples as f64).sqrt();
+                rep.tracking_max_m = rep.tracking_max_m.max(e);
+            }
+        }
+    }
+
+    fn replan(&mut self, now: u64, goal: [f64; 3], yaw: Option<f64>) -> Option<msgs::Trajectory> {
+        let local = self.local?;
+        let p = f64s(local.position);
+        let v = f64s(local.velocity);
+        let current_yaw = yaw_of(local.orientation);
+        let (mut a, mut j, mut yaw0) = ([0.0; 3], [0.0; 3], current_yaw);
+        if let Some(act) = &self.plan {
+            let s = act
+                .trajectory
+                .sample(now.saturating_sub(act.start_ns) as f64 * 1e-9);
+            (a, j, yaw0) = (s.acceleration, s.jerk, s.yaw);
+        }
+        let problem = Problem {
+            waypoints: vec![
+                Waypoint {
+                    position: p,
+                    yaw: Some(yaw0),
+                },
+                Waypoint {
+                    position: goal,
+                    yaw: Some(yaw.unwrap_or(yaw0)),
+                },
+            ],
+            start: Boundary {
+                velocity: Some(v),
+                acceleration: Some(a),
+                jerk: Some(j),
+                yaw_rate: Some(0.0),
+                yaw_acceleration: Some(0.0),
+            },
+            end: Boundary::rest(),
+            constraints: Constraints::default(),
+        };
+        let opts = MinTimeOptions {
+            force_limits: Some(self.cfg.force_limits),
+            ..MinTimeOptions::default()
+        };
+        // The closed form first; the QP with the altitude limits only where its curve leaves
+        // them (checked at 1 ms).
+        let mut result = plan_min_time(&problem, &self.model, &opts);
+        if let (Ok(r), Some(limits)) = (&result, self.cfg.altitude)
+            && !within_altitude(&r.trajectory, limits)
+        {
+            let mut p = problem.clone();
+            p.constraints.altitude = Some(limits);
+            result = plan_min_time(&p, &self.model, &opts);
+        }
+        match result {
+            Ok(r) => {
+                self.report.plans += 1;
+                self.report.planned_seconds += r.total_time;
+                let msg =
+                    trajectory_message(&r.trajectory, now, r.peak_motor_force, r.min_motor_force);
+                self.plan = Some(Active {
+                    trajectory: r.trajectory,
+                    start_ns: now,
+                    goal,
+                });
+                self.hold = None;
+                Some(msg)
+            }
+            Err(crate::PlanError::DuplicateWaypoint { .. }) => {
+                // Already there: hold.
+                self.plan = None;
+                self.hold = Some(goal);
+                None
+            }
+            Err(e) => {
+                tracing::warn!(
+                    "traj: planning to {goal:?} failed ({e}); holding a position setpoint at the goal"
+                );
+                self.report.plan_failures += 1;
+                self.report.last_error = Some(e.to_string());
+                self.plan = None;
+                self.hold = Some(goal);
+                None
+            }
+        }
+    }
+
+    /// Advances to `now` `[ns]`: the trajectory when one was planned, and the setpoint when
+    /// one is due.
+    pub fn tick(&mut self, now: u64) -> (Option<Setpoint>, Option<msgs::Trajectory>) {
+        let Some((goal, yaw)) = self.goal else {
+            return (None, None);
+        };
+        let mut planned = None;
+        let rd = self.cfg.replan_distance;
+        let stale = match (&self.plan, self.hold) {
+            (Some(a), _) => dist(a.goal, goal) > rd,
+            (None, Some(h)) => dist(h, goal) > rd,
+            (None, None) => true,
+        };
+        if stale {
+            planned = self.replan(now, goal, yaw);
+        }
+        let period = (1e9 / self.cfg.setpoint_rate) as u64;
+        let due = self.last_setpoint_ns.is_none_or(|t| now >= t + period);
+        if !due || (self.plan.is_none() && self.hold.is_none()) {
+            return (None, planned);
+        }
+        self.last_setpoint_ns = Some(now);
+        let mut sp = Setpoint::unset(now);
+        match &self.plan {
+            Some(a) => {
+                let t = now.saturating_sub(a.start_ns) as f64 * 1e-9;
+                let s = a.trajectory.sample(t);
+                let f = |v: [f64; 3]| v.map(|x| x as f32);
+                sp.position = f(s.position);
+                if t <= a.trajectory.duration() {
+                    sp.velocity = f(s.velocity);
+                    sp.acceleration = f(s.acceleration);
+                    sp.jerk = f(s.jerk);
+                    sp.yaw_rate = s.yaw_rate as f32;
+                } else {
+                    sp.velocity = [0.0; 3];
+                    sp.acceleration = [0.0; 3];
+                    sp.jerk = [0.0; 3];
+                    sp.yaw_rate = 0.0;
+                }
+                sp.yaw = s.yaw as f32;
+            }
+            None => {
+                sp.position = self.hold.unwrap_or(goal).map(|x| x as f32);
+                sp.yaw = yaw.map_or(f32::NAN, |y| y as f32);
+            }
+        }
+        (Some(sp), planned)
+    }
+}
+
+/// True when the trajectory's altitude stays within `[floor, ceiling]` at every millisecond.
+fn within_altitude(tr: &Trajectory, [lo, hi]: [f64; 2]) -> bool {
+    let n = (tr.duration() / 1e-3).ceil() as usize;
+    (0..=n).all(|k| {
+        let z = tr.sample(k as f64 * 1e-3).position[2];
+        (lo..=hi).contains(&z)
+    })
+}
+
+/// A trajectory as the `trajectory` topic's message (at most [`MAX_TRAJ_SEGMENTS`] segments;
+/// longer ones are cut there and say so by their `segment_count`).
+pub fn trajectory_message(tr: &Trajectory, start_ns: u64, peak: f64, min: f64) -> msgs::Trajectory {
+    let mut m = msgs::Trajectory {
+        header: Header {
+            stamp_ns: start_ns,
+            ..Default::default()
+        },
+        start_ns,
+        segment_count: tr.segments().min(MAX_TRAJ_SEGMENTS) as u32,
+        duration: tr.duration() as f32,
+        max_motor_force: peak as f32,
+        min_motor_force: min as f32,
+        ..Default::default()
+    };
+    for i in 0..(m.segment_count as usize) {
+        m.segment_durations[i] = tr.durations[i] as f32;
+        for ax in 0..4 {
+            for k in 0..TRAJ_COEFFS {
+                m.coefficients[i][ax][k] = tr.coeffs[i][ax][k] as f32;
+            }
+        }
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flat::Vehicle;
+
+    fn streamer(limits: [f64; 2]) -> Streamer {
+        Streamer::new(
+            Model::new(&Vehicle::m7()).unwrap(),
+            StreamConfig {
+                setpoint_rate: 50.0,
+                replan_distance: 0.05,
+                force_limits: limits,
+                altitude: Some([0.0, 6.0]),
+            },
+        )
+    }
+
+    fn local(p: [f32; 3], t: u64) -> VehicleLocalPosition {
+        VehicleLocalPosition {
+            header: Header {
+                stamp_ns: t,
+                ..Default::default()
+            },
+            position: p,
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            ..Default::default()
+        }
+    }
+
+    fn goto(p: [f32; 3]) -> Decision {
+        Decision {
+            action: action::GOTO,
+            goal_position: p,
+            goal_yaw: f32::NAN,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_goal_becomes_a_plan_streamed_at_50_hz_and_held_at_its_end() {
+        let mut s = streamer([2.0, 12.0]);
+        assert_eq!(s.tick(0), (None, None), "no goal, no stream");
+        s.on_local(&local([10.0, 10.0, 2.0], 0));
+        s.on_decision(&goto([13.0, 10.0, 2.0]));
+        let (sp, plan) = s.tick(1_000_000);
+        let plan = plan.expect("planned");
+        let sp = sp.expect("streams");
+        assert_eq!(plan.segment_count, 1);
+        assert!(plan.max_motor_force <= 12.0 && plan.min_motor_force >= 2.0);
+        assert!(
+            (sp.position[0] - 10.0).abs() < 1e-4,
+            "starts where the vehicle is"
+        );
+        let dur = (plan.duration as f64 * 1e9) as u64;
+        let mut n = 0;
+        for k in 1..=100u64 {
+            let (sp, plan) = s.tick(1_000_000 + k * 5_000_000);
+            assert!(plan.is_none(), "no replan while the goal stands");
+            n += usize::from(sp.is_some());
+        }
+        assert_eq!(n, 25, "50 Hz over 0.5 s");
+        let (sp, _) = s.tick(1_000_000 + dur + 100_000_000);
+        let sp = sp.unwrap();
+        assert!((sp.position[0] - 13.0).abs() < 1e-4 && sp.velocity == [0.0; 3]);
+        // Tracking error against an estimate that lags by 0.1 m.
+        let t = 1_000_000 + dur / 2;
+        let r = s
+            .active()
+            .unwrap()
+            .0
+            .sample((t - 1_000_000) as f64 * 1e-9)
+            .position;
+        s.on_local(&local([r[0] as f32 - 0.1, r[1] as f32, r[2] as f32], t));
+        assert!((s.report().tracking_max_m - 0.1).abs() < 1e-4);
+        // The goal moves: a replan from the current state.
+        s.on_decision(&goto([13.0, 12.0, 2.0]));
+        let (_, plan) = s.tick(1_000_000 + dur + 200_000_000);
+        assert!(plan.is_some());
+        assert_eq!(s.report().plans, 2);
+        // LAND stops the stream.
+        s.on_decision(&Decision {
+            action: action::LAND,
+            ..Default::default()
+        });
+        assert_eq!(s.tick(1_000_000 + dur + 300_000_000), (None, None));
+    }
+
+    #[test]
+    fn a_failed_plan_falls_back_to_a_position_setpoint_at_the_goal() {
+        // A force band outside the motors' own cannot be planned in.
+        let mut s = streamer([0.1, 30.0]);
+        s.on_local(&local([10.0, 10.0, 2.0], 0));
+        s.on_decision(&goto([12.0, 10.0, 2.0]));
+        let (sp, plan) = s.tick(0);
+        assert!(plan.is_none());
+        let sp = sp.unwrap();
+        assert_eq!(sp.position, [12.0, 10.0, 2.0]);
+        assert!(
+            sp.velocity[0].is_nan(),
+            "position only: the autopilot flies there"
+        );
+        assert_eq!(s.report().plan_failures, 1);
+        assert!(
+            s.report()
+                .last_error
+                .as_deref()
+                .unwrap()
+                .contains("force limits")
+        );
+        // Not retried every tick.
+        s.tick(20_000_000);
+        assert_eq!(s.report().plan_failures, 1);
+        // A goal that is not finite is ignored.
+        s.on_decision(&goto([f32::NAN, 0.0, 0.0]));
+        assert_eq!(s.tick(40_000_000).0.unwrap().position, [12.0, 10.0, 2.0]);
+    }
+}
