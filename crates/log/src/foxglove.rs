@@ -311,6 +311,42 @@ pub fn tracks_scene(t: &msgs::Tracks) -> Value {
     json!({"deletions": [], "entities": entities})
 }
 
+/// A planned trajectory as a `foxglove.SceneUpdate`: its path as a line strip, sampled every
+/// 50 ms from the message's polynomials, and a sphere at its end. One entity (`trajectory`),
+/// replaced by each new plan.
+pub fn trajectory_scene(t: &msgs::Trajectory) -> Value {
+    let ns = t.header.stamp_ns;
+    let n = (t.segment_count as usize).min(msgs::MAX_TRAJ_SEGMENTS);
+    let eval =
+        |c: &[f32; msgs::TRAJ_COEFFS], tau: f32| c.iter().rev().fold(0.0, |s, &k| s * tau + k);
+    let mut points = Vec::new();
+    let mut last = None;
+    for i in 0..n {
+        let d = t.segment_durations[i].max(0.0);
+        let steps = ((d / 0.05).ceil() as usize).clamp(1, 2000);
+        for k in 0..=steps {
+            if i > 0 && k == 0 {
+                continue;
+            }
+            let tau = d * k as f32 / steps as f32;
+            let c = &t.coefficients[i];
+            let p = [eval(&c[0], tau), eval(&c[1], tau), eval(&c[2], tau)];
+            points.push(v3(p));
+            last = Some(p);
+        }
+    }
+    let identity =
+        json!({"position": v3([0.0, 0.0, 0.0]), "orientation": q4([0.0, 0.0, 0.0, 1.0])});
+    let line = json!({"type": 0, "pose": identity, "thickness": 0.04, "scale_invariant": false,
+        "points": points, "color": rgba(0.2, 0.6, 1.0, 1.0), "colors": [], "indices": []});
+    let mut e = entity(ns, "trajectory".into(), vec![], vec![], vec![line]);
+    if let Some(p) = last {
+        e["spheres"] = json!([{"pose": {"position": v3(p), "orientation": q4([0.0, 0.0, 0.0, 1.0])},
+            "size": v3([0.15, 0.15, 0.15]), "color": rgba(0.2, 0.6, 1.0, 1.0)}]);
+    }
+    json!({"deletions": [], "entities": [e]})
+}
+
 /// The arena: 20 m × 20 m floor grid, green goal edge (y = 20) and red edge (y = 0).
 pub fn arena_scene(ns: u64, size: f32) -> Value {
     let mut points = Vec::new();
@@ -437,5 +473,39 @@ mod tests {
     #[test]
     fn stamps_split_seconds() {
         assert_eq!(stamp(3_000_000_007), json!({"sec": 3, "nsec": 7}));
+    }
+}
+
+#[cfg(test)]
+mod trajectory_tests {
+    use super::*;
+
+    #[test]
+    fn the_trajectory_view_draws_the_polynomials_path() {
+        let mut t = msgs::Trajectory {
+            segment_count: 2,
+            duration: 3.0,
+            ..Default::default()
+        };
+        t.segment_durations[0] = 1.0;
+        t.segment_durations[1] = 2.0;
+        // x = 1 + 2τ on the first segment, then x = 3 + τ, y = τ²; z = 2.
+        t.coefficients[0][0][0] = 1.0;
+        t.coefficients[0][0][1] = 2.0;
+        t.coefficients[0][2][0] = 2.0;
+        t.coefficients[1][0][0] = 3.0;
+        t.coefficients[1][0][1] = 1.0;
+        t.coefficients[1][1][2] = 1.0;
+        t.coefficients[1][2][0] = 2.0;
+        let v = trajectory_scene(&t);
+        let pts = v["entities"][0]["lines"][0]["points"].as_array().unwrap();
+        assert_eq!(pts.len(), 21 + 40, "every 50 ms, knots once");
+        assert_eq!(pts[0]["x"], 1.0);
+        let end = &v["entities"][0]["spheres"][0]["pose"]["position"];
+        assert_eq!(
+            (end["x"].as_f64(), end["y"].as_f64()),
+            (Some(5.0), Some(4.0))
+        );
+        assert_eq!(end["z"].as_f64(), Some(2.0));
     }
 }

@@ -66,6 +66,7 @@ struct Viz {
     odometry: u16,
     robots: u16,
     tracks: u16,
+    trajectory: u16,
     arena: u16,
     log: u16,
     cameras: BTreeMap<&'static str, u16>,
@@ -185,6 +186,12 @@ impl<W: Write + Seek> McapRecorder<W> {
             tracks: json_channel(
                 &mut writer,
                 "/viz/tracks",
+                "foxglove.SceneUpdate",
+                foxglove::scene_update_schema(),
+            )?,
+            trajectory: json_channel(
+                &mut writer,
+                "/viz/trajectory",
                 "foxglove.SceneUpdate",
                 foxglove::scene_update_schema(),
             )?,
@@ -367,6 +374,13 @@ impl<W: Write + Seek> McapRecorder<W> {
                 "/viz/tracks",
                 ns,
                 &foxglove::tracks_scene(&t),
+            )?;
+        } else if let Some(t) = r.get(msgs::topics::TRAJECTORY) {
+            self.write_json(
+                self.viz.trajectory,
+                "/viz/trajectory",
+                ns,
+                &foxglove::trajectory_scene(&t),
             )?;
         }
         Ok(())
