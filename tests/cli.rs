@@ -831,7 +831,7 @@ fn traj_plans_waypoints_from_the_shell() {
         m7().args([
             "traj",
             "--waypoints",
-            "2,2,2; 6,3,2.5; 8,8,2; 12,9,3; 15,14,2",
+            "2,2,2; 6,3,2.5; 8,8,2; 12,9,3; 15,14,2,90",
             "--json",
             "--csv",
         ])
@@ -854,6 +854,8 @@ fn traj_plans_waypoints_from_the_shell() {
         .collect();
     let last = rows.last().unwrap();
     assert!((last[0] - d).abs() < 1e-5 && (last[1] - 15.0).abs() < 1e-5);
+    let yaw = header.iter().position(|h| *h == "yaw").unwrap();
+    assert!((rows[0][yaw]).abs() < 1e-9 && (last[yaw] - 90f64.to_radians()).abs() < 1e-5);
     let f1 = header.iter().position(|h| *h == "f1").unwrap();
     for r in &rows {
         for f in &r[f1..f1 + 4] {

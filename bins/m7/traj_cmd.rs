@@ -10,8 +10,9 @@ use traj::{Boundary, Column, MinTimeOptions, Model, Problem, Waypoint, plan_min_
 
 #[derive(Args, Debug)]
 pub struct TrajArgs {
-    /// Waypoints, world ENU [m]: "x,y,z; x,y,z; ..." (at least two; the first is the start).
-    #[arg(long, value_name = "X,Y,Z; ...")]
+    /// Waypoints, world ENU [m]: "x,y,z; x,y,z; ..." (at least two; the first is the start);
+    /// a fourth number is the yaw there, ENU [deg] (0 = east, counter-clockwise).
+    #[arg(long, value_name = "X,Y,Z[,YAW]; ...")]
     pub waypoints: String,
     /// Velocity at the start, world ENU [m/s] [default: rest].
     #[arg(long, value_name = "VX,VY,VZ")]
@@ -52,6 +53,10 @@ pub struct TrajArgs {
 }
 
 fn numbers(s: &str, n: usize, what: &str) -> Result<Vec<f64>> {
+    numbers_of(s, &[n], what)
+}
+
+fn numbers_of(s: &str, counts: &[usize], what: &str) -> Result<Vec<f64>> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| {
@@ -60,9 +65,14 @@ fn numbers(s: &str, n: usize, what: &str) -> Result<Vec<f64>> {
                 .with_context(|| format!("{what}: `{}` is not a number", x.trim()))
         })
         .collect::<Result<_>>()?;
-    if v.len() != n {
+    if !counts.contains(&v.len()) {
+        let want = counts
+            .iter()
+            .map(|n| n.to_string())
+            .collect::<Vec<_>>()
+            .join(" or ");
         bail!(
-            "{what}: expected {n} comma-separated numbers, got {} in `{s}`",
+            "{what}: expected {want} comma-separated numbers, got {} in `{s}`",
             v.len()
         );
     }
@@ -93,15 +103,22 @@ fn list<T>(s: &str, what: &str, f: impl Fn(&str, &str) -> Result<T>) -> Result<V
 
 /// The problem the arguments describe.
 pub fn problem(a: &TrajArgs) -> Result<Problem> {
-    let points = list(&a.waypoints, "--waypoints: waypoint", triple)?;
-    if points.len() < 2 {
+    let waypoints = list(&a.waypoints, "--waypoints: waypoint", |x, w| {
+        let v = numbers_of(x, &[3, 4], w)?;
+        Ok(Waypoint {
+            position: [v[0], v[1], v[2]],
+            yaw: v.get(3).map(|d| d.to_radians()),
+        })
+    })?;
+    if waypoints.len() < 2 {
         bail!(
             "--waypoints: need at least two waypoints (start and goal) separated by ';', got {}",
-            points.len()
+            waypoints.len()
         );
     }
+    let points: Vec<[f64; 3]> = waypoints.iter().map(|w| w.position).collect();
     let mut p = Problem::rest_to_rest(&points);
-    p.waypoints = points.iter().map(|&q| Waypoint::at(q)).collect();
+    p.waypoints = waypoints;
     if let Some(v) = &a.start_velocity {
         p.start.velocity = Some(triple(v, "--start-velocity")?);
     }

@@ -20,7 +20,10 @@
 
 use crate::poly::Sample;
 use crate::{GRAVITY, PlanError};
-use nalgebra::{Matrix3, Matrix4, Rotation3, UnitQuaternion, Vector3, Vector4};
+use nalgebra::{
+    Matrix3, Matrix4, Rotation3, SimdRealField, SimdValue, UnitQuaternion, Vector3, Vector4,
+};
+use simba::simd::WideF64x4;
 
 /// The quadrotor's parameters the planner needs (the binary fills them from `vehicle.toml`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -109,6 +112,29 @@ pub struct FlatState {
     pub torque: [f64; 3],
     /// Thrust of motors 1–4 (PX4 quad-X order) `[N]`.
     pub motor_forces: [f64; 4],
+}
+
+/// The map's results per lane, before the validity checks.
+struct Lanes<T: nalgebra::Scalar> {
+    collective: T,
+    xb: Vector3<T>,
+    yb: Vector3<T>,
+    z: Vector3<T>,
+    w: Vector3<T>,
+    wd: Vector3<T>,
+    torque: Vector3<T>,
+    /// |t| `[m/s^2]`, |z × x_c| `[-]` and x_b·x_c `[-]`: the attitude exists where
+    /// [`valid`].
+    u: T,
+    n: T,
+    den: T,
+}
+
+/// Where the attitude is defined: thrust not (nearly) zero and the body not pitched through
+/// 90° relative to the yaw direction.
+#[inline]
+fn valid(u: f64, n: f64, den: f64) -> bool {
+    u > 1e-6 && n > 1e-6 && den.abs() >= 1e-6
 }
 
 /// The flatness map's intermediate results.
@@ -209,7 +235,7 @@ impl Model {
     }
 
     /// [`Model::core`] with `(sin ψ, cos ψ)` given (constant-yaw segments compute it once).
-    fn core_with(&self, s: &Sample, (sy, cy): (f64, f64)) -> Option<Core> {
+    fn core_with(&self, s: &Sample, sin_cos: (f64, f64)) -> Option<Core> {
         let k = self.drag_per_mass;
         let v = Vector3::from(s.velocity);
         let a = Vector3::from(s.acceleration);
@@ -218,32 +244,56 @@ impl Model {
         let t = a + Vector3::new(0.0, 0.0, GRAVITY) + v * k;
         let td = j + a * k;
         let tdd = sn + j * k;
+        self.core_thrust([t, td, tdd], [s.yaw_rate, s.yaw_acceleration], sin_cos)
+    }
+
+    /// The map from the specific-thrust vector `t = a + g e_z + (c/m) v` and its first two
+    /// derivatives, the yaw rate and acceleration, and `(sin ψ, cos ψ)`.
+    fn core_thrust(
+        &self,
+        t: [Vector3<f64>; 3],
+        psi: [f64; 2],
+        sin_cos: (f64, f64),
+    ) -> Option<Core> {
+        let c = self.core_lanes(t, psi, sin_cos);
+        valid(c.u, c.n, c.den).then_some(Core {
+            collective: c.collective,
+            xb: c.xb,
+            yb: c.yb,
+            z: c.z,
+            w: c.w,
+            wd: c.wd,
+            torque: c.torque,
+        })
+    }
+
+    /// The map itself, generic over SIMD lanes (`f64`, or four samples at once as
+    /// `WideF64x4` in the verification), without the validity checks (see [`valid`]).
+    #[inline(always)]
+    fn core_lanes<T: SimdRealField<Element = f64> + Copy>(
+        &self,
+        [t, td, tdd]: [Vector3<T>; 3],
+        [psi_d, psi_dd]: [T; 2],
+        (sy, cy): (T, T),
+    ) -> Lanes<T> {
+        let two = T::splat(2.0);
+        let zero = T::splat(0.0);
         let u = t.norm();
-        if u.is_nan() || u <= 1e-6 {
-            return None;
-        }
-        let iu = 1.0 / u;
+        let iu = T::splat(1.0) / u;
         let z = t * iu;
         let ud = z.dot(&td);
         let zd = (td - z * ud) * iu;
         let p_tdd = tdd - z * z.dot(&tdd);
-        let zdd = (p_tdd - z * zd.dot(&td)) * iu - zd * (2.0 * ud * iu);
+        let zdd = (p_tdd - z * zd.dot(&td)) * iu - zd * (two * ud * iu);
 
-        let xc = Vector3::new(cy, sy, 0.0);
-        let yc = Vector3::new(-sy, cy, 0.0);
+        let xc = Vector3::new(cy, sy, zero);
+        let yc = Vector3::new(-sy, cy, zero);
         let yb_raw = z.cross(&xc);
         let n = yb_raw.norm();
-        if n.is_nan() || n <= 1e-6 {
-            return None;
-        }
-        let yb = yb_raw * (1.0 / n);
+        let yb = yb_raw * (T::splat(1.0) / n);
         let xb = yb.cross(&z);
         let den = xb.dot(&xc);
-        if den.abs() < 1e-6 {
-            return None;
-        }
-        let iden = 1.0 / den;
-        let (psi_d, psi_dd) = (s.yaw_rate, s.yaw_acceleration);
+        let iden = T::splat(1.0) / den;
         let wx = -yb.dot(&zd);
         let wy = xb.dot(&zd);
         let num = wx * z.dot(&xc) + psi_d * yb.dot(&yc);
@@ -264,16 +314,45 @@ impl Model {
 
         let w = Vector3::new(wx, wy, wz);
         let wd = Vector3::new(wxd, wyd, wzd);
-        let jw = self.inertia.component_mul(&w);
-        let tau = self.inertia.component_mul(&wd) + w.cross(&jw) + w * self.vehicle.angular_drag;
-        Some(Core {
-            collective: self.vehicle.mass * u,
+        let inertia = self.inertia.map(T::splat);
+        let jw = inertia.component_mul(&w);
+        let torque =
+            inertia.component_mul(&wd) + w.cross(&jw) + w * T::splat(self.vehicle.angular_drag);
+        Lanes {
+            collective: T::splat(self.vehicle.mass) * u,
             xb,
             yb,
             z,
             w,
             wd,
-            torque: tau,
+            torque,
+            u,
+            n,
+            den,
+        }
+    }
+
+    /// Motor forces of four instants at once (lanes of `WideF64x4`): `[t, ṫ, ẗ]` per lane,
+    /// `[ψ̇, ψ̈]` and `(sin ψ, cos ψ)`; a lane where the attitude is undefined is `None`.
+    #[inline(always)]
+    pub fn motor_forces_x4(
+        &self,
+        t: [Vector3<WideF64x4>; 3],
+        yaw_rates: [WideF64x4; 2],
+        sin_cos_yaw: (WideF64x4, WideF64x4),
+    ) -> [Option<[f64; 4]>; 4] {
+        let c = self.core_lanes(t, yaw_rates, sin_cos_yaw);
+        let m = self.inv_mixer.map(WideF64x4::splat);
+        let f = m * Vector4::new(c.collective, c.torque.x, c.torque.y, c.torque.z);
+        std::array::from_fn(|l| {
+            valid(c.u.extract(l), c.n.extract(l), c.den.extract(l)).then(|| {
+                [
+                    f[0].extract(l),
+                    f[1].extract(l),
+                    f[2].extract(l),
+                    f[3].extract(l),
+                ]
+            })
         })
     }
 
@@ -292,6 +371,26 @@ impl Model {
         let c = self.core_with(s, sin_cos_yaw)?;
         let f = self.inv_mixer * Vector4::new(c.collective, c.torque.x, c.torque.y, c.torque.z);
         Some([f[0], f[1], f[2], f[3]])
+    }
+
+    /// Motor forces from the specific-thrust vector and its first two derivatives
+    /// (`[t, ṫ, ẗ]`, world ENU), `[ψ̇, ψ̈]` and `(sin ψ, cos ψ)`: the verification's inner loop,
+    /// fed by [`crate::poly::ForceEval`].
+    #[inline]
+    pub fn motor_forces_thrust(
+        &self,
+        t: [[f64; 3]; 3],
+        yaw_rates: [f64; 2],
+        sin_cos_yaw: (f64, f64),
+    ) -> Option<[f64; 4]> {
+        let c = self.core_thrust(t.map(Vector3::from), yaw_rates, sin_cos_yaw)?;
+        let f = self.inv_mixer * Vector4::new(c.collective, c.torque.x, c.torque.y, c.torque.z);
+        Some([f[0], f[1], f[2], f[3]])
+    }
+
+    /// Linear drag per mass `c/m` `[1/s]`.
+    pub fn drag_per_mass(&self) -> f64 {
+        self.drag_per_mass
     }
 
     /// Hover thrust of one motor `[N]`.

@@ -11,11 +11,12 @@
 //!    five-waypoint case.)
 //! 2. **Scale.** One factor `σ` on all durations, found by regula falsi (Illinois) on
 //!    `ln e(ln σ)` so that the worst excursion (16
-//!    samples per segment, the largest refined by a golden-section search) is just inside
+//!    samples per segment, the largest refined by a five-point search around it) is just inside
 //!    the limits. The closed form's matrix depends only on
 //!    duration ratios, so the whole phase uses one factorisation.
 //! 3. **Verify.** Every motor force at every `verify_step` (1 ms by default) and at each
-//!    segment's end. If any is outside `[f_min, f_max]` the durations grow by 0.5 % and the
+//!    segment's end, four instants per call as SIMD lanes of the same flatness code
+//!    (`Model::motor_forces_x4`). If any is outside `[f_min, f_max]` the durations grow by 0.5 % and the
 //!    check runs again; a trajectory is only returned once it passes, otherwise the result is
 //!    a [`PlanError`].
 //!
@@ -26,7 +27,7 @@
 
 use crate::flat::Model;
 use crate::minsnap::{self, Problem};
-use crate::poly::{Sample, SegmentEval, Trajectory};
+use crate::poly::{ForceEval, Sample, Trajectory};
 use crate::{GRAVITY, PlanError};
 
 /// Tuning of the minimum-time search.
@@ -103,36 +104,41 @@ pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Ve
     let mut worst = 0.0;
     let mut t0 = 0.0;
     for (i, &d) in tr.durations.iter().enumerate() {
-        let seg = SegmentEval::new(&tr.coeffs[i]);
+        let seg = ForceEval::new(&tr.coeffs[i], model.drag_per_mass());
         let n = (d / step).ceil().max(1.0) as usize;
-        for k in 0..=n {
-            let tau = (k as f64 * step).min(d);
-            let s = seg.sample(tau, t0 + tau);
-            v.samples += 1;
-            let forces = match seg.constant_yaw {
-                Some(sc) => model.motor_forces_with(&s, sc),
-                None => model.motor_forces_at(&s),
-            };
-            match forces {
-                Some(f) => {
-                    for x in f {
-                        v.peak = v.peak.max(x);
-                        v.min = v.min.min(x);
-                        let over = (x - limits[1]).max(limits[0] - x);
-                        if over > worst {
-                            worst = over;
-                            v.violation_at = Some(t0 + tau);
+        // Four instants per call (SIMD lanes); the last group repeats the segment's end.
+        let mut k = 0;
+        while k <= n {
+            let taus: [f64; 4] = std::array::from_fn(|l| ((k + l).min(n) as f64 * step).min(d));
+            let (t, yr, sc) = seg.at_x4(taus);
+            let forces = model.motor_forces_x4(t, yr, sc);
+            for (l, f) in forces.iter().enumerate() {
+                if k + l > n {
+                    break;
+                }
+                v.samples += 1;
+                match f {
+                    Some(f) => {
+                        for &x in f {
+                            v.peak = v.peak.max(x);
+                            v.min = v.min.min(x);
+                            let over = (x - limits[1]).max(limits[0] - x);
+                            if over > worst {
+                                worst = over;
+                                v.violation_at = Some(t0 + taus[l]);
+                            }
+                        }
+                    }
+                    None => {
+                        v.min = v.min.min(0.0);
+                        if f64::INFINITY > worst {
+                            worst = f64::INFINITY;
+                            v.violation_at = Some(t0 + taus[l]);
                         }
                     }
                 }
-                None => {
-                    v.min = v.min.min(0.0);
-                    if f64::INFINITY > worst {
-                        worst = f64::INFINITY;
-                        v.violation_at = Some(t0 + tau);
-                    }
-                }
             }
+            k += 4;
         }
         t0 += d;
     }
@@ -140,57 +146,55 @@ pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Ve
 }
 
 /// Worst motor excursion from hover per segment, as a fraction of the room to the limit
-/// (≤ 1 is within limits): the largest of `n` samples, refined by a golden-section search
-/// around it (the peak usually falls between samples).
+/// (≤ 1 is within limits): the largest of `n` samples, refined around it (the peak usually
+/// falls between samples).
 fn excursions(model: &Model, tr: &Trajectory, limits: [f64; 2], n: usize, out: &mut Vec<f64>) {
     let h = model.hover_motor_force();
     let (up, down) = (limits[1] - h, h - limits[0]);
     out.clear();
     for (i, &d) in tr.durations.iter().enumerate() {
-        let seg = SegmentEval::new(&tr.coeffs[i]);
-        let at = |tau: f64| -> f64 {
-            let s = seg.sample(tau, 0.0);
-            let f = match seg.constant_yaw {
-                Some(sc) => model.motor_forces_with(&s, sc),
-                None => model.motor_forces_at(&s),
-            };
-            match f {
-                Some(f) => f
-                    .iter()
-                    .fold(0.0_f64, |e, &x| e.max((x - h) / up).max((h - x) / down)),
-                None => 10.0,
-            }
+        let seg = ForceEval::new(&tr.coeffs[i], model.drag_per_mass());
+        let excursion = |f: &Option<[f64; 4]>| match f {
+            Some(f) => f
+                .iter()
+                .fold(0.0_f64, |e, &x| e.max((x - h) / up).max((h - x) / down)),
+            None => 10.0,
         };
         let dt = d / (n - 1) as f64;
         let (mut best, mut best_k) = (f64::NEG_INFINITY, 0);
-        for k in 0..n {
-            let e = at(dt * k as f64);
-            if e > best {
-                (best, best_k) = (e, k);
+        let mut k = 0;
+        while k < n {
+            let taus: [f64; 4] = std::array::from_fn(|l| dt * (k + l).min(n - 1) as f64);
+            let (t, yr, sc) = seg.at_x4(taus);
+            for (l, f) in model.motor_forces_x4(t, yr, sc).iter().enumerate() {
+                let e = excursion(f);
+                if k + l < n && e > best {
+                    (best, best_k) = (e, k + l);
+                }
             }
+            k += 4;
         }
-        // Golden-section search for the local maximum on the neighbouring intervals.
+        // Refine on the neighbouring intervals: four interior points at a time (one SIMD
+        // call), keeping the fifth around the best, five times (the bracket shrinks to 1 %).
         let (mut a, mut b) = (
             (best_k as f64 - 1.0).max(0.0) * dt,
             ((best_k + 1) as f64 * dt).min(d),
         );
-        const G: f64 = 0.618_033_988_749_895;
-        let (mut x1, mut x2) = (b - G * (b - a), a + G * (b - a));
-        let (mut f1, mut f2) = (at(x1), at(x2));
-        for _ in 0..10 {
-            if f1 > f2 {
-                b = x2;
-                (x2, f2) = (x1, f1);
-                x1 = b - G * (b - a);
-                f1 = at(x1);
-            } else {
-                a = x1;
-                (x1, f1) = (x2, f2);
-                x2 = a + G * (b - a);
-                f2 = at(x2);
+        for _ in 0..5 {
+            let w = (b - a) / 5.0;
+            let taus: [f64; 4] = std::array::from_fn(|l| a + w * (l + 1) as f64);
+            let (t, yr, sc) = seg.at_x4(taus);
+            let (mut bl, mut be) = (0, f64::NEG_INFINITY);
+            for (l, f) in model.motor_forces_x4(t, yr, sc).iter().enumerate() {
+                let e = excursion(f);
+                if e > be {
+                    (bl, be) = (l, e);
+                }
             }
+            best = best.max(be);
+            (a, b) = ((taus[bl] - w).max(a), (taus[bl] + w).min(b));
         }
-        out.push(best.max(f1).max(f2));
+        out.push(best);
     }
 }
 
@@ -469,4 +473,53 @@ pub fn bang_bang_time(model: &Model, d: f64) -> f64 {
 /// A sample's motor forces (convenience for callers that only hold a [`Sample`]).
 pub fn motor_forces(model: &Model, s: &Sample) -> Option<[f64; 4]> {
     model.motor_forces_at(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flat::Vehicle;
+    use crate::minsnap::Waypoint;
+    use crate::poly::ForceEval;
+
+    #[test]
+    fn the_checks_fast_path_gives_the_flatness_maps_forces() {
+        let model = Model::new(&Vehicle::m7()).unwrap();
+        let mut p = Problem::rest_to_rest(&[[2.0, 2.0, 1.0], [5.0, 4.0, 2.0], [7.0, 2.0, 1.5]]);
+        p.waypoints[1] = Waypoint {
+            position: [5.0, 4.0, 2.0],
+            yaw: Some(1.0),
+        };
+        p.start.velocity = Some([1.0, -0.5, 0.2]);
+        let tr = minsnap::closed_form(&p, &[0.9, 1.1]).unwrap();
+        for (i, &d) in tr.durations.iter().enumerate() {
+            let fe = ForceEval::new(&tr.coeffs[i], model.drag_per_mass());
+            for k in 0..=20 {
+                let tau = d * k as f64 / 20.0;
+                let (t, yr, sc) = fe.at(tau);
+                let fast = model.motor_forces_thrust(t, yr, sc).unwrap();
+                let full = model
+                    .flat_state(&tr.sample_segment(i, tau, 0.0))
+                    .unwrap()
+                    .motor_forces;
+                for m in 0..4 {
+                    assert!((fast[m] - full[m]).abs() < 1e-9, "segment {i} τ {tau}");
+                }
+            }
+            // Four lanes at once, as the dense check runs.
+            let taus = [0.0, 0.3 * d, 0.71 * d, d];
+            let (t, yr, sc) = fe.at_x4(taus);
+            let lanes = model.motor_forces_x4(t, yr, sc);
+            for (l, &tau) in taus.iter().enumerate() {
+                let full = model
+                    .flat_state(&tr.sample_segment(i, tau, 0.0))
+                    .unwrap()
+                    .motor_forces;
+                let f = lanes[l].unwrap();
+                for m in 0..4 {
+                    assert!((f[m] - full[m]).abs() < 1e-9, "segment {i} lane {l}");
+                }
+            }
+        }
+    }
 }

@@ -1,6 +1,8 @@
 //! Piecewise degree-7 polynomials in x, y, z and yaw, and sampling them.
 
 use crate::flat::{FlatState, Model};
+use nalgebra::SimdValue;
+use simba::simd::WideF64x4;
 
 /// Coefficients per segment: 8 (degree 7).
 pub const N_COEFF: usize = 8;
@@ -107,6 +109,140 @@ impl SegmentEval {
             yaw: y(0),
             yaw_rate: y(1),
             yaw_acceleration: y(2),
+        }
+    }
+}
+
+/// One segment prepared for the motor-force checks: the specific-thrust polynomial
+/// `t(τ) = a + g e_z + (c/m) v` per axis with its first two derivatives, and the yaw's
+/// derivatives, each evaluated by Horner's rule (position is never needed).
+#[derive(Debug, Clone)]
+pub struct ForceEval {
+    t: [[[f64; N_COEFF]; 3]; 3],
+    yaw: [[f64; N_COEFF]; 3],
+    constant_yaw: Option<(f64, f64)>,
+}
+
+impl ForceEval {
+    /// Prepares segment `c` for a vehicle with drag per mass `k` `[1/s]`.
+    pub fn new(c: &[[f64; N_COEFF]; N_AXES], k: f64) -> ForceEval {
+        let mut t = [[[0.0; N_COEFF]; 3]; 3];
+        for ax in 0..3 {
+            // t = p'' + k p' (+ g on z): coefficients in τ.
+            let mut base = [0.0; N_COEFF];
+            for i in 0..N_COEFF {
+                let acc = if i + 2 < N_COEFF {
+                    FALLING[2][i + 2] * c[ax][i + 2]
+                } else {
+                    0.0
+                };
+                let vel = if i + 1 < N_COEFF {
+                    FALLING[1][i + 1] * c[ax][i + 1]
+                } else {
+                    0.0
+                };
+                base[i] = acc + k * vel;
+            }
+            if ax == 2 {
+                base[0] += crate::GRAVITY;
+            }
+            for r in 0..3 {
+                for i in r..N_COEFF {
+                    t[ax][r][i - r] = FALLING[r][i] * base[i];
+                }
+            }
+        }
+        let mut yaw = [[0.0; N_COEFF]; 3];
+        for r in 0..3 {
+            for i in r..N_COEFF {
+                yaw[r][i - r] = FALLING[r][i] * c[3][i];
+            }
+        }
+        let constant_yaw = c[3][1..]
+            .iter()
+            .all(|&x| x == 0.0)
+            .then(|| c[3][0].sin_cos());
+        ForceEval {
+            t,
+            yaw,
+            constant_yaw,
+        }
+    }
+
+    /// `[t, ṫ, ẗ]`, `[ψ̇, ψ̈]` and `(sin ψ, cos ψ)` at local time `tau`.
+    #[inline]
+    pub fn at(&self, tau: f64) -> ([[f64; 3]; 3], [f64; 2], (f64, f64)) {
+        let h = SegmentEval::horner;
+        // t has degree 6 (velocity): 7 − r coefficients in its r-th derivative.
+        let n = |r: usize| N_COEFF - 1 - r;
+        let tv = |r: usize| {
+            [
+                h(&self.t[0][r], n(r), tau),
+                h(&self.t[1][r], n(r), tau),
+                h(&self.t[2][r], n(r), tau),
+            ]
+        };
+        let t = [tv(0), tv(1), tv(2)];
+        match self.constant_yaw {
+            Some(sc) => (t, [0.0, 0.0], sc),
+            None => (
+                t,
+                [
+                    h(&self.yaw[1], N_COEFF - 1, tau),
+                    h(&self.yaw[2], N_COEFF - 2, tau),
+                ],
+                h(&self.yaw[0], N_COEFF, tau).sin_cos(),
+            ),
+        }
+    }
+}
+
+impl ForceEval {
+    /// [`ForceEval::at`] for four instants at once, as SIMD lanes.
+    #[inline(always)]
+    pub fn at_x4(
+        &self,
+        tau: [f64; 4],
+    ) -> (
+        [nalgebra::Vector3<WideF64x4>; 3],
+        [WideF64x4; 2],
+        (WideF64x4, WideF64x4),
+    ) {
+        let x = WideF64x4::from(tau);
+        let h = |c: &[f64; N_COEFF], n: usize| {
+            let mut s = WideF64x4::splat(c[n - 1]);
+            for k in (0..n - 1).rev() {
+                s = s * x + WideF64x4::splat(c[k]);
+            }
+            s
+        };
+        let n = |r: usize| N_COEFF - 1 - r;
+        let tv = |r: usize| {
+            nalgebra::Vector3::new(
+                h(&self.t[0][r], n(r)),
+                h(&self.t[1][r], n(r)),
+                h(&self.t[2][r], n(r)),
+            )
+        };
+        let t = [tv(0), tv(1), tv(2)];
+        match self.constant_yaw {
+            Some((sy, cy)) => (
+                t,
+                [WideF64x4::splat(0.0), WideF64x4::splat(0.0)],
+                (WideF64x4::splat(sy), WideF64x4::splat(cy)),
+            ),
+            None => {
+                let yaw = h(&self.yaw[0], N_COEFF);
+                let sc: [(f64, f64); 4] = std::array::from_fn(|l| yaw.extract(l).sin_cos());
+                (
+                    t,
+                    [h(&self.yaw[1], N_COEFF - 1), h(&self.yaw[2], N_COEFF - 2)],
+                    (
+                        WideF64x4::from(sc.map(|v| v.0)),
+                        WideF64x4::from(sc.map(|v| v.1)),
+                    ),
+                )
+            }
         }
     }
 }

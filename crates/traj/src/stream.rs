@@ -11,8 +11,9 @@
 //! - Setpoints (position, velocity, acceleration, jerk, yaw, yaw rate) are sampled from the
 //!   plan at `setpoint_rate`; after its end the goal is held.
 //! - If planning fails the error is kept, counted and logged, and the stream falls back to a
-//!   plain position setpoint at the goal, so the autopilot's own position controller flies
-//!   there: the vehicle is never left without setpoints while a goal stands.
+//!   plain position setpoint at the goal (zero velocity feed-forward), so the autopilot's own
+//!   position controller flies there: the vehicle is never left without setpoints while a
+//!   goal stands. A goal the vehicle is already at (within 1 mm) is held the same way.
 //! - The tracking error (reference position − estimate) is accumulated while a plan runs and
 //!   for 1 s after it ends.
 
@@ -278,7 +279,9 @@ impl Streamer {
                 sp.yaw = s.yaw as f32;
             }
             None => {
+                // Hold: position with zero velocity feed-forward (PX4 position control).
                 sp.position = self.hold.unwrap_or(goal).map(|x| x as f32);
+                sp.velocity = [0.0; 3];
                 sp.yaw = yaw.map_or(f32::NAN, |y| y as f32);
             }
         }
@@ -418,10 +421,11 @@ mod tests {
         assert!(plan.is_none());
         let sp = sp.unwrap();
         assert_eq!(sp.position, [12.0, 10.0, 2.0]);
-        assert!(
-            sp.velocity[0].is_nan(),
-            "position only: the autopilot flies there"
+        assert_eq!(
+            sp.velocity, [0.0; 3],
+            "no feed-forward: the autopilot flies there"
         );
+        assert!(sp.acceleration[0].is_nan());
         assert_eq!(s.report().plan_failures, 1);
         assert!(
             s.report()
