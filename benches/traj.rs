@@ -61,16 +61,7 @@ fn limits(model: &Model) {
         [12.0, 10.0, 2.5],
         [16.0, 16.0, 2.0],
     ]);
-    let lens: Vec<f64> = paper
-        .waypoints
-        .windows(2)
-        .map(|w| {
-            (0..3)
-                .map(|k| (w[1].position[k] - w[0].position[k]).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        })
-        .collect();
+    let lens = paper.segment_lengths();
     let total: f64 = lens.iter().sum();
     let o10 = MinTimeOptions {
         initial_durations: Some(lens.iter().map(|l| l / total * 10.0).collect()),

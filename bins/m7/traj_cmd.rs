@@ -173,15 +173,9 @@ pub fn run(a: TrajArgs) -> Result<()> {
             bail!("--initial-time must be a positive number of seconds, got {t}");
         }
         let d: Vec<f64> = problem
-            .waypoints
-            .windows(2)
-            .map(|w| {
-                (0..3)
-                    .map(|k| (w[1].position[k] - w[0].position[k]).powi(2))
-                    .sum::<f64>()
-                    .sqrt()
-                    .max(1e-3)
-            })
+            .segment_lengths()
+            .iter()
+            .map(|l| l.max(1e-3))
             .collect();
         let total: f64 = d.iter().sum();
         opts.initial_durations = Some(d.iter().map(|x| x / total * t).collect());

@@ -173,6 +173,14 @@ impl Problem {
         self.waypoints.len().saturating_sub(1)
     }
 
+    /// The straight-line length of every segment `[m]`.
+    pub fn segment_lengths(&self) -> Vec<f64> {
+        self.waypoints
+            .windows(2)
+            .map(|w| dist3(w[0].position, w[1].position))
+            .collect()
+    }
+
     /// The yaw at every waypoint, unwrapped so that consecutive yaws differ by at most π.
     pub fn yaws(&self) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.waypoints.len());

@@ -275,15 +275,9 @@ pub fn plan_min_time(
             d.clone()
         }
         None => problem
-            .waypoints
-            .windows(2)
-            .map(|w| {
-                let d = (0..3)
-                    .map(|k| (w[1].position[k] - w[0].position[k]).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
-                (7.5 * d / a_max).sqrt().max(0.1)
-            })
+            .segment_lengths()
+            .iter()
+            .map(|d| (7.5 * d / a_max).sqrt().max(0.1))
             .collect(),
     };
     let mut solves = 0;

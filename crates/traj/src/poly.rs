@@ -50,67 +50,14 @@ pub fn derivatives<const R: usize>(c: &[f64; N_COEFF], tau: f64) -> [f64; R] {
     out
 }
 
-/// One segment prepared for fast repeated evaluation: each derivative's coefficients
-/// (`k!/(k−r)! c_k`) precomputed and evaluated by Horner's rule, and the yaw's sine and
-/// cosine computed once when the yaw is constant.
-#[derive(Debug, Clone)]
-pub struct SegmentEval {
-    d: [[[f64; N_COEFF]; 5]; N_AXES],
-    /// `(sin ψ, cos ψ)` when the segment's yaw is constant.
-    pub constant_yaw: Option<(f64, f64)>,
-}
-
-impl SegmentEval {
-    /// Prepares segment `c`.
-    pub fn new(c: &[[f64; N_COEFF]; N_AXES]) -> SegmentEval {
-        let mut d = [[[0.0; N_COEFF]; 5]; N_AXES];
-        for ax in 0..N_AXES {
-            for r in 0..5 {
-                for k in r..N_COEFF {
-                    d[ax][r][k - r] = FALLING[r][k] * c[ax][k];
-                }
-            }
-        }
-        let constant_yaw = c[3][1..]
-            .iter()
-            .all(|&x| x == 0.0)
-            .then(|| c[3][0].sin_cos());
-        SegmentEval { d, constant_yaw }
+/// Horner's rule on the first `n` coefficients of `c` at `tau`.
+#[inline]
+fn horner(c: &[f64; N_COEFF], n: usize, tau: f64) -> f64 {
+    let mut s = c[n - 1];
+    for k in (0..n - 1).rev() {
+        s = s * tau + c[k];
     }
-
-    #[inline]
-    fn horner(c: &[f64; N_COEFF], n: usize, tau: f64) -> f64 {
-        let mut s = c[n - 1];
-        for k in (0..n - 1).rev() {
-            s = s * tau + c[k];
-        }
-        s
-    }
-
-    /// The sample at local time `tau` (its `t` set to `t`).
-    #[inline]
-    pub fn sample(&self, tau: f64, t: f64) -> Sample {
-        let v = |r: usize| {
-            let n = N_COEFF - r;
-            [
-                Self::horner(&self.d[0][r], n, tau),
-                Self::horner(&self.d[1][r], n, tau),
-                Self::horner(&self.d[2][r], n, tau),
-            ]
-        };
-        let y = |r: usize| Self::horner(&self.d[3][r], N_COEFF - r, tau);
-        Sample {
-            t,
-            position: v(0),
-            velocity: v(1),
-            acceleration: v(2),
-            jerk: v(3),
-            snap: v(4),
-            yaw: y(0),
-            yaw_rate: y(1),
-            yaw_acceleration: y(2),
-        }
-    }
+    s
 }
 
 /// One segment prepared for the motor-force checks: the specific-thrust polynomial
@@ -172,7 +119,7 @@ impl ForceEval {
     /// `[t, ṫ, ẗ]`, `[ψ̇, ψ̈]` and `(sin ψ, cos ψ)` at local time `tau`.
     #[inline]
     pub fn at(&self, tau: f64) -> ([[f64; 3]; 3], [f64; 2], (f64, f64)) {
-        let h = SegmentEval::horner;
+        let h = horner;
         // t has degree 6 (velocity): 7 − r coefficients in its r-th derivative.
         let n = |r: usize| N_COEFF - 1 - r;
         let tv = |r: usize| {
