@@ -167,13 +167,14 @@ fn truncated_file_opens_up_to_its_last_complete_chunk() {
     let reader = LogReader::open(&cut).unwrap();
     let info = reader.info();
     assert!(!info.complete);
-    assert!(
-        info.messages > 0 && (info.messages as usize) < total + 1,
-        "recovered {} of {total}",
-        info.messages
-    );
-    // Whatever was recovered is intact and in order.
+    // Whatever was recovered is intact and in order (the raw channels; the `/viz` views
+    // written beside them are not counted in `total`).
     let got = read_back(&reader);
+    let recovered: usize = got.values().map(|v| v.len()).sum();
+    assert!(
+        info.messages > 0 && recovered > 0 && recovered < total,
+        "recovered {recovered} of {total}"
+    );
     for (topic, values) in &got {
         assert_eq!(values[..], expected[topic][..values.len()], "{topic}");
     }

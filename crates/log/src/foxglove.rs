@@ -322,8 +322,13 @@ pub fn trajectory_scene(t: &msgs::Trajectory) -> Value {
     let mut points = Vec::new();
     let mut last = None;
     for i in 0..n {
-        let d = t.segment_durations[i].max(0.0);
-        let steps = ((d / 0.05).ceil() as usize).clamp(1, 2000);
+        // A duration that is not finite (a corrupt message) draws nothing; at most 500
+        // points per segment.
+        let d = t.segment_durations[i];
+        if !(d.is_finite() && d >= 0.0) {
+            continue;
+        }
+        let steps = ((d / 0.05).ceil() as usize).clamp(1, 500);
         for k in 0..=steps {
             if i > 0 && k == 0 {
                 continue;
