@@ -139,7 +139,7 @@ topic_table! {
         /// Tracks of every ground robot.
         TRACKS: Tracks = "tracks", "30 Hz", "ukf", "mdp, log", default=true, input=false;
         /// Planner decisions.
-        DECISION: Decision = "decision", "on change (≤ 10 Hz)", "mdp", "traj, log", default=true, input=false;
+        DECISION: Decision = "decision", "on change (≤ 10 Hz)", "mdp (the demonstration flight until then)", "traj, log", default=true, input=false;
         /// Planned trajectories.
         TRAJECTORY: Trajectory = "trajectory", "on replan", "traj", "log", default=true, input=false;
         /// Offboard setpoints.
