@@ -10,18 +10,17 @@
 //!    are coupled through their knots and it diverged, 12.2 s instead of 5.5 s on the
 //!    five-waypoint case.)
 //! 2. **Scale.** One factor `σ` on all durations, found by regula falsi (Illinois) on
-//!    `ln e(ln σ)` so that the worst excursion (16
-//!    samples per segment, the largest refined by a five-point search around it) is just inside
-//!    the limits. The closed form's matrix depends only on
-//!    duration ratios, so the whole phase uses one factorisation.
+//!    `ln e(ln σ)`, so that the worst excursion (16 samples per segment, the largest refined
+//!    by a five-point search around it) is just inside the limits. The closed form's matrix
+//!    depends only on duration ratios, so the whole phase uses one factorisation.
 //! 3. **Verify.** Every motor force at every `verify_step` (1 ms by default) and at each
 //!    segment's end, four instants per call as SIMD lanes of the same flatness code
-//!    (`Model::motor_forces_x4`). If any is outside `[f_min, f_max]` the durations grow by 0.5 % and the
-//!    check runs again; a trajectory is only returned once it passes, otherwise the result is
-//!    a [`PlanError`].
+//!    (`Model::motor_forces_x4`). If any is outside `[f_min, f_max]` the durations grow by
+//!    0.5 % and the check runs again; a trajectory is only returned once it passes, otherwise
+//!    the result is a [`PlanError`].
 //!
-//! On the five-waypoint case this is 3.9 % slower than a coordinate search over the
-//! allocation with the true objective (5.48 s vs 5.28 s) at a fraction of the cost.
+//! On the five-waypoint case the result (5.38 s) is 1.9 % slower than a coordinate search
+//! over the allocation with the true objective (5.28 s), at a fraction of the cost.
 //!
 //! The coarse samples only steer the search; the dense check decides.
 
