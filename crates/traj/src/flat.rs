@@ -365,14 +365,6 @@ impl Model {
         Some([f[0], f[1], f[2], f[3]])
     }
 
-    /// [`Model::motor_forces_at`] with `(sin ψ, cos ψ)` of the sample's yaw given.
-    #[inline]
-    pub fn motor_forces_with(&self, s: &Sample, sin_cos_yaw: (f64, f64)) -> Option<[f64; 4]> {
-        let c = self.core_with(s, sin_cos_yaw)?;
-        let f = self.inv_mixer * Vector4::new(c.collective, c.torque.x, c.torque.y, c.torque.z);
-        Some([f[0], f[1], f[2], f[3]])
-    }
-
     /// Motor forces from the specific-thrust vector and its first two derivatives
     /// (`[t, ṫ, ẗ]`, world ENU), `[ψ̇, ψ̈]` and `(sin ψ, cos ψ)`: the verification's inner loop,
     /// fed by [`crate::poly::ForceEval`].

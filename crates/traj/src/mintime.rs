@@ -26,7 +26,7 @@
 
 use crate::flat::Model;
 use crate::minsnap::{self, Problem};
-use crate::poly::{ForceEval, Sample, Trajectory};
+use crate::poly::{ForceEval, Trajectory};
 use crate::{GRAVITY, PlanError};
 
 /// Tuning of the minimum-time search.
@@ -461,11 +461,6 @@ pub fn bang_bang_time(model: &Model, d: f64) -> f64 {
     let v = &model.vehicle;
     let a_max = ((4.0 * v.motor_max_thrust / v.mass).powi(2) - GRAVITY * GRAVITY).sqrt();
     2.0 * (d / a_max).sqrt()
-}
-
-/// A sample's motor forces (convenience for callers that only hold a [`Sample`]).
-pub fn motor_forces(model: &Model, s: &Sample) -> Option<[f64; 4]> {
-    model.motor_forces_at(s)
 }
 
 #[cfg(test)]
