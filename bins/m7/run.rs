@@ -45,6 +45,7 @@ pub(crate) fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
         tick_ns,
         drone: true,
         vehicle: v.clone(),
+        engage_all: false,
     })
 }
 

@@ -382,21 +382,34 @@ pub struct Pose2 {
 /// Moves `pose` for `dt` `[s]` with constant wheel speeds, exactly (an arc, or a straight line
 /// when the wheels are equal). The unobstructed motion of a differential drive.
 pub fn drive(pose: Pose2, w: WheelSpeeds, dt: f64) -> Pose2 {
+    drive_with(pose, pose.heading.sin_cos(), w, dt).0
+}
+
+/// [`drive`] given `(sin, cos)` of the pose's heading, returning those of the new heading too:
+/// a robot driving straight needs no trigonometry.
+pub fn drive_with(
+    pose: Pose2,
+    (s0, c0): (f64, f64),
+    w: WheelSpeeds,
+    dt: f64,
+) -> (Pose2, (f64, f64)) {
     let v = w.forward();
     let omega = w.yaw_rate();
-    let h1 = pose.heading + omega * dt;
-    let (dx, dy) = if omega.abs() < 1e-12 {
-        (v * dt * pose.heading.cos(), v * dt * pose.heading.sin())
-    } else {
-        let r = v / omega;
-        (
-            r * (h1.sin() - pose.heading.sin()),
-            -r * (h1.cos() - pose.heading.cos()),
-        )
-    };
-    Pose2 {
-        x: pose.x + dx,
-        y: pose.y + dy,
-        heading: h1,
+    if omega.abs() < 1e-12 {
+        let p = Pose2 {
+            x: pose.x + v * dt * c0,
+            y: pose.y + v * dt * s0,
+            heading: pose.heading,
+        };
+        return (p, (s0, c0));
     }
+    let h1 = pose.heading + omega * dt;
+    let (s1, c1) = h1.sin_cos();
+    let r = v / omega;
+    let p = Pose2 {
+        x: pose.x + r * (s1 - s0),
+        y: pose.y - r * (c1 - c0),
+        heading: h1,
+    };
+    (p, (s1, c1))
 }

@@ -3,10 +3,25 @@
 //!
 //! Robots are dynamic bodies moving in the floor plane (z translation and x/y rotation locked,
 //! no gravity): each tick their firmware's wheel speeds set the body velocity, and the solver
-//! resolves contacts, so robots push each other and a stopped robot can be shoved. A robot's
-//! collider is a sphere of the robot's radius centred at bumper height: in the plane it is the
-//! robot's circular footprint, and sphere–sphere contacts are rapier's cheapest. A contact
+//! resolves contacts, so robots push each other and a stopped robot can be shoved.
+//!
+//! A robot's collider is a sphere of the robot's radius centred at bumper height: in the plane
+//! it is the robot's circular footprint, and sphere–sphere contacts are rapier's cheapest. A
+//! touching contact (closer than [`TOUCH_DISTANCE`], not one of rapier's speculative contacts)
 //! whose normal points into a robot's front half presses that robot's front bumper.
+//!
+//! **Engagement.** A robot is in the rapier world only while something could touch it: another
+//! robot within [`ENGAGE_MARGIN`] of its footprint, or the drone's box within that margin.
+//! A robot that is clear of everything moves by its wheels' exact unobstructed kinematics
+//! ([`crate::firmware::drive`]), which is what the solver computes for a body without
+//! contacts, and costs rapier nothing. Rapier's cost is per moving body (about 0.15 µs a tick,
+//! mostly the island solver and the broad phase), and that was most of a tick. A robot joins
+//! the world the tick it comes within the margin: at 0.7 m/s closing speed two robots move
+//! 3.5 mm a tick, and the margin is 15 cm. It leaves after [`DISENGAGE_TICKS`] ticks clear of
+//! a wider margin. Every contact, bumper press, push, touch and crash therefore happens between
+//! rapier bodies. The rangefinder's ray is cast against the world and, with parry's ray casts,
+//! against the shapes of the robots outside it. [`ArenaConfig::engage_all`] keeps every robot
+//! in the world: the reference the scheme is tested and benchmarked against.
 //!
 //! The drone is a dynamic body under gravity with four lagged motors ([`crate::vehicle`]),
 //! linear and angular drag, standing on the floor until its motors lift it. Its contacts: the
@@ -46,6 +61,15 @@ pub const POLE_RADIUS: f32 = 0.05;
 pub const DRONE_HALF_EXTENTS: [f32; 3] = [0.35, 0.35, 0.15];
 /// Standard gravity `[m/s^2]`.
 pub const GRAVITY: f64 = 9.81;
+/// Two shapes closer than this touch: bumpers, top switches and crashes `[m]`.
+pub const TOUCH_DISTANCE: f32 = 1e-3;
+/// A robot joins the rapier world when another robot's footprint or the drone's box comes
+/// this close to its own `[m]` (see the module docs, "Engagement").
+pub const ENGAGE_MARGIN: f64 = 0.15;
+/// A robot leaves the rapier world only when nothing is within this margin `[m]`...
+pub const DISENGAGE_MARGIN: f64 = 0.25;
+/// ...for this many consecutive ticks `[-]` (hysteresis: no churn at the boundary).
+pub const DISENGAGE_TICKS: u32 = 40;
 
 const FLOOR: Group = Group::GROUP_1;
 const ROBOTS: Group = Group::GROUP_2;
@@ -79,6 +103,9 @@ pub struct ArenaConfig {
     pub drone: bool,
     /// The vehicle.
     pub vehicle: VehicleParams,
+    /// Keep every robot in the rapier world all the time (the reference the engagement
+    /// scheme is tested and benchmarked against; see the module docs). Default `false`.
+    pub engage_all: bool,
 }
 
 impl ArenaConfig {
@@ -95,6 +122,7 @@ impl ArenaConfig {
             tick_ns: 5_000_000,
             drone: true,
             vehicle: VehicleParams::default_m7(),
+            engage_all: false,
         }
     }
 }
@@ -107,9 +135,18 @@ enum Brain {
 struct Robot {
     id: u32,
     brain: Brain,
+    /// The rapier body while the robot is engaged (see the module docs), else `None`.
     body: Option<RigidBodyHandle>,
     collider: Option<ColliderHandle>,
     pole: Option<ColliderHandle>,
+    /// Planar pose, world ENU; authoritative while not engaged (else the body's).
+    pose: Pose2,
+    /// `(sin, cos)` of `pose.heading`, kept with it while not engaged.
+    heading_sin_cos: (f64, f64),
+    /// World velocity at the end of the last tick while not engaged `[m/s]`.
+    velocity: [f64; 2],
+    /// Ticks in a row with nothing within [`DISENGAGE_MARGIN`] `[-]`.
+    clear_ticks: u32,
     color: u32,
     pole_height: f32,
     rng: rand_pcg::Pcg64Mcg,
@@ -192,6 +229,102 @@ fn heading_cos_sin(q: &Rotation) -> (f32, f32) {
     ((w * w - z * z) / n, 2.0 * w * z / n)
 }
 
+/// A robot's planar state now: pose, world velocity `[m/s]` and yaw rate `[rad/s]`, from its
+/// body while engaged, else from its own kinematics. `None` once it has left the field.
+fn robot_state(world: &PhysicsWorld, r: &Robot) -> Option<(Pose2, [f64; 2], f64)> {
+    if r.left_at.is_some() {
+        return None;
+    }
+    Some(match r.body {
+        Some(bh) => {
+            let b = &world.bodies[bh];
+            let (t, v) = (b.translation(), b.linvel());
+            let pose = Pose2 {
+                x: t.x as f64,
+                y: t.y as f64,
+                heading: yaw_of(b.rotation()),
+            };
+            (pose, [v.x as f64, v.y as f64], b.angvel().z as f64)
+        }
+        None => (r.pose, r.velocity, r.wheels.yaw_rate()),
+    })
+}
+
+/// Puts a robot into the rapier world at its pose, moving with its wheels.
+fn engage(world: &mut PhysicsWorld, r: &mut Robot) {
+    let p = r.pose;
+    let v = r.wheels.forward();
+    let body = RigidBodyBuilder::dynamic()
+        .translation(Vector::new(p.x as f32, p.y as f32, ROBOT_CENTER_Z))
+        .rotation(Vector::new(0.0, 0.0, p.heading as f32))
+        .linvel(Vector::new(
+            (v * p.heading.cos()) as f32,
+            (v * p.heading.sin()) as f32,
+            0.0,
+        ))
+        .angvel(Vector::new(0.0, 0.0, r.wheels.yaw_rate() as f32))
+        .locked_axes(
+            LockedAxes::TRANSLATION_LOCKED_Z
+                | LockedAxes::ROTATION_LOCKED_X
+                | LockedAxes::ROTATION_LOCKED_Y,
+        )
+        .gravity_scale(0.0)
+        .can_sleep(false);
+    let collider = ColliderBuilder::ball(ROBOT_RADIUS)
+        .mass(ROBOT_MASS)
+        .friction(0.0)
+        .restitution(0.0)
+        .collision_groups(groups(ROBOTS, ROBOTS | DRONE));
+    let (bh, ch) = world.insert(body, collider);
+    let has_pole = matches!(r.brain, Brain::Obstacle(_)) && r.pole_height > 0.0;
+    r.pole = has_pole.then(|| {
+        let h = r.pole_height;
+        // A z-aligned capsule spanning the pole's height (its ends rounded by the 5 cm
+        // radius): its bounding box is analytic, where a cylinder rotated upright cost a
+        // support-map box every tick (about 12 % of the arena's step).
+        let c = ColliderBuilder::capsule_z((h / 2.0 - POLE_RADIUS).max(0.0), POLE_RADIUS)
+            .translation(Vector::new(0.0, 0.0, h / 2.0 - ROBOT_CENTER_Z))
+            .density(0.0)
+            .collision_groups(groups(POLES, DRONE));
+        world.insert_collider(c, Some(bh))
+    });
+    r.body = Some(bh);
+    r.collider = Some(ch);
+}
+
+/// Takes a robot out of the rapier world, keeping its pose.
+fn disengage(world: &mut PhysicsWorld, r: &mut Robot) {
+    if let Some((pose, velocity, _)) = robot_state(world, r) {
+        r.pose = pose;
+        r.heading_sin_cos = pose.heading.sin_cos();
+        r.velocity = velocity;
+    }
+    if let Some(bh) = r.body.take() {
+        world.remove_body_with_colliders(bh, true);
+    }
+    r.collider = None;
+    r.pole = None;
+}
+
+/// The robot's collision shapes outside the world, for the rangefinder: its sphere and, for
+/// an obstacle, its pole, in world coordinates (centre, shape).
+fn cast_free_robot(r: &Robot, ray: &Ray, max_toi: f32) -> Option<f32> {
+    use rapier3d::parry::query::RayCast;
+    use rapier3d::parry::shape::{Ball, Capsule};
+    let c = Vector::new(r.pose.x as f32, r.pose.y as f32, ROBOT_CENTER_Z);
+    let local = |centre: Vector| Ray::new(ray.origin - centre, ray.dir);
+    let mut best = Ball::new(ROBOT_RADIUS).cast_local_ray(&local(c), max_toi, true);
+    if matches!(r.brain, Brain::Obstacle(_)) && r.pole_height > 0.0 {
+        let h = r.pole_height;
+        let pole = Capsule::new_z((h / 2.0 - POLE_RADIUS).max(0.0), POLE_RADIUS);
+        let centre = Vector::new(c.x, c.y, h / 2.0);
+        if let Some(t) = pole.cast_local_ray(&local(centre), max_toi, true) {
+            best = Some(best.map_or(t, |b| b.min(t)));
+        }
+    }
+    best
+}
+
 fn yaw_of(q: &Rotation) -> f64 {
     let (x, y, z, w) = (q.x as f64, q.y as f64, q.z as f64, q.w as f64);
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
@@ -219,6 +352,10 @@ impl Arena {
         // No CCD: at ≤ 10 m/s the drone moves ≤ 5 cm a tick, less than its 15 cm height and
         // 35 cm width, so it cannot pass through the floor, a robot or a pole between ticks.
         world.integration_parameters.max_ccd_substeps = 0;
+        // No contact recycling: it keeps a pair's contact points while the pair has moved
+        // less than 5 cm since its last full update, so a bumper fired up to 5 cm late (a
+        // head-on pair overlapped 7 mm before its bumpers pressed). Few pairs are ever close.
+        world.integration_parameters.contact_recycling = false;
         let size = cfg.size as f32;
         // The floor: top face at z = 0, a margin around the field.
         let floor = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(
@@ -239,37 +376,6 @@ impl Arena {
             .chain(obstacles.iter().map(|s| (false, s)));
         for (i, (is_target, s)) in all.enumerate() {
             let id = i as u32;
-            let body = RigidBodyBuilder::dynamic()
-                .translation(Vector::new(
-                    s.pose.x as f32,
-                    s.pose.y as f32,
-                    ROBOT_CENTER_Z,
-                ))
-                .rotation(Vector::new(0.0, 0.0, s.pose.heading as f32))
-                .locked_axes(
-                    LockedAxes::TRANSLATION_LOCKED_Z
-                        | LockedAxes::ROTATION_LOCKED_X
-                        | LockedAxes::ROTATION_LOCKED_Y,
-                )
-                .gravity_scale(0.0)
-                .can_sleep(false);
-            let collider = ColliderBuilder::ball(ROBOT_RADIUS)
-                .mass(ROBOT_MASS)
-                .friction(0.0)
-                .restitution(0.0)
-                .collision_groups(groups(ROBOTS, ROBOTS | DRONE));
-            let (bh, ch) = world.insert(body, collider);
-            let pole = (!is_target && s.pole_height > 0.0).then(|| {
-                let h = s.pole_height as f32;
-                // A z-aligned capsule spanning the pole's height (its ends rounded by the
-                // 5 cm radius): its bounding box is analytic, where a cylinder rotated upright
-                // cost a support-map box every tick (about 12 % of the arena's step).
-                let c = ColliderBuilder::capsule_z((h / 2.0 - POLE_RADIUS).max(0.0), POLE_RADIUS)
-                    .translation(Vector::new(0.0, 0.0, h / 2.0 - ROBOT_CENTER_Z))
-                    .density(0.0)
-                    .collision_groups(groups(POLES, DRONE));
-                world.insert_collider(c, Some(bh))
-            });
             let brain = if is_target {
                 Brain::Target(TargetFirmware::new(cfg.profile))
             } else {
@@ -281,9 +387,13 @@ impl Arena {
             robots.push(Robot {
                 id,
                 brain,
-                body: Some(bh),
-                collider: Some(ch),
-                pole,
+                body: None,
+                collider: None,
+                pole: None,
+                pose: s.pose,
+                heading_sin_cos: s.pose.heading.sin_cos(),
+                velocity: [0.0; 2],
+                clear_ticks: 0,
                 color: s.color,
                 pole_height: s.pole_height as f32,
                 rng: crate::robot_rng(cfg.seed, id),
@@ -424,13 +534,14 @@ impl Arena {
     /// A robot's planar pose (world ENU), `None` once removed.
     pub fn robot_pose(&self, id: u32) -> Option<Pose2> {
         let r = self.robots.get(id as usize)?;
-        let b = &self.world.bodies[r.body?];
-        let t = b.translation();
-        Some(Pose2 {
-            x: t.x as f64,
-            y: t.y as f64,
-            heading: yaw_of(b.rotation()),
-        })
+        robot_state(&self.world, r).map(|(pose, _, _)| pose)
+    }
+
+    /// Whether a robot is in the rapier world now (see the module docs, "Engagement");
+    /// `None` for an unknown id or once it has left the field.
+    pub fn robot_engaged(&self, id: u32) -> Option<bool> {
+        let r = self.robots.get(id as usize)?;
+        r.left_at.is_none().then_some(r.body.is_some())
     }
 
     /// The firmware mode code (`msgs::robot_mode`) of a robot.
@@ -464,12 +575,32 @@ impl Arena {
                 Brain::Target(fw) => fw.step(t, sw, &mut r.rng),
                 Brain::Obstacle(fw) => fw.step(t, sw.front_bump),
             };
-            let Some(bh) = r.body else { continue };
+        }
+        // 1b. Robots near something join the rapier world, robots clear of everything leave.
+        self.update_engagement();
+        // 1c. Engaged robots: the wheels set the body's velocity for the solver. The others
+        //     drive their exact unobstructed arc.
+        for r in self.robots.iter_mut().filter(|r| r.left_at.is_none()) {
+            let Some(bh) = r.body else {
+                let (pose, (s, c)) =
+                    crate::firmware::drive_with(r.pose, r.heading_sin_cos, r.wheels, dt);
+                let v = r.wheels.forward();
+                (r.pose, r.heading_sin_cos, r.velocity) = (pose, (s, c), [v * c, v * s]);
+                continue;
+            };
             let b = &mut self.world.bodies[bh];
             let (c, sn) = heading_cos_sin(b.rotation());
             let v = r.wheels.forward() as f32;
-            b.set_linvel(Vector::new(v * c, v * sn, 0.0), true);
-            b.set_angvel(Vector::new(0.0, 0.0, r.wheels.yaw_rate() as f32), true);
+            let linvel = Vector::new(v * c, v * sn, 0.0);
+            let angvel = Vector::new(0.0, 0.0, r.wheels.yaw_rate() as f32);
+            // Only a changed velocity is written: each write is a user change that rapier
+            // re-processes, and writing the value it already has changes nothing.
+            if b.linvel() != linvel {
+                b.set_linvel(linvel, true);
+            }
+            if b.angvel() != angvel {
+                b.set_angvel(angvel, true);
+            }
         }
         // 2. Motors and drag act on the drone over the step.
         if let Some(d) = &mut self.drone {
@@ -507,7 +638,10 @@ impl Arena {
             if !pair.has_any_active_contact() {
                 continue;
             }
-            let Some(m) = pair.manifolds().iter().find(|m| !m.points.is_empty()) else {
+            // A touch, not a speculative contact: rapier makes solver contacts up to its
+            // prediction distance (2 cm) ahead, which pressed bumpers before robots met.
+            let touching = |m: &&ContactManifold| m.points.iter().any(|p| p.dist <= TOUCH_DISTANCE);
+            let Some(m) = pair.manifolds().iter().find(touching) else {
                 continue;
             };
             let n = m.data.normal; // world frame, from collider1 towards collider2
@@ -563,9 +697,8 @@ impl Arena {
             touched[i] = true;
             let r = &mut self.robots[i];
             let first = !r.drone_contact;
-            let p = r
-                .body
-                .map(|bh| self.world.bodies[bh].translation())
+            let p = robot_state(&self.world, r)
+                .map(|(p, _, _)| Vector::new(p.x as f32, p.y as f32, 0.0))
                 .unwrap_or(Vector::ZERO);
             match r.brain {
                 Brain::Obstacle(_) => {
@@ -596,11 +729,12 @@ impl Arena {
         // 5. Removal once fully off the field; targets over green (y > size) score.
         let size = self.cfg.size as f32;
         for r in self.robots.iter_mut().filter(|r| r.left_at.is_none()) {
-            let Some(bh) = r.body else { continue };
-            let p = self.world.bodies[bh].translation();
+            let Some((pose, _, _)) = robot_state(&self.world, r) else {
+                continue;
+            };
+            let p = Vector::new(pose.x as f32, pose.y as f32, ROBOT_CENTER_Z);
             let out_of = |v: f32| v < -ROBOT_RADIUS || v > size + ROBOT_RADIUS;
             if out_of(p.x) || out_of(p.y) {
-                r.left_at = Some([p.x, p.y]);
                 let is_target = matches!(r.brain, Brain::Target(_));
                 let scored = is_target && p.y > size + ROBOT_RADIUS;
                 let kind = if scored {
@@ -616,15 +750,77 @@ impl Arena {
                     }
                 }
                 out.events.push(game_event(self.t_ns, kind, r.id, p));
-                self.world.remove_body_with_colliders(bh, true);
-                r.body = None;
-                r.collider = None;
-                r.pole = None;
+                disengage(&mut self.world, r);
+                r.pose = pose;
+                r.left_at = Some([p.x, p.y]);
             }
         }
         // 6. Sensors, stamped at the end of the tick.
         self.sample_sensors(dt, &mut out);
         out
+    }
+
+    /// Engages every robot that something could touch within the next ticks and disengages
+    /// those clear of everything for [`DISENGAGE_TICKS`] (see the module docs).
+    fn update_engagement(&mut self) {
+        let centres: Vec<Option<[f64; 2]>> = self
+            .robots
+            .iter()
+            .map(|r| robot_state(&self.world, r).map(|(p, _, _)| [p.x, p.y]))
+            .collect();
+        let drone_box = self
+            .drone
+            .as_ref()
+            // From the body's pose, not the collider's: a drone placed by hand (tests) has
+            // its collider moved only by the next step. The box is centred on the body.
+            .map(|d| {
+                let pose = self.world.bodies[d.body].position();
+                self.world.colliders[d.collider].shape().compute_aabb(pose)
+            });
+        let footprint = 2.0 * ROBOT_RADIUS as f64;
+        for i in 0..self.robots.len() {
+            let Some([x, y]) = centres[i] else { continue };
+            // Clearance to the nearest other robot's footprint and to the drone's box `[m]`.
+            let nearest_sq = centres
+                .iter()
+                .enumerate()
+                .filter_map(|(j, c)| c.filter(|_| j != i))
+                .map(|[xj, yj]| (x - xj).powi(2) + (y - yj).powi(2))
+                .fold(f64::INFINITY, f64::min);
+            let mut gap = nearest_sq.sqrt() - footprint;
+            let r = &self.robots[i];
+            if let Some(a) = &drone_box {
+                let rr = ROBOT_RADIUS as f64;
+                let top = match r.brain {
+                    Brain::Obstacle(_) => r.pole_height.max(ROBOT_TOP) as f64,
+                    Brain::Target(_) => ROBOT_TOP as f64,
+                };
+                let lo = [x - rr, y - rr, (ROBOT_CENTER_Z - ROBOT_RADIUS) as f64];
+                let hi = [x + rr, y + rr, top];
+                let (amin, amax) = (a.mins.to_array(), a.maxs.to_array());
+                // The boxes' separation along the axis that separates them most: never more
+                // than their true distance, so the test errs towards engaging.
+                let sep = (0..3)
+                    .map(|k| (lo[k] - amax[k] as f64).max(amin[k] as f64 - hi[k]))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                gap = gap.min(sep);
+            }
+            let r = &mut self.robots[i];
+            if self.cfg.engage_all {
+                gap = f64::NEG_INFINITY;
+            }
+            if gap < DISENGAGE_MARGIN {
+                r.clear_ticks = 0;
+                if gap < ENGAGE_MARGIN && r.body.is_none() {
+                    engage(&mut self.world, r);
+                }
+            } else {
+                r.clear_ticks = r.clear_ticks.saturating_add(1);
+                if r.body.is_some() && r.clear_ticks >= DISENGAGE_TICKS {
+                    disengage(&mut self.world, r);
+                }
+            }
+        }
     }
 
     fn every(&self, rate: f64) -> bool {
@@ -669,10 +865,19 @@ impl Arena {
             let ray = Ray::new(origin, down);
             let rf = &self.cfg.vehicle.rangefinder;
             let filter = QueryFilter::default().exclude_rigid_body(d.body);
-            let hit = self
+            let max_toi = rf.max_range as f32;
+            let in_world = self
                 .world
-                .cast_ray(&ray, rf.max_range as f32, true, filter)
-                .map(|(_, toi)| toi as f64 + 1e-3);
+                .cast_ray(&ray, max_toi, true, filter)
+                .map(|(_, toi)| toi);
+            let hit = self
+                .robots
+                .iter()
+                .filter(|r| r.left_at.is_none() && r.body.is_none())
+                .filter_map(|r| cast_free_robot(r, &ray, max_toi))
+                .chain(in_world)
+                .min_by(f32::total_cmp)
+                .map(|toi| toi as f64 + 1e-3);
             out.range = Some(Range {
                 header,
                 distance: rf.reading(hit, &mut d.rng),
@@ -716,15 +921,12 @@ impl Arena {
                 pole_height: r.pole_height,
                 ..Default::default()
             };
-            match r.body {
-                Some(bh) => {
-                    let b = &self.world.bodies[bh];
-                    let p = b.translation();
-                    let v = b.linvel();
-                    slot.position = [p.x, p.y, 0.0];
-                    slot.heading = yaw_of(b.rotation()) as f32;
-                    slot.velocity = [v.x, v.y];
-                    slot.yaw_rate = b.angvel().z;
+            match robot_state(&self.world, r) {
+                Some((p, v, yaw_rate)) => {
+                    slot.position = [p.x as f32, p.y as f32, 0.0];
+                    slot.heading = p.heading as f32;
+                    slot.velocity = [v[0] as f32, v[1] as f32];
+                    slot.yaw_rate = yaw_rate as f32;
                 }
                 None => {
                     let [x, y] = r.left_at.unwrap_or_default();

@@ -235,3 +235,102 @@ fn in_the_physics_world_obstacles_keep_their_circle_and_targets_their_spins() {
         turned.to_degrees()
     );
 }
+
+fn wrap_angle(a: f64) -> f64 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+#[test]
+fn a_robot_outside_the_physics_world_moves_as_the_solver_would_move_it() {
+    // One target for 45 s (five noise segments, two reversals): once with the engagement
+    // scheme (alone, it never joins the world) and once with every robot always in the world
+    // (rapier integrates its wheel velocities). The two must agree.
+    let start = [target(4.0, 4.0, 0.6)];
+    let mut free = Arena::with_starts(cfg(), &start, &[]);
+    let mut reference = Arena::with_starts(
+        ArenaConfig {
+            engage_all: true,
+            ..cfg()
+        },
+        &start,
+        &[],
+    );
+    let (mut worst_pos, mut worst_heading) = (0.0f64, 0.0f64);
+    for _ in 0..(45 * 200) {
+        free.step();
+        reference.step();
+        assert_eq!(free.robot_engaged(0), Some(false));
+        assert_eq!(reference.robot_engaged(0), Some(true));
+        let (p, q) = (
+            free.robot_pose(0).unwrap(),
+            reference.robot_pose(0).unwrap(),
+        );
+        worst_pos = worst_pos.max((p.x - q.x).hypot(p.y - q.y));
+        worst_heading = worst_heading.max(wrap_angle(p.heading - q.heading).abs());
+    }
+    // The solver's explicit step and the exact arc differ by O(v ω dt²) a tick, and rapier
+    // rounds in f32 at ~10 m: millimetres over 45 s, against a path of 10 m.
+    assert!(worst_pos < 3e-3, "position differs by {worst_pos} m");
+    assert!(
+        worst_heading < 1e-3,
+        "heading differs by {worst_heading} rad"
+    );
+    let moved = free.robot_pose(0).unwrap();
+    assert!((moved.x - 4.0).hypot(moved.y - 4.0) > 1.0, "{moved:?}");
+}
+
+#[test]
+fn robots_join_the_physics_world_before_they_touch_and_leave_it_once_clear() {
+    // Head-on from 2 m apart: clear at first, in the world when they bump, clear again after
+    // they have spun round and driven apart.
+    let mut a = Arena::with_starts(cfg(), &[target(4.5, 10.0, 0.0), target(6.5, 10.0, PI)], &[]);
+    assert!(run(&mut a, 0.5).is_empty());
+    assert_eq!(a.robot_engaged(0), Some(false));
+    assert_eq!(a.robot_engaged(1), Some(false));
+    let mut bump_seen = false;
+    for _ in 0..(3 * 200) {
+        let out = a.step();
+        if out.events.iter().any(|e| e.kind == event_kind::BUMPER) {
+            bump_seen = true;
+            assert_eq!(a.robot_engaged(0), Some(true));
+            assert_eq!(a.robot_engaged(1), Some(true));
+        }
+    }
+    assert!(bump_seen, "the head-on pair must bump");
+    // The gap at the bump is the solver's: no overlap beyond its allowed error.
+    run(&mut a, 5.0);
+    let (p0, p1) = (a.robot_pose(0).unwrap(), a.robot_pose(1).unwrap());
+    assert!((p0.x - p1.x).abs() > 1.0, "{p0:?} {p1:?}");
+    assert_eq!(a.robot_engaged(0), Some(false));
+    assert_eq!(a.robot_engaged(1), Some(false));
+}
+
+#[test]
+fn engagement_does_not_change_the_contact_physics() {
+    // The same head-on meeting, once with engagement and once with both always in the world:
+    // bump times equal to the tick and poses after the spins within millimetres.
+    let starts = [target(4.5, 10.0, 0.0), target(6.5, 10.0, PI)];
+    let mut a = Arena::with_starts(cfg(), &starts, &[]);
+    let mut b = Arena::with_starts(
+        ArenaConfig {
+            engage_all: true,
+            ..cfg()
+        },
+        &starts,
+        &[],
+    );
+    let bumps = |arena: &mut Arena| -> Vec<(u64, u32)> {
+        run(arena, 4.9)
+            .iter()
+            .filter(|e| e.kind == event_kind::BUMPER)
+            .map(|e| (e.stamp_ns, e.robot_id))
+            .collect()
+    };
+    let (ea, eb) = (bumps(&mut a), bumps(&mut b));
+    assert!(!ea.is_empty());
+    assert_eq!(ea, eb);
+    for id in 0..2 {
+        let (p, q) = (a.robot_pose(id).unwrap(), b.robot_pose(id).unwrap());
+        assert!((p.x - q.x).hypot(p.y - q.y) < 3e-3, "{p:?} vs {q:?}");
+    }
+}

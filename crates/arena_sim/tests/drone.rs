@@ -344,3 +344,51 @@ fn touching_an_obstacle_is_a_crash() {
     );
     assert!(a.score().crashes >= 1);
 }
+
+#[test]
+fn the_rangefinder_sees_robots_outside_the_physics_world_as_inside_it() {
+    // A target's top plate and an obstacle's 1.5 m pole under a drone at 2.5 m: far enough
+    // that neither robot joins the rapier world (the ray is cast on their shapes through
+    // parry), and again with every robot kept in the world. Readings without noise agree.
+    let target = Start {
+        pose: Pose2 {
+            x: 5.0,
+            y: 5.0,
+            heading: 0.0,
+        },
+        color: msgs::color::GREEN,
+        pole_height: 0.0,
+    };
+    let obstacle = Start {
+        pose: Pose2 {
+            x: 14.0,
+            y: 14.0,
+            heading: 0.0,
+        },
+        color: msgs::color::UNKNOWN,
+        pole_height: 1.5,
+    };
+    let z = 2.5;
+    let sensor_height = z - DRONE_HALF_EXTENTS[2] as f64;
+    for (id, top) in [(0u32, ROBOT_TOP as f64), (1, 1.5)] {
+        let mut readings = Vec::new();
+        for engage_all in [false, true] {
+            let mut cfg = ArenaConfig::mission7(7);
+            cfg.engage_all = engage_all;
+            cfg.vehicle.rangefinder.sigma = 0.0;
+            cfg.vehicle.rangefinder.rate = 200.0;
+            let mut a = Arena::with_starts(cfg, &[target], &[obstacle]);
+            a.step();
+            let p = a.robot_pose(id).unwrap();
+            a.place_drone([p.x, p.y, z]);
+            let d = a.step().range.unwrap().distance as f64;
+            assert_eq!(a.robot_engaged(id), Some(engage_all));
+            readings.push(d);
+        }
+        let expect = sensor_height - top;
+        for d in &readings {
+            assert!((d - expect).abs() < 5e-3, "robot {id}: {d} vs {expect}");
+        }
+        assert!((readings[0] - readings[1]).abs() < 1e-4, "{readings:?}");
+    }
+}
