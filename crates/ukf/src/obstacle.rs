@@ -1,8 +1,14 @@
 //! An obstacle robot as the tracker models it (issue 6): it drives clockwise along its circle
 //! about the arena centre at a constant tangential speed and stops while its front bumper is
 //! pressed. State `[angle, radius, speed]`: angle on the circle (ENU, counter-clockwise from
-//! +x) `[rad]`, radius `[m]`, tangential speed (positive clockwise) `[m/s]`. A stop is a speed
-//! near zero: the random-walk on the speed lets the filter follow one.
+//! +x) `[rad]`, radius `[m]`, tangential speed (positive clockwise) `[m/s]`. The speed is the
+//! mean speed with stops included, nearly constant (its random walk is small). The stops
+//! themselves enter as diffusion of the angle: in 20 obstacle-games of the simulator an
+//! obstacle stood blocked 3.8 % of the time (0.108 stops a second, mostly short; their lag
+//! `0.33 m/s × duration` has a variance of about 0.014 m²/s along the circle, 5.6e-4 rad²/s
+//! at 5 m). A random walk on the speed (0.002 (m/s)²/s before) grows the position spread as
+//! t^1.5 (σ 4 m after 30 s unseen, half the spacing of two obstacles) where the stops grow it as
+//! t^0.5 (σ 0.65 m): with it, obstacle tracks swapped 21–27 times a game, now 0–7.
 //! Measurement: position world ENU `[m]`.
 
 use crate::unscented::{MerweScaled, Ukf, UkfError};
@@ -28,9 +34,9 @@ impl ObstacleModel {
     pub fn mission7(centre: [f64; 2], position_sigma: f64) -> ObstacleModel {
         ObstacleModel {
             centre,
-            angle_diffusion: 1e-5,
+            angle_diffusion: 5.6e-4,
             radius_diffusion: 1e-4,
-            speed_diffusion: 0.002,
+            speed_diffusion: 1e-5,
             position_sigma,
         }
     }
@@ -45,7 +51,7 @@ impl ObstacleModel {
         f.p = DMatrix::from_diagonal(&DVector::from_vec(vec![
             sa * sa,
             self.position_sigma.powi(2),
-            0.1,
+            0.03f64.powi(2),
         ]));
         f.r = DMatrix::identity(2, 2) * self.position_sigma.powi(2);
         f.state_angles = vec![0];

@@ -36,7 +36,11 @@
 //! # Association and track management
 //! Detections come per class (red plate, green plate, obstacle) without identity.
 //! Per class, global nearest neighbour ([`crate::assign::gnn`]) under a χ² gate on each
-//! track's moment-matched position. An assigned track updates every component (the position
+//! track's moment-matched position, in two stages: the confirmed (and retired) tracks take
+//! their detections first, the tentative tracks share what is left (the matching cascade of
+//! SORT-style trackers). A tentative track born beside a confirmed one from an outlier or a
+//! false alarm otherwise won that robot's detections, got confirmed and took over another
+//! robot's identity (seeds 1–10: 67.7 → 45.4 swaps a game). An assigned track updates every component (the position
 //! measurement is linear, so the UKF update is the Kalman update) and re-weights it by its
 //! likelihood; an unassigned track whose component means lie inside the frame's
 //! [`Footprint`] loses weight there by `1 − P_d` (negative information). A detection no track
@@ -69,6 +73,11 @@ type Part = (f64, Vector2<f64>, Matrix2<f64>);
 
 /// Components kept per target track.
 pub const MAX_TARGET_COMPONENTS: usize = 8;
+
+/// Mean tangential speed of an obstacle, its stops included `[m/s]`: 0.33 m/s while moving,
+/// stopped 3.8 % of the time while a robot presses its bumper (20 obstacle-games of the
+/// simulator: 1295 stops, median 0.01 s, 90th percentile 2.5 s, longest 9.8 s).
+pub const OBSTACLE_MEAN_SPEED: f64 = 0.3175;
 
 /// Plate colour of a target, or an obstacle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -757,49 +766,29 @@ impl Tracker {
                 .first()
                 .map(|d| r_of(d))
                 .unwrap_or(Matrix2::identity() * 0.01);
-            // Costs: the negative log-likelihood of each detection under each track's
-            // predicted mixture (`−2 ln Σ w N`, up to a constant), gated where no component's
-            // squared Mahalanobis distance is inside the gate.
-            let mut cost = DMatrix::from_element(idx.len(), dets.len(), f64::INFINITY);
-            let mut miss = vec![0.0; idx.len()];
-            for (k, &i) in idx.iter().enumerate() {
-                let parts = self.predicted_parts(&self.tracks[i], &r_nominal);
-                let at = |d2: &dyn Fn(&Part) -> f64| {
-                    let mut terms: Vec<f64> = parts
-                        .iter()
-                        .map(|p| {
-                            p.0.max(1e-300).ln()
-                                - 0.5 * (d2(p) + p.2.determinant().max(1e-300).ln())
-                        })
-                        .collect();
-                    terms.sort_by(f64::total_cmp);
-                    let top = terms.last().copied().unwrap_or(f64::NEG_INFINITY);
-                    -2.0 * (top + terms.iter().map(|x| (x - top).exp()).sum::<f64>().ln())
-                };
-                miss[k] = at(&|_| self.config.gate);
-                for (j, d) in dets.iter().enumerate() {
-                    let z = Vector2::new(d.position[0], d.position[1]);
-                    let d2 = |p: &Part| {
-                        let y = z - p.1;
-                        p.2.try_inverse()
-                            .map(|si| y.dot(&(si * y)))
-                            .unwrap_or(f64::INFINITY)
-                    };
-                    if parts.iter().any(|p| d2(p) <= self.config.gate) {
-                        cost[(k, j)] = at(&d2);
-                    }
-                }
-            }
-            let assignment = gnn_costs(&cost, &miss);
+            // Two stages, as SORT-style trackers cascade: the confirmed (and retired) tracks
+            // take their detections first, and only the detections they leave go to the
+            // tentative tracks. A tentative track born beside a confirmed one (from an outlier
+            // or a false alarm) then cannot take that robot's detections and get confirmed
+            // into another robot's identity.
             let mut taken = vec![false; dets.len()];
-            for (k, &i) in idx.iter().enumerate() {
-                match assignment[k] {
-                    Some(j) => {
-                        taken[j] = true;
-                        let d = dets[j];
-                        self.fuse(i, d.position, r_of(d));
+            for stage in [false, true] {
+                let tracks: Vec<usize> = idx
+                    .iter()
+                    .copied()
+                    .filter(|&i| (self.tracks[i].status == Status::Tentative) == stage)
+                    .collect();
+                let free: Vec<usize> = (0..dets.len()).filter(|&j| !taken[j]).collect();
+                let assignment = self.associate(&tracks, &dets, &free, &r_nominal);
+                for (k, &i) in tracks.iter().enumerate() {
+                    match assignment[k] {
+                        Some(j) => {
+                            taken[j] = true;
+                            let d = dets[j];
+                            self.fuse(i, d.position, r_of(d));
+                        }
+                        None => self.miss(i, frame.footprint),
                     }
-                    None => self.miss(i, frame.footprint),
                 }
             }
             for (j, d) in dets.iter().enumerate() {
@@ -820,6 +809,58 @@ impl Tracker {
             }
         }
         self.manage();
+    }
+
+    /// Global nearest neighbour between `tracks` (indices) and the detections `free`
+    /// (indices into `dets`): for each track, the index into `dets` it takes, if any. Costs are
+    /// the negative log-likelihood of a detection under the track's predicted mixture
+    /// (`−2 ln Σ w N`, up to a constant), gated where no component's squared Mahalanobis
+    /// distance is inside the gate; a track left without a detection costs a detection on the
+    /// gate.
+    fn associate(
+        &self,
+        tracks: &[usize],
+        dets: &[&Detection],
+        free: &[usize],
+        r_nominal: &Matrix2<f64>,
+    ) -> Vec<Option<usize>> {
+        if tracks.is_empty() {
+            return Vec::new();
+        }
+        let mut cost = DMatrix::from_element(tracks.len(), free.len(), f64::INFINITY);
+        let mut miss = vec![0.0; tracks.len()];
+        for (k, &i) in tracks.iter().enumerate() {
+            let parts = self.predicted_parts(&self.tracks[i], r_nominal);
+            let at = |d2: &dyn Fn(&Part) -> f64| {
+                let mut terms: Vec<f64> = parts
+                    .iter()
+                    .map(|p| {
+                        p.0.max(1e-300).ln() - 0.5 * (d2(p) + p.2.determinant().max(1e-300).ln())
+                    })
+                    .collect();
+                terms.sort_by(f64::total_cmp);
+                let top = terms.last().copied().unwrap_or(f64::NEG_INFINITY);
+                -2.0 * (top + terms.iter().map(|x| (x - top).exp()).sum::<f64>().ln())
+            };
+            miss[k] = at(&|_| self.config.gate);
+            for (c, &j) in free.iter().enumerate() {
+                let d = dets[j];
+                let z = Vector2::new(d.position[0], d.position[1]);
+                let d2 = |p: &Part| {
+                    let y = z - p.1;
+                    p.2.try_inverse()
+                        .map(|si| y.dot(&(si * y)))
+                        .unwrap_or(f64::INFINITY)
+                };
+                if parts.iter().any(|p| d2(p) <= self.config.gate) {
+                    cost[(k, c)] = at(&d2);
+                }
+            }
+        }
+        gnn_costs(&cost, &miss)
+            .into_iter()
+            .map(|a| a.map(|c| free[c]))
+            .collect()
     }
 
     /// Each component's `(weight, predicted position, innovation covariance)` with
@@ -924,7 +965,7 @@ impl Tracker {
             return;
         }
         let (obstacle, components) = if d.class == Class::Obstacle {
-            let mut f = self.config.obstacle.start(d.position, 0.33);
+            let mut f = self.config.obstacle.start(d.position, OBSTACLE_MEAN_SPEED);
             f.r = DMatrix::from_column_slice(2, 2, r.as_slice());
             (Some(f), Vec::new())
         } else {

@@ -53,15 +53,18 @@ fn a_simulated_game_is_tracked_to_the_position_phase_and_coverage_targets() {
     assert!(r.obstacle_rmse_m <= 0.10, "{}", r.obstacle_rmse_m);
     assert!(r.in_view_tracked >= 0.9, "{}", r.in_view_tracked);
     assert!(r.reversal_spike_ratio <= 1.5, "{}", r.reversal_spike_ratio);
-    // Below the targets (coverage 0.90–0.99, heading ≤ 10°): regression bounds at
-    // the level reached, so a change that makes them worse fails here.
+    // The consistency target, met on this seed.
     assert!(
-        r.coverage_95 >= 0.8 && r.coverage_95 <= 0.99,
+        r.coverage_95 >= 0.90 && r.coverage_95 <= 0.99,
         "{}",
         r.coverage_95
     );
     assert!(r.coverage_samples > 1000, "{}", r.coverage_samples);
-    assert!(r.heading_rmse_deg <= 30.0, "{}", r.heading_rmse_deg);
+    // Below the targets on this seed (heading ≤ 10°: 10.6° here; swaps ≤ 1: 29
+    // here): regression bounds just above the level reached, so a change that makes them
+    // worse fails here.
+    assert!(r.heading_rmse_deg <= 12.0, "{}", r.heading_rmse_deg);
+    assert!(r.id_swaps <= 40, "{}", r.id_swaps);
     let ests = ev.tracker.estimates();
     for class in [Class::Red, Class::Green] {
         assert!(ests.iter().filter(|e| e.class == class).count() <= 5);
