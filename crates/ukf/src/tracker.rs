@@ -40,7 +40,10 @@
 //! their detections first, the tentative tracks share what is left (the matching cascade of
 //! SORT-style trackers). A tentative track born beside a confirmed one from an outlier or a
 //! false alarm otherwise won that robot's detections, got confirmed and took over another
-//! robot's identity (seeds 1–10: 67.7 → 45.4 swaps a game). An assigned track updates every component (the position
+//! robot's identity (seeds 1–10: 67.7 → 45.4 swaps a game). A track not detected for
+//! `reacquire_after` takes a detection only inside the narrower `stale_gate` (its 99 %
+//! region): one detection, another robot's or a false alarm, pulled a stale track's broad
+//! prediction onto itself (40 games: 36.0 → 28.7 swaps). An assigned track updates every component (the position
 //! measurement is linear, so the UKF update is the Kalman update) and re-weights it by its
 //! likelihood; an unassigned track whose component means lie inside the frame's
 //! [`Footprint`] loses weight there by `1 − P_d` (negative information). A detection no track
@@ -189,6 +192,11 @@ pub struct TrackerConfig {
     pub detection_probability: f64,
     /// χ² gate on the squared Mahalanobis distance (2 degrees of freedom) `[-]`.
     pub gate: f64,
+    /// The gate of a track not detected for `reacquire_after` `[-]`: narrower, so that one
+    /// detection (another robot's, or a false alarm) cannot pull a stale track's broad
+    /// prediction onto itself; a robot found outside it starts a tentative track, which
+    /// re-identifies a stale track after `confirm_hits` detections.
+    pub stale_gate: f64,
     /// Detections that confirm a tentative track `[-]`.
     pub confirm_hits: u32,
     /// A tentative track not confirmed within this is dropped `[s]`.
@@ -252,6 +260,7 @@ impl TrackerConfig {
             obstacles: 4,
             detection_probability: 0.9,
             gate: 13.8,
+            stale_gate: 9.21,
             confirm_hits: 5,
             tentative_timeout: 1.5,
             reacquire_after: 1.0,
@@ -842,7 +851,12 @@ impl Tracker {
                 let top = terms.last().copied().unwrap_or(f64::NEG_INFINITY);
                 -2.0 * (top + terms.iter().map(|x| (x - top).exp()).sum::<f64>().ln())
             };
-            miss[k] = at(&|_| self.config.gate);
+            let gate = if self.t - self.tracks[i].last_seen >= self.config.reacquire_after {
+                self.config.stale_gate
+            } else {
+                self.config.gate
+            };
+            miss[k] = at(&|_| gate);
             for (c, &j) in free.iter().enumerate() {
                 let d = dets[j];
                 let z = Vector2::new(d.position[0], d.position[1]);
@@ -852,7 +866,7 @@ impl Tracker {
                         .map(|si| y.dot(&(si * y)))
                         .unwrap_or(f64::INFINITY)
                 };
-                if parts.iter().any(|p| d2(p) <= self.config.gate) {
+                if parts.iter().any(|p| d2(p) <= gate) {
                     cost[(k, c)] = at(&d2);
                 }
             }
