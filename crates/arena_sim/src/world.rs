@@ -55,6 +55,11 @@ pub const ROBOT_CENTER_Z: f32 = -0.07;
 pub const ROBOT_TOP: f32 = ROBOT_CENTER_Z + ROBOT_RADIUS;
 /// Mass of a ground robot `[kg]`.
 pub const ROBOT_MASS: f32 = 3.0;
+/// Friction coefficient of a robot's shell (plastic on plastic) `[-]`. Frictionless shells
+/// let a target wedged between two robots spin in place forever: its 180° bump spins
+/// alternated between them and nothing moved (one game in 30 jammed for 330 s). With
+/// friction, a spin drags at the contact and the jam comes apart.
+pub const ROBOT_FRICTION: f32 = 0.3;
 /// Radius of an obstacle's pole `[m]`.
 pub const POLE_RADIUS: f32 = 0.05;
 /// Half extents of the drone's collision box (frame and legs) `[m]`.
@@ -272,7 +277,7 @@ fn engage(world: &mut PhysicsWorld, r: &mut Robot) {
         .can_sleep(false);
     let collider = ColliderBuilder::ball(ROBOT_RADIUS)
         .mass(ROBOT_MASS)
-        .friction(0.0)
+        .friction(ROBOT_FRICTION)
         .restitution(0.0)
         .collision_groups(groups(ROBOTS, ROBOTS | DRONE));
     let (bh, ch) = world.insert(body, collider);

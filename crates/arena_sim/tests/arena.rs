@@ -334,3 +334,37 @@ fn engagement_does_not_change_the_contact_physics() {
         assert!((p.x - q.x).hypot(p.y - q.y) < 3e-3, "{p:?} vs {q:?}");
     }
 }
+
+#[test]
+fn no_target_stays_jammed_in_place() {
+    // Seed 8 once wedged a target between another target and an obstacle for 330 s: with
+    // frictionless shells its bump spins alternated between the two and nothing moved. No
+    // target may stand within 2 cm of one spot for a minute in these games.
+    for seed in 1..=10u64 {
+        let mut a = Arena::new(ArenaConfig {
+            drone: false,
+            ..ArenaConfig::mission7(seed)
+        });
+        let mut anchor: Vec<Option<(f64, f64, u64)>> = vec![None; 10];
+        for k in 0..(600 * 200u64) {
+            a.step();
+            if k % 20 != 0 {
+                continue;
+            }
+            for id in 0..10u32 {
+                let Some(p) = a.robot_pose(id) else { continue };
+                let slot = &mut anchor[id as usize];
+                match slot {
+                    Some((x, y, since)) if (p.x - *x).hypot(p.y - *y) < 0.02 => {
+                        let held = (k - *since) as f64 / 200.0;
+                        assert!(
+                            held < 60.0,
+                            "seed {seed}: target {id} jammed at {p:?} for {held} s"
+                        );
+                    }
+                    _ => *slot = Some((p.x, p.y, k)),
+                }
+            }
+        }
+    }
+}

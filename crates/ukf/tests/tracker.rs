@@ -53,7 +53,8 @@ fn a_simulated_game_is_tracked_to_the_position_phase_and_coverage_targets() {
     assert!(r.obstacle_rmse_m <= 0.10, "{}", r.obstacle_rmse_m);
     assert!(r.in_view_tracked >= 0.9, "{}", r.in_view_tracked);
     assert!(r.reversal_spike_ratio <= 1.5, "{}", r.reversal_spike_ratio);
-    // The consistency and heading targets, met on this seed (heading 9.4° here).
+    // The consistency and heading targets, met on this seed (coverage 0.933, heading
+    // 4.5° here).
     assert!(
         r.coverage_95 >= 0.90 && r.coverage_95 <= 0.99,
         "{}",
@@ -61,7 +62,7 @@ fn a_simulated_game_is_tracked_to_the_position_phase_and_coverage_targets() {
     );
     assert!(r.coverage_samples > 1000, "{}", r.coverage_samples);
     assert!(r.heading_rmse_deg <= 10.0, "{}", r.heading_rmse_deg);
-    // Below the target (swaps ≤ 1: 29 here): a regression bound just above the level
+    // Below the target (swaps ≤ 1: 26 here): a regression bound above the level
     // reached, so a change that makes it worse fails here.
     assert!(r.id_swaps <= 40, "{}", r.id_swaps);
     let ests = ev.tracker.estimates();
