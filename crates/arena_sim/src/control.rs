@@ -8,8 +8,9 @@
 
 use crate::vehicle::VehicleParams;
 
-/// Standard gravity `[m/s^2]`.
-pub const G: f64 = 9.80665;
+/// Gravity `[m/s^2]`: the physics' own ([`crate::world::GRAVITY`]), so the hover
+/// feed-forward balances the weight the simulator applies (it was 9.80665 against 9.81).
+pub const G: f64 = crate::world::GRAVITY;
 
 /// Controller gains and limits (`[autopilot]` in `vehicle.toml`). PX4 parameter names in the
 /// docs are the closest equivalents.
