@@ -257,16 +257,12 @@ fn robot_state(world: &PhysicsWorld, r: &Robot) -> Option<(Pose2, [f64; 2], f64)
 
 /// Puts a robot into the rapier world at its pose, moving with its wheels.
 fn engage(world: &mut PhysicsWorld, r: &mut Robot) {
-    let p = r.pose;
+    let (p, (s, c)) = (r.pose, r.heading_sin_cos);
     let v = r.wheels.forward();
     let body = RigidBodyBuilder::dynamic()
         .translation(Vector::new(p.x as f32, p.y as f32, ROBOT_CENTER_Z))
         .rotation(Vector::new(0.0, 0.0, p.heading as f32))
-        .linvel(Vector::new(
-            (v * p.heading.cos()) as f32,
-            (v * p.heading.sin()) as f32,
-            0.0,
-        ))
+        .linvel(Vector::new((v * c) as f32, (v * s) as f32, 0.0))
         .angvel(Vector::new(0.0, 0.0, r.wheels.yaw_rate() as f32))
         .locked_axes(
             LockedAxes::TRANSLATION_LOCKED_Z
@@ -311,8 +307,9 @@ fn disengage(world: &mut PhysicsWorld, r: &mut Robot) {
     r.pole = None;
 }
 
-/// The robot's collision shapes outside the world, for the rangefinder: its sphere and, for
-/// an obstacle, its pole, in world coordinates (centre, shape).
+/// Where `ray` first meets a robot outside the world (its sphere and, for an obstacle, its
+/// pole), as rapier's `cast_ray` would report it for the robot's colliders: the time of
+/// impact `[m]` along the unit direction, `None` beyond `max_toi`. For the rangefinder.
 fn cast_free_robot(r: &Robot, ray: &Ray, max_toi: f32) -> Option<f32> {
     use rapier3d::parry::query::RayCast;
     use rapier3d::parry::shape::{Ball, Capsule};
@@ -756,7 +753,6 @@ impl Arena {
                 }
                 out.events.push(game_event(self.t_ns, kind, r.id, p));
                 disengage(&mut self.world, r);
-                r.pose = pose;
                 r.left_at = Some([p.x, p.y]);
             }
         }
