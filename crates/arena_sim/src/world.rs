@@ -215,6 +215,8 @@ pub struct Arena {
     t_ns: u64,
     tick: u64,
     score: Score,
+    /// Scratch for [`Arena::update_engagement`]: each robot's centre this tick.
+    centres: Vec<Option<[f64; 2]>>,
 }
 
 fn game_event(stamp_ns: u64, kind: u32, robot_id: u32, p: Vector) -> GameEvent {
@@ -448,6 +450,7 @@ impl Arena {
             t_ns: 0,
             tick: 0,
             score: Score::default(),
+            centres: Vec::new(),
         }
     }
 
@@ -764,11 +767,13 @@ impl Arena {
     /// Engages every robot that something could touch within the next ticks and disengages
     /// those clear of everything for [`DISENGAGE_TICKS`] (see the module docs).
     fn update_engagement(&mut self) {
-        let centres: Vec<Option<[f64; 2]>> = self
-            .robots
-            .iter()
-            .map(|r| robot_state(&self.world, r).map(|(p, _, _)| [p.x, p.y]))
-            .collect();
+        let mut centres = std::mem::take(&mut self.centres);
+        centres.clear();
+        centres.extend(
+            self.robots
+                .iter()
+                .map(|r| robot_state(&self.world, r).map(|(p, _, _)| [p.x, p.y])),
+        );
         let drone_box = self
             .drone
             .as_ref()
@@ -822,6 +827,7 @@ impl Arena {
                 }
             }
         }
+        self.centres = centres;
     }
 
     fn every(&self, rate: f64) -> bool {

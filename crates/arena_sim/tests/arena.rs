@@ -21,6 +21,18 @@ fn cfg() -> ArenaConfig {
     }
 }
 
+/// The same targets with every robot kept in the rapier world (`engage_all`).
+fn reference(targets: &[Start]) -> Arena {
+    Arena::with_starts(
+        ArenaConfig {
+            engage_all: true,
+            ..cfg()
+        },
+        targets,
+        &[],
+    )
+}
+
 fn run(arena: &mut Arena, seconds: f64) -> Vec<msgs::GameEvent> {
     let ticks = (seconds * 200.0) as usize;
     (0..ticks).flat_map(|_| arena.step().events).collect()
@@ -247,14 +259,7 @@ fn a_robot_outside_the_physics_world_moves_as_the_solver_would_move_it() {
     // (rapier integrates its wheel velocities). The two must agree.
     let start = [target(4.0, 4.0, 0.6)];
     let mut free = Arena::with_starts(cfg(), &start, &[]);
-    let mut reference = Arena::with_starts(
-        ArenaConfig {
-            engage_all: true,
-            ..cfg()
-        },
-        &start,
-        &[],
-    );
+    let mut reference = reference(&start);
     let (mut worst_pos, mut worst_heading) = (0.0f64, 0.0f64);
     for _ in 0..(45 * 200) {
         free.step();
@@ -311,14 +316,7 @@ fn engagement_does_not_change_the_contact_physics() {
     // bump times equal to the tick and poses after the spins within millimetres.
     let starts = [target(4.5, 10.0, 0.0), target(6.5, 10.0, PI)];
     let mut a = Arena::with_starts(cfg(), &starts, &[]);
-    let mut b = Arena::with_starts(
-        ArenaConfig {
-            engage_all: true,
-            ..cfg()
-        },
-        &starts,
-        &[],
-    );
+    let mut b = reference(&starts);
     let bumps = |arena: &mut Arena| -> Vec<(u64, u32)> {
         run(arena, 4.9)
             .iter()

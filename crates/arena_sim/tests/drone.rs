@@ -12,6 +12,19 @@ fn empty_arena() -> Arena {
     Arena::with_starts(ArenaConfig::mission7(1), &[], &[])
 }
 
+/// A green target at (5, 5) facing east.
+fn green_target_at_5_5() -> Start {
+    Start {
+        pose: Pose2 {
+            x: 5.0,
+            y: 5.0,
+            heading: 0.0,
+        },
+        color: msgs::color::GREEN,
+        pole_height: 0.0,
+    }
+}
+
 fn std_dev(v: &[f64]) -> f64 {
     let m = v.iter().sum::<f64>() / v.len() as f64;
     (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
@@ -201,15 +214,7 @@ fn imu_bias_walk_turn_on_bias_and_scale_error_match_their_parameters() {
 
 #[test]
 fn rangefinder_over_the_floor_and_over_a_robot_top() {
-    let target = Start {
-        pose: Pose2 {
-            x: 5.0,
-            y: 5.0,
-            heading: 0.0,
-        },
-        color: msgs::color::GREEN,
-        pole_height: 0.0,
-    };
+    let target = green_target_at_5_5();
     let mut cfg = ArenaConfig::mission7(2);
     cfg.vehicle.rangefinder.rate = 200.0;
     let mut a = Arena::with_starts(cfg.clone(), &[target], &[]);
@@ -350,15 +355,7 @@ fn the_rangefinder_sees_robots_outside_the_physics_world_as_inside_it() {
     // A target's top plate and an obstacle's 1.5 m pole under a drone at 2.5 m: far enough
     // that neither robot joins the rapier world (the ray is cast on their shapes through
     // parry), and again with every robot kept in the world. Readings without noise agree.
-    let target = Start {
-        pose: Pose2 {
-            x: 5.0,
-            y: 5.0,
-            heading: 0.0,
-        },
-        color: msgs::color::GREEN,
-        pole_height: 0.0,
-    };
+    let target = green_target_at_5_5();
     let obstacle = Start {
         pose: Pose2 {
             x: 14.0,
