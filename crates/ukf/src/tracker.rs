@@ -43,7 +43,9 @@
 //! robot's identity (seeds 1–10: 67.7 → 45.4 swaps a game). A track not detected for
 //! `reacquire_after` takes a detection only inside the narrower `stale_gate` (its 99 %
 //! region): one detection, another robot's or a false alarm, pulled a stale track's broad
-//! prediction onto itself (40 games: 36.0 → 28.7 swaps). An assigned track updates every component (the position
+//! prediction onto itself (40 games: 36.0 → 28.7 swaps).
+//!
+//! An assigned track updates every component (the position
 //! measurement is linear, so the UKF update is the Kalman update) and re-weights it by its
 //! likelihood; an unassigned track whose component means lie inside the frame's
 //! [`Footprint`] loses weight there by `1 − P_d` (negative information). A detection no track
