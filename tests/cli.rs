@@ -728,6 +728,7 @@ fn eval_tracking_scores_a_game_writes_json_and_csv_and_is_reproducible() {
         "timer_phase_error_s",
         "coverage_95",
         "id_swaps",
+        "robot_id_changes",
     ] {
         assert!(a[k].as_f64().is_some_and(f64::is_finite), "{k}: {a}");
     }

@@ -92,7 +92,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
         let r = ev.report((s.over_green, s.lost));
         println!(
             "seed {seed}: position RMSE {:.3} m, heading RMSE {:.1} deg ({:.1} by track age), reversal spike {:.2} (worst {:.2}), \
-             timer phase error {:.3} s, coverage {:.3} ({} samples; {:.3}/{:.3}/{:.3} at <2/2-5/5-10 s), id swaps {}, obstacle RMSE {:.3} m ({:.1} s wall)",
+             timer phase error {:.3} s, coverage {:.3} ({} samples; {:.3}/{:.3}/{:.3} at <2/2-5/5-10 s), id swaps {} ({} robot id changes), obstacle RMSE {:.3} m ({:.1} s wall)",
             r.position_rmse_m,
             r.heading_rmse_deg,
             r.heading_rmse_track_age_deg,
@@ -105,6 +105,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
             r.coverage_95_by_horizon[1],
             r.coverage_95_by_horizon[2],
             r.id_swaps,
+            r.robot_id_changes,
             r.obstacle_rmse_m,
             wall
         );

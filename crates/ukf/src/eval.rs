@@ -16,7 +16,12 @@
 //! # The scores
 //! Truth robots are matched to confirmed tracks of their class each frame, among the robots
 //! in view (Kuhn–Munkres on distance, gated at 1 m); a robot keeps its last matched track while
-//! out of view. An identity swap is a track matched to a different robot than before.
+//! out of view. Only tracks being detected (within the tracker's `reacquire_after`, 1 s) match
+//! robots in view: a coasting track whose prediction passes another robot is not following it
+//! (on seeds 1–12 such passes were 16 of 51 swaps, the track not detected for 11–55 s).
+//! An identity swap (`id_swaps`) is a track matched to a different robot than before;
+//! `robot_id_changes` counts, per robot, a match to a different track than its last one
+//! (CLEAR-MOT's IDSW: swaps and new identities alike).
 //! - `position_rmse_m`: robots in view, their track's mean position.
 //! - `heading_rmse_deg`: the same, once the robot has been in view for 3 s without a break;
 //!   `heading_rmse_track_age_deg`: once its track's current state is 3 s old (birth or
@@ -29,6 +34,7 @@
 //! - `coverage_95`: every 0.5 s, for robots out of view whose track was detected at most 10 s
 //!   ago: the fraction whose true position lies in the track's 95 % highest-density region
 //!   (the mixture's position marginal; its density threshold from 400 samples).
+//!   `coverage_95_beyond`: the same at 10–20, 20–40 and ≥ 40 s (reported, not a target).
 
 use crate::footprint::Footprint;
 use crate::tracker::{Class, Detection, Estimate, Frame, Status, Tracker, position_density};
@@ -292,17 +298,27 @@ pub struct Report {
     pub coverage_samples: u64,
     /// `coverage_95` by time since the last detection: < 2 s, 2–5 s, 5–10 s `[-]`.
     pub coverage_95_by_horizon: [f64; 3],
+    /// The same coverage beyond the scored 10 s: 10–20 s, 20–40 s, ≥ 40 s since the last
+    /// detection (reported, not a target) `[-]`.
+    pub coverage_95_beyond: [f64; 3],
     /// Identity swaps `[-]`.
     pub id_swaps: u32,
+    /// Robot-centric identity changes (CLEAR-MOT's IDSW): a robot matched to a different
+    /// track than the last one it was matched to, whether that track is another robot's
+    /// (a swap) or a new identity (a fragmentation) `[-]`.
+    pub robot_id_changes: u32,
     /// Position RMSE of obstacles in view `[m]`.
     pub obstacle_rmse_m: f64,
     /// Fraction of in-view target samples with a matched track `[-]`.
     pub in_view_tracked: f64,
     /// Target tracks confirmed by the end `[-]`.
     pub target_tracks: u32,
-    /// Track management: new ids, re-identifications, duplicates dropped, tentative tracks
-    /// expired (targets and obstacles) `[-]`.
+    /// Track management: new ids, re-identifications that kept the stale track's id,
+    /// duplicates dropped, tentative tracks expired (targets and obstacles) `[-]`.
     pub management: [u32; 4],
+    /// Re-acquisitions that were not sure enough to keep a stale track's identity and took its
+    /// place under a new one (targets and obstacles) `[-]`.
+    pub relabelled: u32,
     /// Target tracks retired as scored / lost `[-]`.
     pub retired_scored: u32,
     /// Target tracks retired as lost `[-]`.
@@ -330,6 +346,9 @@ pub struct Evaluation {
     /// Keep the series (`false` saves memory in long batch runs).
     pub keep_series: bool,
     last_track: Vec<Option<u32>>,
+    /// Per robot, the track it was last matched to (never cleared).
+    robot_track: Vec<Option<u32>>,
+    robot_id_changes: u32,
     track_robot: std::collections::BTreeMap<u32, u32>,
     frames: u64,
     detections: u64,
@@ -345,6 +364,8 @@ pub struct Evaluation {
     phase_known: f64,
     coverage: (u64, u64),
     coverage_bins: [(u64, u64); 3],
+    coverage_long: [(u64, u64); 3],
+    long_rng: rand_pcg::Pcg64Mcg,
     swaps: u32,
     last_t: f64,
     truth_offset: Option<f64>,
@@ -364,6 +385,8 @@ impl Evaluation {
             series: Vec::new(),
             keep_series: true,
             last_track: Vec::new(),
+            robot_track: Vec::new(),
+            robot_id_changes: 0,
             track_robot: Default::default(),
             frames: 0,
             detections: 0,
@@ -379,6 +402,8 @@ impl Evaluation {
             phase_known: f64::NAN,
             coverage: (0, 0),
             coverage_bins: [(0, 0); 3],
+            coverage_long: [(0, 0); 3],
+            long_rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x6c6f_6e67),
             swaps: 0,
             last_t: 0.0,
             truth_offset: None,
@@ -428,6 +453,7 @@ impl Evaluation {
             .collect();
         if self.last_track.len() < robots.len() {
             self.last_track.resize(robots.len(), None);
+            self.robot_track.resize(robots.len(), None);
             self.in_view_since.resize(robots.len(), None);
         }
         for (i, r) in robots.iter().enumerate() {
@@ -463,7 +489,14 @@ impl Evaluation {
                         && footprint.contains([r.position[0] as f64, r.position[1] as f64])
                 })
                 .collect();
-            let ts: Vec<&&Estimate> = live.iter().filter(|e| e.class == class).collect();
+            // A coasting track (not detected for the tracker's `reacquire_after`) whose
+            // prediction passes a robot is not following it: only tracks being detected
+            // match robots in view.
+            let coasting = self.tracker.config.reacquire_after;
+            let ts: Vec<&&Estimate> = live
+                .iter()
+                .filter(|e| e.class == class && t - e.last_seen < coasting)
+                .collect();
             if rs.is_empty() || ts.is_empty() {
                 continue;
             }
@@ -492,6 +525,10 @@ impl Evaluation {
                     }
                 }
                 self.last_track[rs[i]] = Some(track);
+                if self.robot_track[rs[i]].is_some_and(|x| x != track) {
+                    self.robot_id_changes += 1;
+                }
+                self.robot_track[rs[i]] = Some(track);
                 matched[rs[i]] = true;
             }
         }
@@ -549,6 +586,24 @@ impl Evaluation {
                         self.obst_sq.0 += pe * pe;
                         self.obst_sq.1 += 1;
                     }
+                } else if is_target
+                    && check_coverage
+                    && t - e.last_seen > 10.0
+                    && let Some(tr) = self.tracker.tracks().iter().find(|x| x.id == e.id)
+                {
+                    // Beyond the target's 10 s: reported, not scored (own draws, so the scored
+                    // thresholds stay the same).
+                    let hit = inside_hpd(&tr.components, p, 0.95, &mut self.long_rng);
+                    let h = t - e.last_seen;
+                    let bin = &mut self.coverage_long[if h < 20.0 {
+                        0
+                    } else if h < 40.0 {
+                        1
+                    } else {
+                        2
+                    }];
+                    bin.1 += 1;
+                    bin.0 += hit as u64;
                 } else if is_target
                     && check_coverage
                     && t - e.last_seen <= 10.0
@@ -671,7 +726,15 @@ impl Evaluation {
                     a as f64 / n as f64
                 }
             }),
+            coverage_95_beyond: self.coverage_long.map(|(a, n)| {
+                if n == 0 {
+                    f64::NAN
+                } else {
+                    a as f64 / n as f64
+                }
+            }),
             id_swaps: self.swaps,
+            robot_id_changes: self.robot_id_changes,
             obstacle_rmse_m: rms(self.obst_sq),
             in_view_tracked: if self.in_view.1 == 0 {
                 f64::NAN
@@ -682,6 +745,7 @@ impl Evaluation {
                 let c = self.tracker.counters();
                 [c.confirmed, c.reidentified, c.duplicates, c.expired]
             },
+            relabelled: self.tracker.counters().relabelled,
             target_tracks: ests.iter().filter(|e| e.class != Class::Obstacle).count() as u32,
             retired_scored: count(Status::Retired(crate::tracker::Fate::Scored)),
             retired_lost: count(Status::Retired(crate::tracker::Fate::Lost)),

@@ -41,24 +41,43 @@
 //! SORT-style trackers). A tentative track born beside a confirmed one from an outlier or a
 //! false alarm otherwise won that robot's detections, got confirmed and took over another
 //! robot's identity (seeds 1–10: 67.7 → 45.4 swaps a game). A track not detected for
-//! `reacquire_after` takes a detection only inside the narrower `stale_gate` (its 99 %
-//! region): one detection, another robot's or a false alarm, pulled a stale track's broad
-//! prediction onto itself (40 games: 36.0 → 28.7 swaps).
+//! `reacquire_after` (stale) takes a detection directly only inside the narrow `stale_gate`
+//! (χ² 2.0, its 63 % region), and only when it holds `reidentify_confidence` of the
+//! likelihood among the class's stale tracks; otherwise the detection starts a tentative track
+//! and identity is decided at re-identification (below). A stale track's broad prediction
+//! used to take another robot's detections.
 //!
 //! An assigned track updates every component (the position
 //! measurement is linear, so the UKF update is the Kalman update) and re-weights it by its
 //! likelihood; an unassigned track whose component means lie inside the frame's
 //! [`Footprint`] loses weight there by `1 − P_d` (negative information). A detection no track
 //! takes starts a tentative track (six heading hypotheses 60° apart: a first detection says
-//! nothing about heading). A track detected again after `reacquire_gap` without detections
-//! gets the same six hypotheses at the detection with `reacquire_weight` of its mixture: the
-//! robot may have done what the mixture did not hold while unseen (20 % over 40 seeds: 11 %
-//! fewer identity swaps). A tentative track is confirmed after `confirm_hits` detections
-//! within `tentative_timeout`, otherwise dropped. At most `targets_per_colour` target tracks
-//! per colour (5 red, 5 green: never more than ten) and `obstacles` obstacle tracks exist;
-//! when a colour is full, a confirmed tentative track re-identifies the track of its colour
-//! not detected for longest (at least `reacquire_after`) that explains it best, and replaces
-//! its state (the robot was lost and found again), keeping the id.
+//! nothing about heading), driving, or spinning out the reversal when the shared timer says
+//! every target is spinning now (a robot spinning in place fits no driving hypothesis; born
+//! driving, such a track locked onto a wrong heading with σ 1.5 cm and lost the robot:
+//! 40 games, 32.4 → 27.6 swaps). A track detected again after `reacquire_gap`
+//! without detections gets the same hypotheses at the detection with `reacquire_weight` of
+//! its mixture: the robot may have done what the mixture did not hold while unseen. A
+//! tentative track is confirmed after `confirm_hits` detections within `tentative_timeout`,
+//! otherwise dropped. At most `targets_per_colour` target tracks per colour (5 red, 5 green:
+//! never more than ten) and `obstacles` obstacle tracks exist.
+//!
+//! **Re-identification.** When a colour is full, a confirmed tentative track replaces the
+//! state of a stale track of its colour: the one whose mixture overlaps its own most
+//! (`∫ p_stale p_new` over position and heading, 0.25 m and 20° of unmodelled motion added,
+//! in log space), among those it could have driven from since last seen (`speed · gap + 1 m`).
+//! It keeps that track's identity only when sure: the track holds `reidentify_confidence`
+//! (0.999) of the candidates' likelihood and the new position is inside its
+//! `reidentify_gate` (χ² 6.0). Otherwise the robot takes the track's place under a **new
+//! identity** (`Counters::relabelled`): a fragment, not a swap. Under the evaluation's sweep
+//! robots go unseen for 16 s (median; 46 s at the 90th percentile), a re-identification only
+//! happens when the robot was found outside its own track's prediction, and of the ones kept
+//! on position alone nearly half were another robot's (seeds 2–4: 50 of 106), which then
+//! chained: a robot whose identity was gone had no right candidate when it came back. Over
+//! 40 games, this rule, the stale gate and the stale tracks' share took swaps from 27.3 to 4.8
+//! a game, and to 3.2 with the evaluation's rule that coasting tracks match no robot
+//! (README, Tracking); a robot's identity changes (swaps plus new identities, CLEAR-MOT's
+//! IDSW) went from 32 to 50.
 //!
 //! A target track whose probability of lying off the field (centre beyond an edge by the
 //! robot radius) exceeds `retire_probability` is retired with its fate: scored over the green
@@ -209,6 +228,14 @@ pub struct TrackerConfig {
     pub reacquire_gap: f64,
     /// Their share of the mixture `[-]`.
     pub reacquire_weight: f64,
+    /// A re-identification keeps the stale track's identity only when that track holds at
+    /// least this share of the candidates' likelihood; below it the new robot takes the
+    /// track's place under a new identity (a fragment, not a swap) `[-]`.
+    pub reidentify_confidence: f64,
+    /// …and only when the new track's position lies inside this squared Mahalanobis gate of
+    /// one of that track's components (its prediction, the new track's covariance and
+    /// 0.25 m of unmodelled motion) `[-]`.
+    pub reidentify_gate: f64,
     /// Cruise speed `[m/s]`.
     pub speed: f64,
     /// Spin rate, clockwise `[rad/s]`.
@@ -262,12 +289,14 @@ impl TrackerConfig {
             obstacles: 4,
             detection_probability: 0.9,
             gate: 13.8,
-            stale_gate: 9.21,
+            stale_gate: 2.0,
             confirm_hits: 5,
             tentative_timeout: 1.5,
             reacquire_after: 1.0,
             reacquire_gap: 2.0,
             reacquire_weight: 0.2,
+            reidentify_confidence: 0.999,
+            reidentify_gate: 6.0,
             speed: 0.330,
             spin_rate,
             spin_180: 2.456,
@@ -335,6 +364,8 @@ pub struct Track {
     /// re-identified from `[s]`.
     pub acquired: f64,
     last_branch: f64,
+    /// Where it was last detected, world ENU `[m]`.
+    seen_at: [f64; 2],
 }
 
 /// A published estimate of one track.
@@ -404,6 +435,9 @@ pub struct Tracker {
     phase_applied: bool,
     /// [`Self::timer_offset`], recomputed whenever a sample is added.
     offset: Option<(f64, f64)>,
+    /// Tests only: the birth mode instead of [`Tracker::birth_mode`]'s.
+    #[cfg(test)]
+    forced_birth: Option<Mode>,
     counters: Counters,
 }
 
@@ -418,6 +452,9 @@ pub struct Counters {
     pub duplicates: u32,
     /// Tentative tracks dropped unconfirmed `[-]`.
     pub expired: u32,
+    /// Re-acquisitions not sure enough to keep the stale track's identity: the robot took
+    /// its place under a new identity.
+    pub relabelled: u32,
 }
 
 /// Six driving hypotheses at `z` `[m]` with headings 60° apart (σ 30°) and position
@@ -428,6 +465,7 @@ fn heading_hypotheses(
     weight: f64,
     t: f64,
     hits: u32,
+    mode: Mode,
 ) -> impl Iterator<Item = Component> + '_ {
     (0..6).map(move |k| {
         let mut cov = Matrix3::zeros();
@@ -441,7 +479,7 @@ fn heading_hypotheses(
                 wrap_angle(k as f64 * std::f64::consts::FRAC_PI_3),
             ),
             cov,
-            mode: Mode::Drive,
+            mode,
             mode_since: t,
             queued: false,
             contact: false,
@@ -465,6 +503,36 @@ pub fn position_density(components: &[Component], p: [f64; 2]) -> f64 {
             c.weight * (-0.5 * m2).exp() / (std::f64::consts::TAU * det.sqrt())
         })
         .sum()
+}
+
+/// −ln of the overlap ∫ p_a p_b of two mixtures over (x, y, heading), each pair's covariance
+/// widened by `extra`: `−ln Σ w_a w_b N(μ_a − μ_b; 0, Σ_a + Σ_b + extra)`, heading
+/// differences wrapped, summed in log space (far tails do not underflow into ties).
+fn mixture_overlap(a: &[Component], b: &[Component], extra: &Matrix3<f64>) -> f64 {
+    let mut logs = Vec::with_capacity(a.len() * b.len());
+    for ca in a {
+        for cb in b {
+            let s = ca.cov + cb.cov + extra;
+            let mut d = ca.mean - cb.mean;
+            d[2] = wrap_angle(d[2]);
+            let Some(si) = s.try_inverse() else { continue };
+            let det = s.determinant();
+            if det <= 0.0 {
+                continue;
+            }
+            logs.push(
+                (ca.weight * cb.weight).max(1e-300).ln()
+                    - 0.5 * d.dot(&(si * d))
+                    - 0.5 * det.ln()
+                    - 1.5 * std::f64::consts::TAU.ln(),
+            );
+        }
+    }
+    let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !top.is_finite() {
+        return f64::INFINITY;
+    }
+    -(top + logs.iter().map(|l| (l - top).exp()).sum::<f64>().ln())
 }
 
 /// Moment-matched position mean and covariance of a mixture.
@@ -506,6 +574,8 @@ impl Tracker {
             gamma: (3.0 + sp.lambda()).sqrt(),
             phase_applied: false,
             offset: None,
+            #[cfg(test)]
+            forced_birth: None,
             counters: Counters::default(),
         }
     }
@@ -783,6 +853,7 @@ impl Tracker {
             // or a false alarm) then cannot take that robot's detections and get confirmed
             // into another robot's identity.
             let mut taken = vec![false; dets.len()];
+            let mut refused: Vec<usize> = Vec::new();
             for stage in [false, true] {
                 let tracks: Vec<usize> = idx
                     .iter()
@@ -790,7 +861,48 @@ impl Tracker {
                     .filter(|&i| (self.tracks[i].status == Status::Tentative) == stage)
                     .collect();
                 let free: Vec<usize> = (0..dets.len()).filter(|&j| !taken[j]).collect();
-                let assignment = self.associate(&tracks, &dets, &free, &r_nominal);
+                let mut assignment = self.associate(&tracks, &dets, &free, &r_nominal);
+                // A stale track taking a detection claims that robot's identity: only when it
+                // explains the detection clearly better than every other stale track of the
+                // class (the share `reidentify_confidence` of their likelihood). Otherwise the
+                // detection goes to a tentative track, and identity is decided there.
+                if !stage {
+                    let stale: Vec<usize> = idx
+                        .iter()
+                        .copied()
+                        .filter(|&x| {
+                            self.tracks[x].status != Status::Tentative
+                                && t - self.tracks[x].last_seen >= self.config.reacquire_after
+                        })
+                        .collect();
+                    for (k, &i) in tracks.iter().enumerate() {
+                        let Some(j) = assignment[k] else { continue };
+                        if !stale.contains(&i) || stale.len() < 2 {
+                            continue;
+                        }
+                        let z = Vector2::new(dets[j].position[0], dets[j].position[1]);
+                        let r = r_of(dets[j]);
+                        let like = |x: usize| -> f64 {
+                            self.predicted_parts(&self.tracks[x], &r)
+                                .iter()
+                                .map(|(w, mu, s)| {
+                                    let d = z - mu;
+                                    let d2 = s
+                                        .try_inverse()
+                                        .map(|si| d.dot(&(si * d)))
+                                        .unwrap_or(f64::INFINITY);
+                                    w * (-0.5 * d2).exp() / s.determinant().max(1e-300).sqrt()
+                                })
+                                .sum()
+                        };
+                        let own = like(i);
+                        let total: f64 = stale.iter().map(|&x| like(x)).sum();
+                        if total > 0.0 && own / total < self.config.reidentify_confidence {
+                            assignment[k] = None;
+                            refused.push(i);
+                        }
+                    }
+                }
                 for (k, &i) in tracks.iter().enumerate() {
                     match assignment[k] {
                         Some(j) => {
@@ -809,7 +921,7 @@ impl Tracker {
                 });
                 // Two robots' centres are never closer than two radii: a detection that
                 // close to a track of its class is that track's, not a new robot.
-                let near = idx.iter().any(|&i| {
+                let near = idx.iter().filter(|i| !refused.contains(i)).any(|&i| {
                     let (m, _) = self.predicted_position(&self.tracks[i]);
                     (m[0] - d.position[0]).hypot(m[1] - d.position[1])
                         < 2.0 * self.config.robot_radius
@@ -906,12 +1018,34 @@ impl Tracker {
         position_moments(&tr.components)
     }
 
+    /// The mode a robot first seen now is in: spinning out the reversal while the shared
+    /// timer says every target is (a robot spinning in place is not driving at any heading),
+    /// else driving.
+    fn birth_mode(&self) -> Mode {
+        #[cfg(test)]
+        if let Some(m) = self.forced_birth {
+            return m;
+        }
+        if let Some((o, _)) = self.offset {
+            let p = self.config.period;
+            let since = (self.t - o).rem_euclid(p);
+            if since < self.config.spin_180 {
+                return Mode::Spin {
+                    cause: Cause::Timer,
+                    remaining: self.config.spin_180 - since,
+                };
+            }
+        }
+        Mode::Drive
+    }
+
     fn fuse(&mut self, i: usize, z: [f64; 2], r: Matrix2<f64>) {
         let t = self.t;
         let tr = &mut self.tracks[i];
         tr.hits += 1;
         let unseen = t - tr.last_seen;
         tr.last_seen = t;
+        tr.seen_at = z;
         if let Some(f) = &mut tr.obstacle {
             f.r = DMatrix::from_column_slice(2, 2, r.as_slice());
             let _ = self.config.obstacle.update(f, z);
@@ -921,13 +1055,15 @@ impl Tracker {
         // (a bump it did not branch for, a push). Hypotheses at the detection with any heading
         // take `reacquire_weight` of the mixture; the next detections decide.
         let w_new = self.config.reacquire_weight;
+        let mode = self.birth_mode();
+        let tr = &mut self.tracks[i];
         if unseen >= self.config.reacquire_gap && w_new > 0.0 {
             for c in &mut tr.components {
                 c.weight *= 1.0 - w_new;
             }
             let hits = tr.hits;
             tr.components
-                .extend(heading_hypotheses(z, &r, w_new, t, hits));
+                .extend(heading_hypotheses(z, &r, w_new, t, hits, mode));
         }
         let z = Vector2::new(z[0], z[1]);
         let mut max_log = f64::NEG_INFINITY;
@@ -985,7 +1121,7 @@ impl Tracker {
             f.r = DMatrix::from_column_slice(2, 2, r.as_slice());
             (Some(f), Vec::new())
         } else {
-            let comps = heading_hypotheses(d.position, &r, 1.0, t, 1).collect();
+            let comps = heading_hypotheses(d.position, &r, 1.0, t, 1, self.birth_mode()).collect();
             (None, comps)
         };
         self.tracks.push(Track {
@@ -1000,6 +1136,7 @@ impl Tracker {
             confirmed_at: None,
             acquired: t,
             last_branch: t,
+            seen_at: d.position,
         });
     }
 
@@ -1079,12 +1216,17 @@ impl Tracker {
                 i += 1;
                 continue;
             }
-            // Full: re-identify the confirmed track not seen for a while under whose
-            // predicted mixture the new track's position is most likely (its own covariance
-            // and 0.25 m of unmodelled motion added to every component).
+            // Full: re-identify the confirmed track not seen for a while under whose predicted
+            // mixture the new track's state (position and heading) is most likely: the
+            // overlap of the two mixtures, with 0.25 m and 20° of unmodelled motion added.
+            // It keeps that track's identity only when the match is sure (see below).
             let (m, p_new) = self.predicted_position(&self.tracks[i]);
-            let extra = p_new + Matrix2::identity() * 0.0625;
+            let extra =
+                Matrix3::from_diagonal(&Vector3::new(0.0625, 0.0625, 20f64.to_radians().powi(2)));
             let mut best: Option<(usize, f64)> = None;
+            let mut best_plausible = false;
+            let reid_gate = self.config.reidentify_gate;
+            let mut scores: Vec<f64> = Vec::new();
             for (j, x) in self.tracks.iter().enumerate() {
                 // Retired tracks are candidates too: a robot seen again was not gone.
                 if x.class != class
@@ -1093,36 +1235,70 @@ impl Tracker {
                 {
                     continue;
                 }
-                let density: f64 = self
-                    .predicted_parts(x, &extra)
+                let score = if x.obstacle.is_some() {
+                    let (mu, p) = self.predicted_position(x);
+                    let s = p + p_new + extra.fixed_view::<2, 2>(0, 0);
+                    let d = m - mu;
+                    let d2 = s
+                        .try_inverse()
+                        .map(|si| d.dot(&(si * d)))
+                        .unwrap_or(f64::INFINITY);
+                    0.5 * d2 + (std::f64::consts::TAU * s.determinant().max(1e-300).sqrt()).ln()
+                } else {
+                    mixture_overlap(&x.components, &self.tracks[i].components, &extra)
+                };
+                // A robot drives at most `speed`: one last seen farther away than it could
+                // have driven since (plus a metre for noise and pushes) is not this one.
+                let reach = self.config.speed * (t - x.last_seen) + 1.0;
+                let far = (m[0] - x.seen_at[0]).hypot(m[1] - x.seen_at[1]) > reach;
+                let score = if far { 1e6 + score.min(1e6) } else { score };
+                // Plausible: inside the gate of some component's position.
+                let r_extra = p_new + extra.fixed_view::<2, 2>(0, 0);
+                let d2 = self
+                    .predicted_parts(x, &r_extra)
                     .iter()
-                    .map(|(w, mu, s)| {
+                    .map(|(_, mu, s)| {
                         let d = m - mu;
-                        let d2 = s
-                            .try_inverse()
+                        s.try_inverse()
                             .map(|si| d.dot(&(si * d)))
-                            .unwrap_or(f64::INFINITY);
-                        w * (-0.5 * d2).exp()
-                            / (std::f64::consts::TAU * s.determinant().max(1e-300).sqrt())
+                            .unwrap_or(f64::INFINITY)
                     })
-                    .sum();
-                let score = -density.max(1e-300).ln();
+                    .fold(f64::INFINITY, f64::min);
+                let plausible = !far && d2 <= reid_gate;
+                scores.push(score);
                 if best.is_none_or(|b| score < b.1) {
                     best = Some((j, score));
+                    best_plausible = plausible;
                 }
             }
             match best {
                 Some((j, _)) => {
+                    // The best candidate's share of the likelihood (each candidate equally
+                    // likely before the detection).
+                    let s_best = scores.iter().copied().fold(f64::INFINITY, f64::min);
+                    let posterior = 1.0 / scores.iter().map(|s| (s_best - s).exp()).sum::<f64>();
+                    let conf = self.config.reidentify_confidence;
                     let new = self.tracks.remove(i);
                     let j = if j > i { j - 1 } else { j };
                     let old = &mut self.tracks[j];
+                    if posterior < conf || !best_plausible {
+                        // Not sure which robot this is: it takes the likeliest stale track's
+                        // place under a new identity, and that identity ends.
+                        old.id = self.next_id;
+                        self.next_id += 1;
+                        old.born = new.born;
+                        old.confirmed_at = Some(t);
+                        old.hits = 0;
+                        self.counters.relabelled += 1;
+                    } else {
+                        self.counters.reidentified += 1;
+                    }
                     old.components = new.components;
                     old.obstacle = new.obstacle;
                     old.hits += new.hits;
                     old.last_seen = new.last_seen;
                     old.last_branch = new.last_branch;
                     old.acquired = new.born;
-                    self.counters.reidentified += 1;
                     old.status = Status::Confirmed;
                 }
                 None => i += 1,
@@ -1325,6 +1501,8 @@ impl Tracker {
             gamma: self.gamma,
             phase_applied: self.phase_applied,
             offset: self.offset,
+            #[cfg(test)]
+            forced_birth: self.forced_birth,
             counters: self.counters,
         };
         let mut evs: Vec<PlannedEvent> = events
@@ -1669,6 +1847,84 @@ fn merge_into(a: &mut Component, b: &Component) {
 mod tests {
     use super::*;
     use nalgebra::DVector;
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+
+    /// A robot first seen 0.5 s into the shared reversal, spinning in place, then driving
+    /// off, detected with σ 0.1 m: `(modes at birth, most tracks alive at once, final position
+    /// error [m], worst heading error from 1 s after the spin on [rad])`.
+    fn seen_first_in_the_reversal(birth: Option<Mode>) -> (Vec<Mode>, usize, f64, f64) {
+        let cfg = TrackerConfig::mission7();
+        let (spin_rate, spin_180, speed) = (cfg.spin_rate, cfg.spin_180, cfg.speed);
+        let mut tr = Tracker::new(cfg, 20.5);
+        tr.offset = Some((0.0, 0.01));
+        tr.phase_applied = true;
+        tr.forced_birth = birth;
+        let fp = Footprint {
+            polygons: vec![vec![[-5.0, -5.0], [25.0, -5.0], [25.0, 25.0], [-5.0, 25.0]]],
+        };
+        let end_heading = 1.0;
+        let truth = |t: f64| {
+            if t < 20.0 + spin_180 {
+                let h = end_heading + spin_rate * (20.0 + spin_180 - t);
+                (10.0, 10.0, h)
+            } else {
+                let d = speed * (t - 20.0 - spin_180);
+                (
+                    10.0 + d * f64::cos(end_heading),
+                    10.0 + d * f64::sin(end_heading),
+                    end_heading,
+                )
+            }
+        };
+        let (mut modes, mut most, mut worst) = (Vec::new(), 0, 0.0f64);
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(11);
+        let noise = rand_distr::Normal::new(0.0, 0.1).unwrap();
+        for k in 1..=165 {
+            tr.predict(1.0 / 30.0);
+            let (x, y, h) = truth(tr.time());
+            if k > 1 && tr.time() > 20.0 + spin_180 + 1.0 {
+                let e = &tr.estimates()[0];
+                worst = worst.max(wrap_angle(e.mean[2] - h).abs());
+            }
+            let d = [Detection {
+                class: Class::Red,
+                position: [x + noise.sample(&mut rng), y + noise.sample(&mut rng)],
+                covariance: [0.01, 0.0, 0.0, 0.01],
+            }];
+            tr.update(Frame {
+                detections: &d,
+                footprint: &fp,
+                classes: &ALL_CLASSES,
+            });
+            if k == 1 {
+                modes = tr.tracks()[0].components.iter().map(|c| c.mode).collect();
+            }
+            most = most.max(tr.tracks().len());
+        }
+        let (x, y, _) = truth(tr.time());
+        let e = &tr.estimates()[0];
+        (modes, most, (e.mean[0] - x).hypot(e.mean[1] - y), worst)
+    }
+
+    #[test]
+    fn a_robot_first_seen_in_the_reversal_spin_is_born_spinning_and_followed_through_it() {
+        let (modes, most, pos, head) = seen_first_in_the_reversal(None);
+        assert!(
+            modes.iter().all(|m| matches!(
+                m,
+                Mode::Spin { cause: Cause::Timer, remaining } if (remaining - 1.956).abs() < 0.04
+            )),
+            "{modes:?}"
+        );
+        assert_eq!(most, 1);
+        eprintln!("born spinning: {most} tracks, {pos:.3} m, {head:.3} rad");
+        assert!(pos < 0.1 && head < 0.25, "{pos} {head}");
+        // Born driving at any heading instead, the same robot is lost.
+        let (_, most_d, pos_d, head_d) = seen_first_in_the_reversal(Some(Mode::Drive));
+        eprintln!("born driving: {most_d} tracks, {pos_d:.3} m, {head_d:.3} rad");
+        assert!(most_d > 1 || pos_d > 0.3 || head_d > 0.5);
+    }
 
     #[test]
     fn the_fixed_size_transform_matches_the_generic_ukf() {
@@ -1723,6 +1979,7 @@ mod tests {
             confirmed_at: Some(0.0),
             acquired: 0.0,
             last_branch: 0.0,
+            seen_at: [0.0; 2],
         });
         tr.fuse(0, [3.3, 4.1], Matrix2::identity() * 0.01);
         let c = &tr.tracks[0].components[0];

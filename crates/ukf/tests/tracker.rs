@@ -53,8 +53,8 @@ fn a_simulated_game_is_tracked_to_the_position_phase_and_coverage_targets() {
     assert!(r.obstacle_rmse_m <= 0.10, "{}", r.obstacle_rmse_m);
     assert!(r.in_view_tracked >= 0.9, "{}", r.in_view_tracked);
     assert!(r.reversal_spike_ratio <= 1.5, "{}", r.reversal_spike_ratio);
-    // The consistency and heading targets, met on this seed (coverage 0.933, heading
-    // 4.5° here).
+    // The consistency and heading targets, met on this seed (coverage 0.956, heading
+    // 4.1° here).
     assert!(
         r.coverage_95 >= 0.90 && r.coverage_95 <= 0.99,
         "{}",
@@ -62,9 +62,11 @@ fn a_simulated_game_is_tracked_to_the_position_phase_and_coverage_targets() {
     );
     assert!(r.coverage_samples > 1000, "{}", r.coverage_samples);
     assert!(r.heading_rmse_deg <= 10.0, "{}", r.heading_rmse_deg);
-    // Below the target (swaps ≤ 1: 26 here): a regression bound above the level
-    // reached, so a change that makes it worse fails here.
-    assert!(r.id_swaps <= 40, "{}", r.id_swaps);
+    // The swap target (≤ 1) is met on this seed (0 here; 3.2 a game over 40 seeds):
+    // bounded at 2 so that a change that brings swaps back fails here. Identity is kept only
+    // when sure, so a robot may get new identities instead: bounded too (41 here).
+    assert!(r.id_swaps <= 2, "{}", r.id_swaps);
+    assert!(r.robot_id_changes <= 60, "{}", r.robot_id_changes);
     let ests = ev.tracker.estimates();
     for class in [Class::Red, Class::Green] {
         assert!(ests.iter().filter(|e| e.class == class).count() <= 5);
@@ -209,4 +211,75 @@ fn a_target_driving_over_the_green_edge_is_retired_as_scored_and_bad_input_is_ig
     let t = tracker.time();
     tracker.predict(f64::NAN);
     assert_eq!(tracker.time(), t);
+}
+
+/// Two red robots (a colour of two) drive north in view for 3 s, 10 m apart, go unseen for
+/// 8 s, and then one robot is seen at `back(t)` for 1 s: the ids of the red tracks before,
+/// and the id of the track at the detection after.
+fn reacquire(back: impl Fn(f64) -> [f64; 2]) -> (Vec<u32>, u32, usize) {
+    let mut cfg = TrackerConfig::mission7();
+    cfg.targets_per_colour = 2;
+    let mut tracker = Tracker::new(cfg, 0.0);
+    let all = everywhere();
+    let none = Footprint { polygons: vec![] };
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(4);
+    let noise = Normal::new(0.0, 0.1).unwrap();
+    let det = |p: [f64; 2], rng: &mut rand_pcg::Pcg64Mcg| Detection {
+        class: Class::Red,
+        position: [p[0] + noise.sample(rng), p[1] + noise.sample(rng)],
+        covariance: [0.01, 0.0, 0.0, 0.01],
+    };
+    let mut before = Vec::new();
+    for k in 1..=360 {
+        tracker.predict(1.0 / 30.0);
+        let t = tracker.time();
+        let y = 5.0 + 0.33 * t;
+        let (dets, fp) = if t <= 3.0 {
+            (
+                vec![det([5.0, y], &mut rng), det([15.0, y], &mut rng)],
+                &all,
+            )
+        } else if t <= 11.0 {
+            (vec![], &none)
+        } else {
+            (vec![det(back(t), &mut rng)], &all)
+        };
+        tracker.update(Frame {
+            detections: &dets,
+            footprint: fp,
+            classes: &ukf::tracker::ALL_CLASSES,
+        });
+        if k == 90 {
+            before = tracker.estimates().iter().map(|e| e.id).collect();
+        }
+    }
+    let p = back(tracker.time());
+    let e = tracker.estimates();
+    let at = e
+        .iter()
+        .filter(|e| t_recent(e.last_seen, tracker.time()))
+        .min_by(|a, b| {
+            let d = |e: &&ukf::tracker::Estimate| (e.mean[0] - p[0]).hypot(e.mean[1] - p[1]);
+            d(a).total_cmp(&d(b))
+        })
+        .expect("a track at the detection");
+    (before, at.id, e.len())
+}
+
+fn t_recent(last_seen: f64, now: f64) -> bool {
+    now - last_seen < 0.2
+}
+
+#[test]
+fn a_sure_reacquisition_keeps_its_identity_and_an_unsure_one_gets_a_new_one() {
+    // Back where the west robot's track predicts it: its identity.
+    let (before, id, n) = reacquire(|t| [5.0, 5.0 + 0.33 * t]);
+    assert_eq!(before.len(), 2, "{before:?}");
+    assert_eq!(id, before[0], "{before:?} → {id}");
+    assert_eq!(n, 2);
+    // Halfway between the two predictions, 5 m from each (farther than either robot could
+    // have driven unseen): neither identity is claimed, and there are still two tracks.
+    let (before, id, n) = reacquire(|t| [10.0, 5.0 + 0.33 * t]);
+    assert!(!before.contains(&id), "{before:?} → {id}");
+    assert_eq!(n, 2);
 }
