@@ -588,42 +588,28 @@ impl Evaluation {
                     }
                 } else if is_target
                     && check_coverage
-                    && t - e.last_seen > 10.0
                     && let Some(tr) = self.tracker.tracks().iter().find(|x| x.id == e.id)
                 {
-                    // Beyond the target's 10 s: reported, not scored (own draws, so the scored
-                    // thresholds stay the same).
-                    let hit = inside_hpd(&tr.components, p, 0.95, &mut self.long_rng);
+                    // Up to 10 s the score; beyond, reported only, with its own draws (so the
+                    // scored thresholds stay the same).
                     let h = t - e.last_seen;
-                    let bin = &mut self.coverage_long[if h < 20.0 {
-                        0
-                    } else if h < 40.0 {
-                        1
+                    let scored = h <= 10.0;
+                    let rng = if scored {
+                        &mut self.score_rng
                     } else {
-                        2
-                    }];
+                        &mut self.long_rng
+                    };
+                    let hit = inside_hpd(&tr.components, p, 0.95, rng);
+                    let (bins, edges) = if scored {
+                        self.coverage.1 += 1;
+                        self.coverage.0 += hit as u64;
+                        (&mut self.coverage_bins, [2.0, 5.0])
+                    } else {
+                        (&mut self.coverage_long, [20.0, 40.0])
+                    };
+                    let bin = &mut bins[edges.iter().filter(|&&x| h >= x).count()];
                     bin.1 += 1;
                     bin.0 += hit as u64;
-                } else if is_target
-                    && check_coverage
-                    && t - e.last_seen <= 10.0
-                    && let Some(tr) = self.tracker.tracks().iter().find(|x| x.id == e.id)
-                {
-                    let hit = inside_hpd(&tr.components, p, 0.95, &mut self.score_rng);
-                    let h = t - e.last_seen;
-                    let bin = &mut self.coverage_bins[if h < 2.0 {
-                        0
-                    } else if h < 5.0 {
-                        1
-                    } else {
-                        2
-                    }];
-                    self.coverage.1 += 1;
-                    bin.1 += 1;
-                    if hit {
-                        self.coverage.0 += 1;
-                        bin.0 += 1;
-                    }
                 }
             }
             if self.keep_series {
