@@ -919,6 +919,9 @@ impl Tracker {
                     v > -self.config.robot_radius
                         && v < self.config.field_size + self.config.robot_radius
                 });
+                if taken[j] || !inside {
+                    continue;
+                }
                 // Two robots' centres are never closer than two radii: a detection that
                 // close to a track of its class is that track's, not a new robot.
                 let near = idx.iter().filter(|i| !refused.contains(i)).any(|&i| {
@@ -926,7 +929,7 @@ impl Tracker {
                     (m[0] - d.position[0]).hypot(m[1] - d.position[1])
                         < 2.0 * self.config.robot_radius
                 });
-                if !taken[j] && inside && !near {
+                if !near {
                     self.spawn(d, r_of(d), t);
                 }
             }
@@ -952,15 +955,27 @@ impl Tracker {
         }
         let mut cost = DMatrix::from_element(tracks.len(), free.len(), f64::INFINITY);
         let mut miss = vec![0.0; tracks.len()];
+        let (mut d2s, mut terms) = (Vec::new(), Vec::new());
         for (k, &i) in tracks.iter().enumerate() {
             let parts = self.predicted_parts(&self.tracks[i], r_nominal);
-            let at = |d2: &dyn Fn(&Part) -> f64| {
-                let mut terms: Vec<f64> = parts
-                    .iter()
-                    .map(|p| {
-                        p.0.max(1e-300).ln() - 0.5 * (d2(p) + p.2.determinant().max(1e-300).ln())
-                    })
-                    .collect();
+            // Per part, once: ln w, the inverse and ln det of the innovation covariance.
+            let pre: Vec<(f64, Option<Matrix2<f64>>, f64)> = parts
+                .iter()
+                .map(|p| {
+                    (
+                        p.0.max(1e-300).ln(),
+                        p.2.try_inverse(),
+                        p.2.determinant().max(1e-300).ln(),
+                    )
+                })
+                .collect();
+            let at = |terms: &mut Vec<f64>, d2: &dyn Fn(usize) -> f64| {
+                terms.clear();
+                terms.extend(
+                    pre.iter()
+                        .enumerate()
+                        .map(|(n, (lw, _, ld))| lw - 0.5 * (d2(n) + ld)),
+                );
                 terms.sort_by(f64::total_cmp);
                 let top = terms.last().copied().unwrap_or(f64::NEG_INFINITY);
                 -2.0 * (top + terms.iter().map(|x| (x - top).exp()).sum::<f64>().ln())
@@ -970,18 +985,17 @@ impl Tracker {
             } else {
                 self.config.gate
             };
-            miss[k] = at(&|_| gate);
+            miss[k] = at(&mut terms, &|_| gate);
             for (c, &j) in free.iter().enumerate() {
                 let d = dets[j];
                 let z = Vector2::new(d.position[0], d.position[1]);
-                let d2 = |p: &Part| {
+                d2s.clear();
+                d2s.extend(parts.iter().zip(&pre).map(|(p, (_, si, _))| {
                     let y = z - p.1;
-                    p.2.try_inverse()
-                        .map(|si| y.dot(&(si * y)))
-                        .unwrap_or(f64::INFINITY)
-                };
-                if parts.iter().any(|p| d2(p) <= gate) {
-                    cost[(k, c)] = at(&d2);
+                    si.map(|si| y.dot(&(si * y))).unwrap_or(f64::INFINITY)
+                }));
+                if d2s.iter().any(|&x| x <= gate) {
+                    cost[(k, c)] = at(&mut terms, &|n| d2s[n]);
                 }
             }
         }
