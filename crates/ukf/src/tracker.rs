@@ -505,6 +505,13 @@ pub fn position_density(components: &[Component], p: [f64; 2]) -> f64 {
         .sum()
 }
 
+/// Squared Mahalanobis distance `dᵀ S⁻¹ d`; infinite where `s` is singular.
+fn mahalanobis2(s: &Matrix2<f64>, d: &Vector2<f64>) -> f64 {
+    s.try_inverse()
+        .map(|si| d.dot(&(si * d)))
+        .unwrap_or(f64::INFINITY)
+}
+
 /// −ln of the overlap ∫ p_a p_b of two mixtures over (x, y, heading), each pair's covariance
 /// widened by `extra`: `−ln Σ w_a w_b N(μ_a − μ_b; 0, Σ_a + Σ_b + extra)`, heading
 /// differences wrapped, summed in log space (far tails do not underflow into ties).
@@ -886,11 +893,7 @@ impl Tracker {
                             self.predicted_parts(&self.tracks[x], &r)
                                 .iter()
                                 .map(|(w, mu, s)| {
-                                    let d = z - mu;
-                                    let d2 = s
-                                        .try_inverse()
-                                        .map(|si| d.dot(&(si * d)))
-                                        .unwrap_or(f64::INFINITY);
+                                    let d2 = mahalanobis2(s, &(z - mu));
                                     w * (-0.5 * d2).exp() / s.determinant().max(1e-300).sqrt()
                                 })
                                 .sum()
@@ -1069,9 +1072,14 @@ impl Tracker {
         // (a bump it did not branch for, a push). Hypotheses at the detection with any heading
         // take `reacquire_weight` of the mixture; the next detections decide.
         let w_new = self.config.reacquire_weight;
-        let mode = self.birth_mode();
+        let reacquire = unseen >= self.config.reacquire_gap && w_new > 0.0;
+        let mode = if reacquire {
+            self.birth_mode()
+        } else {
+            Mode::Drive
+        };
         let tr = &mut self.tracks[i];
-        if unseen >= self.config.reacquire_gap && w_new > 0.0 {
+        if reacquire {
             for c in &mut tr.components {
                 c.weight *= 1.0 - w_new;
             }
@@ -1252,11 +1260,7 @@ impl Tracker {
                 let score = if x.obstacle.is_some() {
                     let (mu, p) = self.predicted_position(x);
                     let s = p + p_new + extra.fixed_view::<2, 2>(0, 0);
-                    let d = m - mu;
-                    let d2 = s
-                        .try_inverse()
-                        .map(|si| d.dot(&(si * d)))
-                        .unwrap_or(f64::INFINITY);
+                    let d2 = mahalanobis2(&s, &(m - mu));
                     0.5 * d2 + (std::f64::consts::TAU * s.determinant().max(1e-300).sqrt()).ln()
                 } else {
                     mixture_overlap(&x.components, &self.tracks[i].components, &extra)
@@ -1271,12 +1275,7 @@ impl Tracker {
                 let d2 = self
                     .predicted_parts(x, &r_extra)
                     .iter()
-                    .map(|(_, mu, s)| {
-                        let d = m - mu;
-                        s.try_inverse()
-                            .map(|si| d.dot(&(si * d)))
-                            .unwrap_or(f64::INFINITY)
-                    })
+                    .map(|(_, mu, s)| mahalanobis2(s, &(m - mu)))
                     .fold(f64::INFINITY, f64::min);
                 let plausible = !far && d2 <= reid_gate;
                 scores.push(score);
@@ -1286,10 +1285,9 @@ impl Tracker {
                 }
             }
             match best {
-                Some((j, _)) => {
+                Some((j, s_best)) => {
                     // The best candidate's share of the likelihood (each candidate equally
                     // likely before the detection).
-                    let s_best = scores.iter().copied().fold(f64::INFINITY, f64::min);
                     let posterior = 1.0 / scores.iter().map(|s| (s_best - s).exp()).sum::<f64>();
                     let conf = self.config.reidentify_confidence;
                     let new = self.tracks.remove(i);

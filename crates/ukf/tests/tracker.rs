@@ -257,17 +257,13 @@ fn reacquire(back: impl Fn(f64) -> [f64; 2]) -> (Vec<u32>, u32, usize) {
     let e = tracker.estimates();
     let at = e
         .iter()
-        .filter(|e| t_recent(e.last_seen, tracker.time()))
+        .filter(|e| tracker.time() - e.last_seen < 0.2)
         .min_by(|a, b| {
             let d = |e: &&ukf::tracker::Estimate| (e.mean[0] - p[0]).hypot(e.mean[1] - p[1]);
             d(a).total_cmp(&d(b))
         })
         .expect("a track at the detection");
     (before, at.id, e.len())
-}
-
-fn t_recent(last_seen: f64, now: f64) -> bool {
-    now - last_seen < 0.2
 }
 
 #[test]
