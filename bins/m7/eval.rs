@@ -73,7 +73,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
     };
     let mut games = Vec::new();
     for &seed in &seeds {
-        let mut acfg = crate::run::arena_config(&cfg, dt_ns)?;
+        let mut acfg = stack::sim::arena_config(&cfg, dt_ns)?;
         acfg.seed = seed;
         acfg.drone = false;
         let mut arena = arena_sim::Arena::new(acfg);

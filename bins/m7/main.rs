@@ -3,16 +3,13 @@
 //! `m7` (or `m7 sim`) runs a simulated mission; `m7 fly` runs on the companion computer;
 //! `m7 replay`, `m7 info` work on MCAP logs; `m7 topics` attaches to a running stack.
 
-mod cameras;
-mod config;
-mod demo;
 mod eval;
 mod run;
 mod sim;
 mod tools;
-mod tracking;
 mod traj_cmd;
-mod traj_stage;
+
+use stack::{config, tracking, traj_stage};
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};

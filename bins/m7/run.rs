@@ -1,17 +1,17 @@
-//! `m7 sim` and `m7 replay`: a graph of stages in lockstep with a source, recorded to MCAP.
+//! What every run shares (the configuration, the log, the summary), and `m7 replay`: the
+//! companion graph re-run on a log's boundary inputs.
 
 use crate::RunArgs;
-use crate::config::{self, Config};
 use anyhow::{Context, Result, bail};
-use arena_sim::ArenaConfig;
 use bus::{Graph, Mode, SimClock, StageReport};
-use log::{LogReader, Profile, RecorderConfig, RecorderStage, RecordingSummary};
-use msgs::TopicKind;
-use serde_json::json;
+use log::{LogReader, Profile, RecorderConfig, RecorderStage, RecordingSummary, SummaryHandle};
+use serde_json::{Value, json};
+use stack::config::{self, Config};
+use stack::{AutopilotLink, companion};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Installs the Ctrl-C / SIGTERM handler; the returned flag turns true on a request to stop.
 pub(crate) fn stop_flag() -> Result<Arc<AtomicBool>> {
@@ -25,28 +25,6 @@ pub(crate) fn stop_flag() -> Result<Arc<AtomicBool>> {
     })
     .context("cannot install the Ctrl-C/SIGTERM handler")?;
     Ok(stop)
-}
-
-/// Rate of the `truth` topic `[Hz]`.
-pub(crate) const TRUTH_RATE: f64 = 50.0;
-
-/// The arena's parameters from the configuration, at a tick of `tick_ns`.
-pub(crate) fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
-    let (a, v) = (&cfg.arena, &cfg.vehicle);
-    Ok(ArenaConfig {
-        seed: a.seed,
-        size: a.size,
-        profile: arena_sim::Profile::parse(&a.profile)
-            .with_context(|| format!("arena.profile = {:?}", a.profile))?,
-        target_count: a.target_count,
-        obstacle_count: a.obstacle_count,
-        target_start_radius: a.target_start_radius,
-        obstacle_circle_radius: a.obstacle_circle_radius,
-        tick_ns,
-        drone: true,
-        vehicle: v.clone(),
-        engage_all: false,
-    })
 }
 
 pub(crate) fn load_config(args: &RunArgs) -> Result<Config> {
@@ -101,134 +79,224 @@ pub(crate) fn progress(total_ns: u64) -> indicatif::ProgressBar {
     pb
 }
 
-pub(crate) struct Finished {
+/// A run in progress: its identity, its graph with the recorder, and its wall-clock start.
+pub(crate) struct Run {
+    pub instance: String,
+    pub mode: Mode,
     pub log_path: PathBuf,
-    pub seed: u64,
-    pub sim_ns: u64,
-    pub wall: Duration,
-    pub interrupted: bool,
-    pub recording: Option<RecordingSummary>,
-    pub stages: Vec<StageReport>,
-    pub extra: serde_json::Value,
+    pub graph: Graph,
+    recording: SummaryHandle,
+    pub wall: Instant,
 }
 
-pub(crate) fn finish(args: &RunArgs, instance: &str, mode: Mode, f: Finished) -> Result<()> {
-    let summary = json!({
-        "log_path": f.log_path,
-        "seed": f.seed,
-        "sim_seconds": f.sim_ns as f64 * 1e-9,
-        "wall_seconds": f.wall.as_secs_f64(),
-        "interrupted": f.interrupted,
-        "instance": instance,
-        "mode": if mode == Mode::Lockstep { "lockstep" } else { "realtime" },
-        "logged_messages": f.recording.as_ref().map(|r| r.messages),
-        "stages": f.stages.iter().map(|s| json!({"name": s.name, "steps": s.steps, "received": s.received, "published": s.published})).collect::<Vec<_>>(),
-        "realtime_factor": f.sim_ns as f64 * 1e-9 / f.wall.as_secs_f64().max(1e-9),
-    });
-    let mut summary = summary;
-    if let (Some(obj), Some(extra)) = (summary.as_object_mut(), f.extra.as_object()) {
+impl Run {
+    /// The graph on instance `--instance` (else `m7-<pid>`), with the recorder spawned first.
+    pub fn start(
+        args: &RunArgs,
+        mode: Mode,
+        clock: Arc<dyn bus::Clock>,
+        log_path: PathBuf,
+        profile: Profile,
+        compress: bool,
+        metadata: Vec<(&str, String)>,
+    ) -> Result<Run> {
+        let instance = args
+            .instance
+            .clone()
+            .unwrap_or_else(|| format!("m7-{}", std::process::id()));
+        let mut graph = Graph::new(&instance, mode, clock)?;
+        let mut rcfg = RecorderConfig::new(&log_path, profile);
+        rcfg.compress = compress;
+        rcfg.metadata.insert("instance".into(), instance.clone());
+        for (k, v) in metadata {
+            rcfg.metadata.insert(k.into(), v);
+        }
+        let (stage, recording) = RecorderStage::create(rcfg)
+            .with_context(|| format!("cannot create the log {}", log_path.display()))?;
+        graph.spawn(Box::new(stage))?;
+        Ok(Run {
+            instance,
+            mode,
+            log_path,
+            graph,
+            recording,
+            wall: Instant::now(),
+        })
+    }
+
+    /// Spawns the companion's stages.
+    pub fn spawn_all(&mut self, stages: Vec<Box<dyn bus::Stage>>) -> Result<()> {
+        for s in stages {
+            self.graph.spawn(s)?;
+        }
+        Ok(())
+    }
+
+    /// Stops the stages, then the source; the summary (run identity, `outcome`'s fields and
+    /// every stage's report) goes into the log (`m7.summary`), to `--summary-json`, and its
+    /// key figures to stdout. `failed`: the stage error that ended the run, if one did.
+    pub fn finish(
+        self,
+        args: &RunArgs,
+        source: Option<bus::Source>,
+        sim_ns: u64,
+        interrupted: bool,
+        failed: Option<&bus::StageError>,
+        outcome: Value,
+    ) -> Result<Value> {
+        let wall = self.wall.elapsed();
+        let mut summary = json!({
+            "log_path": self.log_path,
+            "sim_seconds": sim_ns as f64 * 1e-9,
+            "wall_seconds": wall.as_secs_f64(),
+            "interrupted": interrupted,
+            "instance": self.instance,
+            "mode": if self.mode == Mode::Lockstep { "lockstep" } else { "realtime" },
+            "realtime_factor": sim_ns as f64 * 1e-9 / wall.as_secs_f64().max(1e-9),
+            "failed_stage": failed.map(|e| json!({"stage": stage_of(e), "error": e.to_string()})),
+        });
+        merge(&mut summary, &outcome);
+        let base = summary.clone();
+        // Shut the stages down before the source's publishers go: iceoryx2 drops the unread
+        // samples of a publisher that is gone.
+        let stages = self.graph.shutdown_with(|reports| {
+            let mut s = base;
+            add_stages(&mut s, reports);
+            s
+        });
+        drop(source);
+        let stages = stages?;
+        add_stages(&mut summary, &stages);
+        let recording: Option<RecordingSummary> = self
+            .recording
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take();
+        summary["logged_messages"] = json!(recording.as_ref().map(|r| r.messages));
+        print_summary(&summary);
+        if let Some(p) = &args.summary_json {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            std::fs::write(p, serde_json::to_string_pretty(&summary)? + "\n")
+                .with_context(|| format!("cannot write the summary to {}", p.display()))?;
+        }
+        if interrupted {
+            tracing::warn!(
+                "stopped by signal after {:.3} s of simulated time; the log was finished properly",
+                sim_ns as f64 * 1e-9
+            );
+        }
+        println!("log: {}", self.log_path.display());
+        Ok(summary)
+    }
+}
+
+/// The stage a graph error names.
+pub(crate) fn stage_of(e: &bus::StageError) -> Option<&str> {
+    match e {
+        bus::StageError::InStage { stage, .. } | bus::StageError::Panicked(stage) => Some(stage),
+        _ => None,
+    }
+}
+
+fn merge(into: &mut Value, from: &Value) {
+    if let (Some(obj), Some(extra)) = (into.as_object_mut(), from.as_object()) {
         for (k, v) in extra {
             obj.insert(k.clone(), v.clone());
         }
     }
-    if let Some(g) = f.extra.get("targets_over_green") {
+}
+
+/// `stages` (each stage's counts and report), and the reports of the demonstration flight and
+/// the planner also as `demo_flight` and `traj`.
+fn add_stages(summary: &mut Value, reports: &[StageReport]) {
+    summary["stages"] = json!(reports.iter().map(StageReport::to_json).collect::<Vec<_>>());
+    for (stage, key) in [
+        ("demo_flight", "demo_flight"),
+        ("traj", "traj"),
+        ("ukf", "ukf"),
+    ] {
+        if let Some(r) = reports.iter().find(|r| r.name == stage) {
+            summary[key] = r.detail.clone();
+        }
+    }
+}
+
+fn print_summary(s: &Value) {
+    if let Some(g) = s.get("targets_over_green") {
         println!(
             "game: {g} over green, {} lost, {} remaining, {} top touches, {} blocks, crashed: {} ({:.1} s simulated in {:.2} s wall)",
-            f.extra["targets_lost"],
-            f.extra["targets_remaining"],
-            f.extra["top_touches"],
-            f.extra["blocks"],
-            f.extra["drone_crashed"],
-            f.sim_ns as f64 * 1e-9,
-            f.wall.as_secs_f64()
+            s["targets_lost"],
+            s["targets_remaining"],
+            s["top_touches"],
+            s["blocks"],
+            s["drone_crashed"],
+            s["sim_seconds"].as_f64().unwrap_or(0.0),
+            s["wall_seconds"].as_f64().unwrap_or(0.0),
         );
     }
-    if let Some(p) = &args.summary_json {
-        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
-        }
-        std::fs::write(p, serde_json::to_string_pretty(&summary)? + "\n")
-            .with_context(|| format!("cannot write the summary to {}", p.display()))?;
-    }
-    if f.interrupted {
-        tracing::warn!(
-            "stopped by signal after {:.3} s of simulated time; the log was finished properly",
-            f.sim_ns as f64 * 1e-9
+    if s.get("took_off").is_some() {
+        println!(
+            "flight: took off {}, landed {}, max altitude {:.2} m, {:.1} s in the air, failsafes {}",
+            s["took_off"],
+            s["landed"],
+            s["max_altitude_m"].as_f64().unwrap_or(f64::NAN),
+            s["flight_seconds"].as_f64().unwrap_or(0.0),
+            s["failsafes"]
         );
     }
-    println!("log: {}", f.log_path.display());
-    Ok(())
-}
-
-/// Stops the stages, then the source, and collects the recording's summary.
-pub(crate) fn wrap_up(
-    graph: Graph,
-    source: bus::Source,
-    rec: &std::sync::Mutex<Option<RecordingSummary>>,
-) -> Result<(Vec<StageReport>, Option<RecordingSummary>)> {
-    // Shut the stages down before the source's publishers go: iceoryx2 drops the unread
-    // samples of a publisher that is gone.
-    let stages = graph.shutdown()?;
-    drop(source);
-    Ok((stages, rec.lock().unwrap_or_else(|p| p.into_inner()).take()))
-}
-
-pub(crate) fn recorder(
-    graph: &mut Graph,
-    path: &Path,
-    profile: Profile,
-    compress: bool,
-    metadata: Vec<(&str, String)>,
-) -> Result<Arc<std::sync::Mutex<Option<RecordingSummary>>>> {
-    let mut rcfg = RecorderConfig::new(path, profile);
-    rcfg.compress = compress;
-    for (k, v) in metadata {
-        rcfg.metadata.insert(k.into(), v);
+    if let Some(t) = s.get("traj").filter(|t| t.is_object()) {
+        println!(
+            "traj: {} plans ({} failed), tracking error RMS {:.3} m, max {:.3} m (reference vs the autopilot's estimate)",
+            t["plans"],
+            t["plan_failures"],
+            t["tracking_rms_m"].as_f64().unwrap_or(f64::NAN),
+            t["tracking_max_m"].as_f64().unwrap_or(f64::NAN)
+        );
     }
-    let (stage, handle) = RecorderStage::create(rcfg)
-        .with_context(|| format!("cannot create the log {}", path.display()))?;
-    graph.spawn(Box::new(stage))?;
-    Ok(handle)
+    if let Some(f) = s.get("failed_stage").filter(|f| !f.is_null()) {
+        println!("failed stage: {} ({})", f["stage"], f["error"]);
+    }
 }
 
-/// `m7 replay`: re-publishes the recorded inputs of a log through the same graph, tick by tick
-/// in lockstep, and records a new log.
+/// `m7 replay`: the companion graph, built again from the configuration the log recorded
+/// (with `--set` applied), re-run on the log's boundary inputs tick by tick in lockstep; a new
+/// log records the inputs and the re-computed outputs.
 pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
     let reader = LogReader::open(log_file)?;
     let info = reader.info().clone();
+    let command = info.metadata.get("command").cloned().unwrap_or_default();
+    if command != "sim" && command != "replay" {
+        bail!(
+            "{} was recorded by `m7 {command}`: only `m7 sim` logs (and their replays) can be replayed; `m7 fly` does not yet log the autopilot's MAVLink bytes, the link's input",
+            log_file.display()
+        );
+    }
+    let recorded = info.metadata.get("config").with_context(|| {
+        format!(
+            "{} holds no recorded configuration (`config` in its m7.run metadata)",
+            log_file.display()
+        )
+    })?;
+    let mut overrides = args.config.overrides.clone();
+    if args.seed.is_some() || args.duration.is_some() {
+        bail!(
+            "--seed and --duration do not apply to a replay: the log fixes both (use --set for the companion's settings)"
+        );
+    }
+    overrides.retain(|o| !o.trim().is_empty());
+    let cfg = Config::from_run_toml(recorded, log_file, &overrides)?;
     let stop = stop_flag()?;
-    let seed: u64 = info
-        .metadata
-        .get("seed")
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
     let profile = info
         .profile()
         .and_then(Profile::parse)
         .unwrap_or(Profile::Default);
-    if profile != Profile::Replay {
-        tracing::warn!(
-            "{} was recorded with the `{}` profile, which lacks the full-rate sensor inputs; only the inputs it has are replayed (record with --set mission.log_profile=replay)",
-            log_file.display(),
-            profile.name()
-        );
-    }
-    let inputs: Vec<&'static msgs::TopicInfo> = msgs::TOPICS
-        .iter()
-        .filter(|t| t.replay_input && info.channels.iter().any(|c| c.topic == t.name))
-        .collect();
-    if inputs.is_empty() {
-        bail!("{} has no input topics to replay", log_file.display());
-    }
-    let instance = args
-        .instance
-        .clone()
-        .unwrap_or_else(|| format!("m7-{}", std::process::id()));
     let log_path = args
         .log
         .clone()
-        .unwrap_or_else(|| default_log_path(seed, "replay"));
+        .unwrap_or_else(|| default_log_path(cfg.arena.seed, "replay"));
     if log_path
         .canonicalize()
         .ok()
@@ -239,109 +307,85 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
             log_path.display()
         );
     }
+    let stages = companion(&cfg, AutopilotLink::Bus)?;
+    let boundary = stack::boundary_inputs(&stages);
+    // What the simulator fed the companion: without these the replay would be hollow.
+    let required: Vec<_> = boundary
+        .iter()
+        .copied()
+        .filter(|t| {
+            [
+                msgs::topics::MAVLINK_FROM_AUTOPILOT.info.name,
+                msgs::topics::TARGETS.info.name,
+                msgs::topics::OBSTACLES.info.name,
+            ]
+            .contains(&t.name)
+        })
+        .collect();
+    let plan = stack::replay::plan(&info, &boundary, &required, stack::sim::tick_ns(&cfg))?;
     let clock = Arc::new(SimClock::new());
-    let mut graph = Graph::new(&instance, Mode::Lockstep, clock.clone())?;
-    let rec = recorder(
-        &mut graph,
-        &log_path,
+    let mut run = Run::start(
+        &args,
+        Mode::Lockstep,
+        clock.clone(),
+        log_path,
         profile,
         true,
         vec![
             ("command", "replay".into()),
-            ("seed", seed.to_string()),
-            ("instance", instance.clone()),
+            ("seed", cfg.arena.seed.to_string()),
             ("replayed_from", log_file.display().to_string()),
-            (
-                "config",
-                info.metadata.get("config").cloned().unwrap_or_default(),
-            ),
+            ("config", cfg.to_toml()?),
         ],
     )?;
-    let mut source = graph.source("replay", &inputs, &[])?;
-    let pb = progress(info.end_ns.saturating_sub(info.start_ns));
-    let wall = Instant::now();
-    let mut current: Option<u64> = None;
-    let mut last_topic = 0usize;
-    let (mut published, mut interrupted) = (0u64, false);
-    for m in reader.messages() {
-        let m = m?;
-        let Some(topic) = inputs.iter().find(|t| t.name == m.topic) else {
-            continue;
-        };
-        // The recorder orders each lockstep round by (stamp, topic, seq); messages of one
-        // time stamp that came in later rounds follow in a new run of topics. Starting a new
-        // round where the topic order goes back reproduces the recorded order exactly.
-        let topic_idx = msgs::TOPICS
+    run.spawn_all(stages)?;
+    let mut source = run.graph.source("replay", &plan.inputs, &[])?;
+    tracing::info!(
+        "replaying {} ({} boundary topics: {}) through {} stages",
+        log_file.display(),
+        plan.inputs.len(),
+        plan.inputs
             .iter()
-            .position(|t| t.name == topic.name)
-            .unwrap_or(0);
-        if current == Some(m.log_time) && topic_idx < last_topic {
-            graph.settle()?;
-        }
-        last_topic = topic_idx;
-        if current != Some(m.log_time) {
-            if current.is_some() {
-                graph.settle()?;
-            }
-            if stop.load(Ordering::SeqCst) {
-                interrupted = true;
-                break;
-            }
-            current = Some(m.log_time);
-            clock.set_ns(m.log_time);
-            pb.set_position(m.log_time.saturating_sub(info.start_ns) / 1_000_000);
-        }
-        match topic.kind {
-            TopicKind::Message => {
-                // decode() checks that the log's layout is this build's before republishing.
-                struct Check<'a>(
-                    &'a log::LoggedMessage<'a>,
-                    Option<Result<(), log::LogError>>,
-                );
-                impl msgs::TopicVisitor for Check<'_> {
-                    fn message<T: msgs::Message>(&mut self, t: msgs::Topic<T>) {
-                        if t.name() == self.0.topic {
-                            self.1 = Some(self.0.decode::<T>().map(|_| ()));
-                        }
-                    }
-                    fn image(&mut self, _: msgs::ImageTopic) {}
-                }
-                let mut c = Check(&m, None);
-                msgs::visit_topics(&mut c);
-                c.1.unwrap_or(Ok(()))?;
-                source.outbox().publish_bytes(topic, &m.data)?;
-            }
-            TopicKind::Image => {
-                let (h, px) = m.image()?;
-                let cam = msgs::topics::CAMERAS
-                    .iter()
-                    .find(|c| c.info.name == topic.name)
-                    .copied();
-                if let Some(cam) = cam {
-                    source
-                        .outbox()
-                        .publish_image(cam, &h, |buf| buf.copy_from_slice(px))?;
-                }
-            }
-        }
-        published += 1;
-    }
-    graph.settle()?;
+            .map(|t| t.name)
+            .collect::<Vec<_>>()
+            .join(", "),
+        run.graph.stage_names().len() - 1
+    );
+    let pb = progress(plan.end_ns);
+    let result = stack::replay::run(
+        &reader,
+        &plan,
+        &mut run.graph,
+        &mut source,
+        &clock,
+        &stop,
+        |t| pb.set_position(t / 1_000_000),
+    );
     pb.finish_and_clear();
-    let (stages, recording) = wrap_up(graph, source, &rec)?;
-    finish(
-        &args,
-        &instance,
-        Mode::Lockstep,
-        Finished {
-            log_path,
-            seed,
-            sim_ns: current.unwrap_or(0),
-            wall: wall.elapsed(),
-            interrupted,
-            recording,
-            stages,
-            extra: json!({"replayed_from": log_file, "replayed_messages": published, "source_complete": info.complete}),
+    let (done, failed) = match result {
+        Ok(d) => (d, None),
+        Err(e) => match e.downcast::<bus::StageError>() {
+            Ok(se) => (Default::default(), Some(se)),
+            Err(e) => return Err(e),
         },
-    )
+    };
+    run.finish(
+        &args,
+        Some(source),
+        done.last_ns,
+        done.interrupted,
+        failed.as_ref(),
+        json!({
+            "seed": cfg.arena.seed,
+            "replayed_from": log_file,
+            "replayed_messages": done.published,
+            "ticks": done.ticks,
+            "source_complete": info.complete,
+            "recorded_summary": info.summary.as_deref().and_then(|s| serde_json::from_str::<Value>(s).ok()),
+        }),
+    )?;
+    if let Some(e) = failed {
+        return Err(e.into());
+    }
+    Ok(())
 }

@@ -1,12 +1,14 @@
 //! Stages and the graph that runs them, one thread each.
 
 use crate::Clock;
-use crate::lockstep::{Control, Work};
+use crate::lockstep::Tally;
 use crate::ports::{Bus, BusError, ErasedSubscriber, ImagePublisher, Inbox, Publisher};
 use iceoryx2::prelude::*;
 use msgs::{FrameHeader, ImageTopic, Message, Topic, TopicInfo, TopicVisitor};
+use serde_json::Value;
 use std::any::Any;
 use std::collections::BTreeMap;
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
@@ -61,10 +63,30 @@ pub trait Stage: Send + 'static {
     fn inputs(&self) -> Vec<&'static TopicInfo>;
     /// Topics this stage may publish.
     fn outputs(&self) -> Vec<&'static TopicInfo>;
-    /// Handles the inputs that arrived since the last step.
+    /// Handles the inputs that arrived since the last step (empty when only its timer fired).
     fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError>;
+    /// The stage's timer: when it next wants to step without new inputs, on the run's clock
+    /// `[ns]`; `None`: only inputs wake it. Asked once at start and after every step. In
+    /// lockstep a due timer steps the stage in the first round after the source's tick.
+    fn deadline_ns(&self) -> Option<u64> {
+        None
+    }
     /// Called once when the graph shuts down (flush files, publish final state).
     fn finish(&mut self, _out: &mut Outbox) -> Result<(), StageError> {
+        Ok(())
+    }
+    /// What the stage did, for the run's summary and its log (a JSON object; `Null`: nothing
+    /// beyond the step counts). Asked after [`Stage::finish`].
+    fn report(&self) -> Value {
+        Value::Null
+    }
+    /// A sink (the recorder) finishes after every other stage, and is handed the run's summary
+    /// ([`Stage::on_summary`]) just before its own [`Stage::finish`].
+    fn is_sink(&self) -> bool {
+        false
+    }
+    /// The run's summary: every other stage's report and the source's outcome (sinks only).
+    fn on_summary(&mut self, _summary: &Value) -> Result<(), StageError> {
         Ok(())
     }
 }
@@ -80,6 +102,24 @@ pub struct StageReport {
     pub received: u64,
     /// Messages published.
     pub published: u64,
+    /// The stage's own report ([`Stage::report`]).
+    pub detail: Value,
+}
+
+impl StageReport {
+    /// The report as JSON (`name`, `steps`, `received`, `published`, and `detail` when set).
+    pub fn to_json(&self) -> Value {
+        let mut v = serde_json::json!({
+            "name": self.name,
+            "steps": self.steps,
+            "received": self.received,
+            "published": self.published,
+        });
+        if !self.detail.is_null() {
+            v["detail"] = self.detail.clone();
+        }
+        v
+    }
 }
 
 /// The publishing side of a stage (or the source): only declared outputs.
@@ -90,7 +130,7 @@ pub struct Outbox {
     clock: Arc<dyn Clock>,
     published: u64,
     /// Lockstep bookkeeping: every publication is counted and marks its readers.
-    tap: Option<Arc<Control>>,
+    tap: Option<Arc<Tally>>,
 }
 
 impl std::fmt::Debug for Outbox {
@@ -304,6 +344,14 @@ impl Inputs {
         Ok(n)
     }
 
+    /// Whether any input has messages published before `snapshot` that are not consumed yet.
+    fn pending(&self, snapshot: &[u64]) -> bool {
+        self.index
+            .iter()
+            .zip(&self.consumed)
+            .any(|(&t, &c)| snapshot.get(t).copied().unwrap_or(0) > c)
+    }
+
     /// Up to `snapshot[topic]` messages in total per input (one lockstep round).
     fn drain_until(&mut self, inbox: &mut Inbox, snapshot: &[u64]) -> Result<usize, BusError> {
         let mut n = 0;
@@ -370,23 +418,97 @@ impl Source {
     }
 }
 
-struct Worker {
-    name: String,
-    handle: JoinHandle<Result<StageReport, StageError>>,
+/// A lockstep stage with its ports, stepped on the graph's thread.
+struct Member {
+    stage: Box<dyn Stage>,
+    inputs: Inputs,
+    outbox: Outbox,
+    deadline: Option<u64>,
+    report: StageReport,
+    // Dropped last: ports need their node.
+    _bus: Bus,
 }
 
-/// Runs stages on threads, in lockstep or free running.
+impl Member {
+    /// Drains up to `snapshot` and steps when there is something to do; `timer`: its timer is due.
+    fn run_round(
+        &mut self,
+        inbox: &mut Inbox,
+        snapshot: &[u64],
+        timer: bool,
+    ) -> Result<bool, StageError> {
+        let n = self
+            .inputs
+            .drain_until(inbox, snapshot)
+            .map_err(|e| in_stage(&self.report.name, e.into()))?;
+        self.report.received += n as u64;
+        if inbox.is_empty() && !timer {
+            return Ok(false);
+        }
+        inbox.sort();
+        self.report.steps += 1;
+        let (stage, outbox) = (&mut self.stage, &mut self.outbox);
+        let r = catch_unwind(AssertUnwindSafe(|| stage.step(inbox, outbox)));
+        inbox.clear();
+        match r {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Err(in_stage(&self.report.name, e)),
+            Err(_) => return Err(StageError::Panicked(self.report.name.clone())),
+        }
+        self.deadline = self.stage.deadline_ns();
+        Ok(true)
+    }
+
+    fn finish(&mut self) -> Result<(), StageError> {
+        let (stage, outbox) = (&mut self.stage, &mut self.outbox);
+        let r = catch_unwind(AssertUnwindSafe(|| stage.finish(outbox)));
+        self.report.published = self.outbox.published();
+        self.report.detail = self.stage.report();
+        match r {
+            Ok(r) => r.map_err(|e| in_stage(&self.report.name, e)),
+            Err(_) => Err(StageError::Panicked(self.report.name.clone())),
+        }
+    }
+}
+
+fn in_stage(stage: &str, e: StageError) -> StageError {
+    match e {
+        e @ (StageError::InStage { .. } | StageError::Panicked(_)) => e,
+        e => StageError::InStage {
+            stage: stage.to_string(),
+            message: e.to_string(),
+        },
+    }
+}
+
+/// What a realtime stage thread returns.
+type WorkerResult = Result<StageReport, StageError>;
+
+struct Worker {
+    name: String,
+    sink: bool,
+    /// Hands a sink the run's summary before it finishes.
+    summary: Option<mpsc::Sender<Value>>,
+    handle: JoinHandle<WorkerResult>,
+}
+
+/// Runs stages: in lockstep on the calling thread, in realtime on a thread each.
 pub struct Graph {
     instance: String,
     mode: Mode,
     clock: Arc<dyn Clock>,
-    control: Arc<Control>,
-    stop: Arc<AtomicBool>,
+    tally: Arc<Tally>,
+    /// Lockstep stages, in the order they were added (the order they step in a round).
+    members: Vec<Member>,
+    snapshot: Vec<u64>,
+    inbox: Inbox,
+    /// Realtime stage threads.
     workers: Vec<Worker>,
+    stop: Arc<AtomicBool>,
     /// Topic → the member that publishes it (one publisher per topic in a graph).
     writers: BTreeMap<&'static str, String>,
-    bus: Bus,
     stop_notifier: Publisher<msgs::Clock>,
+    _bus: Bus,
 }
 
 impl std::fmt::Debug for Graph {
@@ -394,10 +516,7 @@ impl std::fmt::Debug for Graph {
         f.debug_struct("Graph")
             .field("instance", &self.instance)
             .field("mode", &self.mode)
-            .field(
-                "stages",
-                &self.workers.iter().map(|w| &w.name).collect::<Vec<_>>(),
-            )
+            .field("stages", &self.stage_names())
             .finish()
     }
 }
@@ -423,12 +542,15 @@ impl Graph {
             instance: instance.to_string(),
             mode,
             clock,
-            control: Arc::new(Control::default()),
-            stop: Arc::new(AtomicBool::new(false)),
+            tally: Arc::new(Tally::default()),
+            members: Vec::new(),
+            snapshot: Vec::new(),
+            inbox: Inbox::default(),
             workers: Vec::new(),
+            stop: Arc::new(AtomicBool::new(false)),
             writers: BTreeMap::new(),
-            bus,
             stop_notifier,
+            _bus: bus,
         })
     }
 
@@ -445,6 +567,20 @@ impl Graph {
     /// The graph's clock.
     pub fn clock(&self) -> Arc<dyn Clock> {
         self.clock.clone()
+    }
+
+    /// The stages' names, in the order they were added.
+    pub fn stage_names(&self) -> Vec<String> {
+        self.members
+            .iter()
+            .map(|m| m.report.name.clone())
+            .chain(self.workers.iter().map(|w| w.name.clone()))
+            .collect()
+    }
+
+    /// The topics some stage or source of this graph publishes.
+    pub fn published_topics(&self) -> Vec<&'static str> {
+        self.writers.keys().copied().collect()
     }
 
     fn claim_outputs(
@@ -469,8 +605,8 @@ impl Graph {
         Ok(())
     }
 
-    fn tap(&self) -> Option<Arc<Control>> {
-        (self.mode == Mode::Lockstep).then(|| self.control.clone())
+    fn tap(&self) -> Option<Arc<Tally>> {
+        (self.mode == Mode::Lockstep).then(|| self.tally.clone())
     }
 
     /// A publishing context on the calling thread for `outputs`, receiving `inputs`.
@@ -492,25 +628,63 @@ impl Graph {
         })
     }
 
-    /// Starts `stage` on its own thread; returns once its ports exist (so nothing published
+    /// Adds `stage`: in lockstep it steps on the graph's thread in [`Graph::settle`]; in
+    /// realtime it starts on its own thread. Returns once its ports exist (so nothing published
     /// afterwards is missed) or with the error that kept it from starting.
     pub fn spawn(&mut self, stage: Box<dyn Stage>) -> Result<(), StageError> {
         let name = stage.name();
         self.claim_outputs(&name, &stage.outputs())?;
+        if self.mode == Mode::Lockstep {
+            let fail = |e: BusError| StageError::InStage {
+                stage: name.clone(),
+                message: e.to_string(),
+            };
+            let bus = Bus::new(&self.instance, &sanitize(&name)).map_err(fail)?;
+            let mut outbox =
+                Outbox::new(&bus, &name, &stage.outputs(), self.clock.clone()).map_err(fail)?;
+            outbox.tap = self.tap();
+            let mut inputs = Inputs::new(&bus, &name, &stage.inputs()).map_err(fail)?;
+            // Everything published before the stage joined is not its to read.
+            inputs.consumed = inputs.index.iter().map(|&t| self.tally.count(t)).collect();
+            let deadline = stage.deadline_ns();
+            self.members.push(Member {
+                stage,
+                inputs,
+                outbox,
+                deadline,
+                report: StageReport {
+                    name,
+                    ..Default::default()
+                },
+                _bus: bus,
+            });
+            return Ok(());
+        }
         let instance = self.instance.clone();
         let clock = self.clock.clone();
-        let tap = self.tap();
         let stop = self.stop.clone();
+        let sink = stage.is_sink();
+        let (summary_tx, summary_rx) = if sink {
+            let (tx, rx) = mpsc::channel();
+            (Some(tx), Some(rx))
+        } else {
+            (None, None)
+        };
         let (ready_tx, ready_rx) = mpsc::channel::<Result<(), BusError>>();
         let handle = std::thread::Builder::new()
             .name(name.clone())
-            .spawn(move || run_worker(stage, &instance, clock, tap, &stop, ready_tx))
+            .spawn(move || run_worker(stage, &instance, clock, &stop, ready_tx, summary_rx))
             .map_err(|e| {
                 StageError::Failed(format!("cannot start thread for stage `{name}`: {e}"))
             })?;
         match ready_rx.recv() {
             Ok(Ok(())) => {
-                self.workers.push(Worker { name, handle });
+                self.workers.push(Worker {
+                    name,
+                    sink,
+                    summary: summary_tx,
+                    handle,
+                });
                 Ok(())
             }
             Ok(Err(e)) => {
@@ -527,59 +701,123 @@ impl Graph {
         }
     }
 
-    /// Lockstep: runs rounds until every published message has been consumed and every stage
-    /// has published its outputs ([`crate::lockstep`]); returns the number of rounds.
-    /// Realtime: returns at once.
-    pub fn settle(&self) -> Result<usize, StageError> {
-        match self.mode {
-            Mode::Lockstep => self
-                .control
-                .settle()
-                .map_err(|(stage, message)| StageError::InStage { stage, message }),
-            Mode::Realtime => Ok(0),
+    /// Lockstep: runs rounds on this thread until every published message has been consumed
+    /// and every stage whose timer was due has stepped ([`crate::lockstep`]); returns the
+    /// number of rounds. Realtime: returns at once.
+    pub fn settle(&mut self) -> Result<usize, StageError> {
+        if self.mode == Mode::Realtime {
+            return Ok(0);
+        }
+        let now = self.clock.now_ns();
+        let mut rounds = 0;
+        loop {
+            self.tally.snapshot(&mut self.snapshot);
+            let mut stepped = false;
+            for m in &mut self.members {
+                let timer = rounds == 0 && m.deadline.is_some_and(|d| d <= now);
+                if !timer && !m.inputs.pending(&self.snapshot) {
+                    continue;
+                }
+                stepped |= m.run_round(&mut self.inbox, &self.snapshot, timer)?;
+            }
+            if !stepped {
+                return Ok(rounds);
+            }
+            rounds += 1;
         }
     }
 
-    /// Whether a stage thread has exited (after an error).
+    /// Whether a stage has stopped (after an error; realtime threads only).
     pub fn any_stage_exited(&self) -> bool {
         self.workers.iter().any(|w| w.handle.is_finished())
+    }
+
+    /// The first realtime stage that has exited with an error, as that error (the thread is
+    /// joined); `None` while every stage runs.
+    pub fn failed_stage(&mut self) -> Option<StageError> {
+        let i = self.workers.iter().position(|w| w.handle.is_finished())?;
+        let w = self.workers.remove(i);
+        Some(match w.handle.join() {
+            Ok(Ok(_)) => StageError::InStage {
+                stage: w.name,
+                message: "stopped".into(),
+            },
+            Ok(Err(e)) => e,
+            Err(_) => StageError::Panicked(w.name),
+        })
     }
 
     /// Stops every stage (each runs [`Stage::finish`]), joins the threads and returns their
     /// reports, or the first error.
     pub fn shutdown(self) -> Result<Vec<StageReport>, StageError> {
+        self.shutdown_with(|_| Value::Null)
+    }
+
+    /// As [`Graph::shutdown`]; `summary` turns the reports of every stage but the sinks into the
+    /// run's summary, which the sinks (the recorder) receive before they finish.
+    pub fn shutdown_with(
+        mut self,
+        summary: impl FnOnce(&[StageReport]) -> Value,
+    ) -> Result<Vec<StageReport>, StageError> {
         let mut first_error = None;
+        let mut reports = Vec::new();
         match self.mode {
             Mode::Lockstep => {
                 if let Err(e) = self.settle() {
                     first_error = Some(e);
                 }
-                if let Err((stage, message)) = self.control.stop() {
-                    first_error.get_or_insert(StageError::InStage { stage, message });
+                let mut members = std::mem::take(&mut self.members);
+                let (sinks, others): (Vec<_>, Vec<_>) =
+                    members.iter_mut().partition(|m| m.stage.is_sink());
+                for m in others {
+                    if let Err(e) = m.finish() {
+                        first_error.get_or_insert(e);
+                    }
+                    reports.push(m.report.clone());
+                }
+                let s = summary(&reports);
+                for m in sinks {
+                    if let Err(e) = m.stage.on_summary(&s) {
+                        first_error.get_or_insert(in_stage(&m.report.name, e));
+                    }
+                    if let Err(e) = m.finish() {
+                        first_error.get_or_insert(e);
+                    }
+                    reports.push(m.report.clone());
                 }
             }
             Mode::Realtime => {
                 self.stop.store(true, Ordering::SeqCst);
                 let _ = self.stop_notifier.notify();
+                let workers = std::mem::take(&mut self.workers);
+                let (sinks, others): (Vec<_>, Vec<_>) = workers.into_iter().partition(|w| w.sink);
+                for w in others {
+                    join_into(w, &mut reports, &mut first_error);
+                }
+                let s = summary(&reports);
+                for w in sinks {
+                    if let Some(tx) = &w.summary {
+                        let _ = tx.send(s.clone());
+                    }
+                    join_into(w, &mut reports, &mut first_error);
+                }
             }
         }
-        let mut reports = Vec::new();
-        for w in self.workers {
-            match w.handle.join() {
-                Ok(Ok(r)) => reports.push(r),
-                Ok(Err(e)) => {
-                    first_error.get_or_insert(e);
-                }
-                Err(_) => {
-                    first_error.get_or_insert(StageError::Panicked(w.name));
-                }
-            }
-        }
-        drop(self.stop_notifier);
-        drop(self.bus);
         match first_error {
             Some(e) => Err(e),
             None => Ok(reports),
+        }
+    }
+}
+
+fn join_into(w: Worker, reports: &mut Vec<StageReport>, first_error: &mut Option<StageError>) {
+    match w.handle.join() {
+        Ok(Ok(r)) => reports.push(r),
+        Ok(Err(e)) => {
+            first_error.get_or_insert(e);
+        }
+        Err(_) => {
+            first_error.get_or_insert(StageError::Panicked(w.name));
         }
     }
 }
@@ -596,24 +834,25 @@ fn sanitize(name: &str) -> String {
         .collect()
 }
 
+/// A realtime stage's thread: sleeps in a `WaitSet` until an input notifies, its timer falls
+/// due or the graph stops.
 fn run_worker(
     mut stage: Box<dyn Stage>,
     instance: &str,
     clock: Arc<dyn Clock>,
-    tap: Option<Arc<Control>>,
     stop: &AtomicBool,
     ready: mpsc::Sender<Result<(), BusError>>,
-) -> Result<StageReport, StageError> {
+    summary: Option<mpsc::Receiver<Value>>,
+) -> WorkerResult {
     let name = stage.name();
     let setup = (|| {
         let bus = Bus::new(instance, &sanitize(&name))?;
-        let mut outbox = Outbox::new(&bus, &name, &stage.outputs(), clock)?;
-        outbox.tap = tap.clone();
+        let outbox = Outbox::new(&bus, &name, &stage.outputs(), clock.clone())?;
         let inputs = Inputs::new(&bus, &name, &stage.inputs())?;
         let stop_sub = bus.subscriber(msgs::Topic::<msgs::Clock>::internal(&STOP_TOPIC))?;
         Ok::<_, BusError>((bus, outbox, inputs, stop_sub))
     })();
-    let (_bus, mut outbox, mut inputs, stop_sub) = match setup {
+    let (_bus, mut outbox, inputs, stop_sub) = match setup {
         Ok(v) => v,
         Err(e) => {
             let _ = ready.send(Err(e));
@@ -625,44 +864,6 @@ fn run_worker(
         ..Default::default()
     };
     let mut inbox = Inbox::default();
-
-    if let Some(control) = tap {
-        // Lockstep: registered before `ready`, so the first round already includes this stage.
-        let (id, start) = control.add_worker(&inputs.index);
-        inputs.consumed = start;
-        let _ = ready.send(Ok(()));
-        let fail = |e: StageError| (name.clone(), e.to_string());
-        let mut seen = 0;
-        loop {
-            match control.wait(id, &mut seen) {
-                Work::Round { snapshot } => {
-                    let mut err = None;
-                    match inputs.drain_until(&mut inbox, &snapshot) {
-                        Ok(n) => report.received += n as u64,
-                        Err(e) => err = Some(fail(e.into())),
-                    }
-                    if err.is_none() && !inbox.is_empty() {
-                        inbox.sort();
-                        report.steps += 1;
-                        err = stage.step(&inbox, &mut outbox).err().map(fail);
-                    }
-                    inbox.clear();
-                    control.finish(err);
-                }
-                Work::Stop => {
-                    let err = stage.finish(&mut outbox).err().map(fail);
-                    report.published = outbox.published();
-                    control.finish(err.clone());
-                    return match err {
-                        Some((stage, message)) => Err(StageError::InStage { stage, message }),
-                        None => Ok(report),
-                    };
-                }
-            }
-        }
-    }
-
-    // Realtime: sleep until an input (or the stop event) notifies.
     let _ = ready.send(Ok(()));
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -683,12 +884,17 @@ fn run_worker(
             .attach_notification(stop_sub.listener())
             .map_err(|e| StageError::Failed(format!("stage `{name}`: WaitSet attach: {e:?}")))?,
     );
+    let mut deadline = stage.deadline_ns();
     let result = loop {
-        // The timeout only guards against a notification lost to a full listener queue.
-        if let Err(e) = waitset.wait_and_process_once_with_timeout(
-            |_| CallbackProgression::Continue,
-            Duration::from_millis(500),
-        ) {
+        // The 500 ms cap only guards against a notification lost to a full listener queue.
+        let mut timeout = Duration::from_millis(500);
+        if let Some(d) = deadline {
+            timeout = timeout.min(Duration::from_nanos(d.saturating_sub(clock.now_ns())));
+        }
+        if !timeout.is_zero()
+            && let Err(e) = waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+        {
             break Err(StageError::Failed(format!(
                 "stage `{name}`: WaitSet: {e:?}"
             )));
@@ -699,30 +905,40 @@ fn run_worker(
             Ok(n) => report.received += n as u64,
             Err(e) => break Err(e.into()),
         }
-        if !inbox.is_empty() {
+        let timer = deadline.is_some_and(|d| d <= clock.now_ns());
+        if !inbox.is_empty() || timer {
             inbox.sort();
             report.steps += 1;
-            let r = stage.step(&inbox, &mut outbox);
+            let r = catch_unwind(AssertUnwindSafe(|| stage.step(&inbox, &mut outbox)));
             inbox.clear();
-            if let Err(e) = r {
-                tracing::error!(stage = %name, error = %e, "stage failed; stopping it");
-                break Err(StageError::InStage {
-                    stage: name.clone(),
-                    message: e.to_string(),
-                });
+            match r {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => {
+                    tracing::error!(stage = %name, error = %e, "stage failed; stopping it");
+                    break Err(in_stage(&name, e));
+                }
+                Err(_) => {
+                    tracing::error!(stage = %name, "stage panicked; stopping it");
+                    break Err(StageError::Panicked(name.clone()));
+                }
             }
+            deadline = stage.deadline_ns();
         }
         if stop.load(Ordering::SeqCst) {
             break Ok(());
         }
     };
     drop(guards);
+    if let Some(rx) = summary
+        && result.is_ok()
+        && let Ok(s) = rx.recv()
+    {
+        stage.on_summary(&s).map_err(|e| in_stage(&name, e))?;
+    }
     let finish = stage.finish(&mut outbox);
     report.published = outbox.published();
+    report.detail = stage.report();
     result?;
-    finish.map_err(|e| StageError::InStage {
-        stage: name,
-        message: e.to_string(),
-    })?;
+    finish.map_err(|e| in_stage(&name, e))?;
     Ok(report)
 }

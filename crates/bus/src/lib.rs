@@ -3,10 +3,11 @@
 //! - [`Bus`]: typed publishers and subscribers over iceoryx2 **ipc** services named
 //!   `m7/<instance>/<topic>`, so another process (`m7 topics echo`, a Python script) can attach
 //!   to a running stack and two instances never see each other.
-//! - [`Stage`]: a pure step (inputs in, outputs out); [`Graph`] puts each stage on its own
-//!   thread. In [`Mode::Realtime`] a stage sleeps in an iceoryx2 `WaitSet` until one of its inputs
-//!   notifies; in [`Mode::Lockstep`] the graph advances stages in bulk-synchronous rounds so that
-//!   a seeded simulation produces identical bytes whatever the scheduling (see [`lockstep`]).
+//! - [`Stage`]: a pure step (inputs in, outputs out, an optional timer). In [`Mode::Lockstep`]
+//!   the [`Graph`] steps its stages on the calling thread in bulk-synchronous rounds, so that a
+//!   seeded simulation produces identical bytes whatever the machine (see [`lockstep`]); in
+//!   [`Mode::Realtime`] each stage has its own thread and sleeps in an iceoryx2 `WaitSet` until
+//!   one of its inputs notifies or its timer falls due.
 //! - [`Clock`]: monotonic time on the vehicle, simulated time in the simulator.
 #![warn(missing_docs)]
 

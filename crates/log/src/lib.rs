@@ -24,6 +24,9 @@ use std::path::PathBuf;
 pub const M7_ENCODING: &str = "m7-reprc";
 /// Metadata record name holding the run's description (profile, seed, ...).
 pub const RUN_METADATA: &str = "m7.run";
+/// Metadata record name holding the run's summary (key `json`: every stage's report and the
+/// source's outcome), written when the run ends.
+pub const SUMMARY_METADATA: &str = "m7.summary";
 
 /// What a log records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

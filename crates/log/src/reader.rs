@@ -1,6 +1,6 @@
 //! Reading logs back: `m7 info`, `m7 replay`, tests, the Python bindings.
 
-use crate::{LogError, M7_ENCODING, RUN_METADATA};
+use crate::{LogError, M7_ENCODING, RUN_METADATA, SUMMARY_METADATA};
 use msgs::{FrameHeader, Message, Topic};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -38,6 +38,8 @@ pub struct LogInfo {
     pub file_bytes: u64,
     /// The `m7.run` metadata (profile, seed, instance, version, ...).
     pub metadata: BTreeMap<String, String>,
+    /// The run's summary (`m7.summary`, JSON text), when the run ended properly.
+    pub summary: Option<String>,
     /// Channels by topic, in channel-id order.
     pub channels: Vec<ChannelSummary>,
     /// Messages readable.
@@ -192,6 +194,7 @@ impl LogReader {
             path: path.clone(),
             file_bytes: data.len() as u64,
             metadata: BTreeMap::new(),
+            summary: None,
             channels: Vec::new(),
             messages: 0,
             start_ns: 0,
@@ -214,6 +217,9 @@ impl LogReader {
             match rec {
                 Ok(mcap::records::Record::Metadata(m)) if m.name == RUN_METADATA => {
                     info.metadata = m.metadata
+                }
+                Ok(mcap::records::Record::Metadata(mut m)) if m.name == SUMMARY_METADATA => {
+                    info.summary = m.metadata.remove("json")
                 }
                 Ok(mcap::records::Record::Chunk { .. }) => info.chunks += 1,
                 Ok(mcap::records::Record::Footer(_)) => saw_footer = true,

@@ -1,6 +1,6 @@
 //! The MCAP recorder and its stage.
 
-use crate::{LogError, M7_ENCODING, Profile, RUN_METADATA, foxglove};
+use crate::{LogError, M7_ENCODING, Profile, RUN_METADATA, SUMMARY_METADATA, foxglove};
 use bus::{Inbox, Outbox, Received, Stage, StageError};
 use msgs::{Message, TopicInfo, TopicKind};
 use serde_json::Value;
@@ -401,6 +401,18 @@ impl<W: Write + Seek> McapRecorder<W> {
         self.record(&r)
     }
 
+    /// Writes the run's summary as the `m7.summary` metadata record (key `json`).
+    pub fn write_summary(&mut self, summary: &Value) -> Result<(), LogError> {
+        let mut metadata = BTreeMap::new();
+        metadata.insert("json".to_string(), summary.to_string());
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: SUMMARY_METADATA.into(),
+                metadata,
+            })
+            .map_err(mcap_err(&self.path))
+    }
+
     /// Writes the summary section and the footer; returns what was written.
     pub fn finish(mut self) -> Result<RecordingSummary, LogError> {
         self.writer.finish().map_err(mcap_err(&self.path))?;
@@ -502,6 +514,18 @@ impl Stage for RecorderStage {
         {
             self.last_flush_ns = last;
             rec.flush().map_err(|e| StageError::Failed(e.to_string()))?;
+        }
+        Ok(())
+    }
+    fn is_sink(&self) -> bool {
+        true
+    }
+    fn on_summary(&mut self, summary: &Value) -> Result<(), StageError> {
+        if let Some(rec) = self.recorder.as_mut()
+            && !summary.is_null()
+        {
+            rec.write_summary(summary)
+                .map_err(|e| StageError::Failed(e.to_string()))?;
         }
         Ok(())
     }

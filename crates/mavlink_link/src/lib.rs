@@ -13,6 +13,7 @@ pub mod boundary;
 pub mod codec;
 pub mod link;
 pub mod stage;
+pub mod timesync;
 pub mod transport;
 pub mod url;
 

@@ -2,19 +2,25 @@
 //! MAVLink messages and bus outputs out, time from the caller (so `m7 sim` is deterministic).
 //!
 //! - HEARTBEAT as an onboard controller (`MAV_TYPE_ONBOARD_CONTROLLER`) every second.
-//! - Offboard setpoints: the newest [`Setpoint`] is re-sent as SET_POSITION_TARGET_LOCAL_NED
-//!   at `setpoint_rate` while it is younger than `setpoint_stale`; a NaN field sets the
-//!   type mask's ignore bit. The stream starts before OFFBOARD is requested: a request waits
+//! - Offboard setpoints: a new [`Setpoint`] goes out as SET_POSITION_TARGET_LOCAL_NED at once;
+//!   when none came for `1 / setpoint_rate` the last one is re-sent, while it is younger than
+//!   `setpoint_stale` (PX4 needs the stream above 2 Hz); a NaN field sets the type mask's
+//!   ignore bit. The stream starts before OFFBOARD is requested: a request waits
 //!   until `offboard_prestream` of stream has gone out, and fails with
 //!   `NO_SETPOINT_STREAM` if none comes within `command_timeout × (retries + 1)`.
 //! - Commands as COMMAND_LONG with COMMAND_ACK handling: `IN_PROGRESS` extends the wait,
 //!   a timeout re-sends with `confirmation + 1`, up to `command_retries` times.
 //! - Link health: no autopilot HEARTBEAT for `link_timeout` = lost; while lost nothing is
 //!   commanded (setpoints stop, commands fail with `LINK_LOST`), so PX4's failsafe decides.
+//! - One clock: TIMESYNC every `timesync_period`; the autopilot's stamps (HIGHRES_IMU,
+//!   DISTANCE_SENSOR) are mapped onto the companion's clock through the fitted offset and skew
+//!   ([`crate::timesync`]), or to their receive time until it has converged.
+//! - [`Link::next_due_ns`]: when the state machine next has something to do (the stage's timer).
 //! - ODOMETRY out from the VIO estimate (frame `MAV_FRAME_LOCAL_NED`, child `MAV_FRAME_BODY_FRD`,
 //!   velocity in the body frame, covariance, reset counter) for EKF2's external vision.
 
 use crate::boundary::{self, EnuState, Px4State};
+use crate::timesync::{Timesync, TimesyncConfig};
 use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 use msgs::{
@@ -53,6 +59,9 @@ pub struct LinkConfig {
     pub publish_sensors: bool,
     /// vehicle_status period `[s]` (also published on every change).
     pub status_period: f64,
+    /// TIMESYNC request period `[s]` (0: never; then autopilot stamps are mapped to their
+    /// receive time).
+    pub timesync_period: f64,
 }
 
 impl Default for LinkConfig {
@@ -71,6 +80,7 @@ impl Default for LinkConfig {
             command_retries: 3,
             publish_sensors: true,
             status_period: 0.1,
+            timesync_period: 0.5,
         }
     }
 }
@@ -120,6 +130,10 @@ pub struct Link {
     local: VehicleLocalPosition,
     have_attitude: bool,
     setpoints_sent: u64,
+    /// A setpoint arrived that has not been sent yet.
+    fresh_setpoint: bool,
+    timesync: Timesync,
+    next_timesync_ns: u64,
 }
 
 fn ms(s: f64) -> u64 {
@@ -272,6 +286,9 @@ impl Link {
             local: VehicleLocalPosition::default(),
             have_attitude: false,
             setpoints_sent: 0,
+            fresh_setpoint: false,
+            timesync: Timesync::new(TimesyncConfig::default()),
+            next_timesync_ns: 0,
         }
     }
 
@@ -283,6 +300,56 @@ impl Link {
     /// The newest vehicle status.
     pub fn status(&self) -> &VehicleStatus {
         &self.status
+    }
+
+    /// The autopilot's clock against ours (TIMESYNC).
+    pub fn timesync(&self) -> &Timesync {
+        &self.timesync
+    }
+
+    /// An autopilot stamp `[ns]` on the companion's clock: through TIMESYNC once it has
+    /// converged, else the receive time `now`.
+    fn companion_stamp(&self, autopilot_ns: u64) -> u64 {
+        self.timesync
+            .to_companion(autopilot_ns)
+            .unwrap_or(self.now_ns)
+    }
+
+    /// The earliest time `[ns]` [`Link::poll`] has something to do without new input: the
+    /// heartbeat, the status period, a setpoint re-send, a TIMESYNC request, a command retry
+    /// or give-up, the stream going stale, or the link timing out.
+    pub fn next_due_ns(&self) -> u64 {
+        let mut due = self.next_heartbeat_ns.min(self.next_status_ns);
+        if self.cfg.timesync_period > 0.0 {
+            due = due.min(self.next_timesync_ns);
+        }
+        if let Some(t) = self.last_heartbeat_ns
+            && self.status.link == link_state::CONNECTED
+        {
+            due = due.min(t + ms(self.cfg.link_timeout) + 1);
+        }
+        if self.setpoint.is_some() {
+            let stale = self.setpoint_rx_ns + ms(self.cfg.setpoint_stale) + 1;
+            if self.fresh_setpoint {
+                due = self.now_ns;
+            } else if self.now_ns < stale {
+                due = due.min(self.next_setpoint_ns.min(stale));
+            }
+        }
+        let timeout = ms(self.cfg.command_timeout);
+        for p in &self.pending {
+            due = due.min(match p.sent_ns {
+                Some(t) => t + timeout,
+                // OFFBOARD waits for the stream: look again when the pre-stream is done.
+                None => self
+                    .stream_since_ns
+                    .map_or(self.now_ns + ms(0.01), |t| {
+                        t + ms(self.cfg.offboard_prestream)
+                    })
+                    .max(self.now_ns),
+            });
+        }
+        due
     }
 
     /// SET_POSITION_TARGET_LOCAL_NED messages sent so far.
@@ -313,6 +380,7 @@ impl Link {
         self.now_ns = self.now_ns.max(now_ns);
         self.setpoint = Some(*sp);
         self.setpoint_rx_ns = now_ns;
+        self.fresh_setpoint = true;
     }
 
     /// A command from the mission layer; its outcome arrives later as a [`VehicleCommandAck`].
@@ -515,7 +583,7 @@ impl Link {
             MavMessage::HIGHRES_IMU(m) if self.cfg.publish_sensors => {
                 out.imu.push(Imu {
                     header: Header {
-                        stamp_ns: m.time_usec * 1000,
+                        stamp_ns: self.companion_stamp(m.time_usec.saturating_mul(1000)),
                         ..Default::default()
                     },
                     gyro: frames::frd_to_flu([m.xgyro, m.ygyro, m.zgyro]),
@@ -527,7 +595,7 @@ impl Link {
             MavMessage::DISTANCE_SENSOR(d) if self.cfg.publish_sensors => {
                 out.range.push(Range {
                     header: Header {
-                        stamp_ns: u64::from(d.time_boot_ms) * 1_000_000,
+                        stamp_ns: self.companion_stamp(u64::from(d.time_boot_ms) * 1_000_000),
                         ..Default::default()
                     },
                     distance: if d.current_distance == u16::MAX {
@@ -543,6 +611,10 @@ impl Link {
                         f32::from(d.covariance).sqrt() * 0.01
                     },
                 });
+            }
+            MavMessage::TIMESYNC(ts) if ts.tc1 != 0 => {
+                self.timesync
+                    .sample(ts.ts1.max(0) as u64, ts.tc1.max(0) as u64, now_ns);
             }
             MavMessage::STATUSTEXT(t) => {
                 let text = t.text.to_str().unwrap_or("<invalid UTF-8>").to_string();
@@ -588,14 +660,21 @@ impl Link {
                 self.cfg.link_timeout
             );
         }
+        if self.cfg.timesync_period > 0.0 && now >= self.next_timesync_ns {
+            self.next_timesync_ns = now + ms(self.cfg.timesync_period);
+            out.send.push(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: 0,
+                ts1: now as i64,
+                target_system: self.cfg.target_system,
+                target_component: self.cfg.target_component,
+            }));
+        }
         if self.streaming() {
-            if now >= self.next_setpoint_ns {
-                let period = (1e9 / self.cfg.setpoint_rate) as u64;
-                self.next_setpoint_ns = if now - self.next_setpoint_ns < period {
-                    self.next_setpoint_ns + period
-                } else {
-                    now + period
-                };
+            // A new setpoint goes out at once; the timer only re-sends the last one when
+            // nothing new came for a period (PX4 needs the stream above 2 Hz).
+            if self.fresh_setpoint || now >= self.next_setpoint_ns {
+                self.fresh_setpoint = false;
+                self.next_setpoint_ns = now + (1e9 / self.cfg.setpoint_rate) as u64;
                 self.stream_since_ns.get_or_insert(now);
                 if let Some(sp) = &self.setpoint {
                     out.send.push(setpoint_to_mavlink(
@@ -607,6 +686,7 @@ impl Link {
                 }
             }
         } else {
+            self.fresh_setpoint = false;
             self.stream_since_ns = None;
         }
         self.service_commands(out);

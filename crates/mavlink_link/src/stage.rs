@@ -1,6 +1,6 @@
 //! The `mavlink_link` stage: [`Link`] between the bus and a [`Transport`].
 //!
-//! Inputs: `clock` (its timers), `setpoint`, `vehicle_command`, `odometry`, and with the
+//! Its timer is the link's next deadline ([`Link::next_due_ns`]). Inputs: `setpoint`, `vehicle_command`, `odometry`, and with the
 //! in-process pipe `mavlink/from_autopilot`. Outputs: `vehicle_status`,
 //! `vehicle_local_position`, `vehicle_command_ack`, `log_text` (STATUSTEXT), `imu` and `range` when the link
 //! publishes the autopilot's sensors, and with the pipe `mavlink/to_autopilot`.
@@ -81,12 +81,7 @@ impl Stage for LinkStage {
     }
 
     fn inputs(&self) -> Vec<&'static TopicInfo> {
-        let mut v = vec![
-            CLOCK.info,
-            SETPOINT.info,
-            VEHICLE_COMMAND.info,
-            ODOMETRY.info,
-        ];
+        let mut v = vec![SETPOINT.info, VEHICLE_COMMAND.info, ODOMETRY.info];
         if self.is_pipe() {
             v.push(MAVLINK_FROM_AUTOPILOT.info);
         }
@@ -134,5 +129,21 @@ impl Stage for LinkStage {
         }
         self.link.poll(now, &mut o);
         self.flush(o, out)
+    }
+
+    fn deadline_ns(&self) -> Option<u64> {
+        Some(self.link.next_due_ns())
+    }
+
+    fn report(&self) -> serde_json::Value {
+        let ts = self.link.timesync();
+        serde_json::json!({
+            "setpoints_sent": self.link.setpoints_sent(),
+            "link": self.link.status().link,
+            "timesync_offset_ns": ts.offset_ns(self.link.status().header.stamp_ns),
+            "timesync_skew": ts.skew(),
+            "timesync_rtt_ns": ts.rtt_ns(),
+            "timesync_rejected": ts.rejected(),
+        })
     }
 }

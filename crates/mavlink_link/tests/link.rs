@@ -93,13 +93,18 @@ fn heartbeat_status_and_link_loss_within_one_second() {
 fn setpoint_stream_rate_mask_and_frame() {
     let (mut l, _) = connected(0);
     let mut sent = Vec::new();
-    for k in 0..200u64 {
+    let mut given = Vec::new();
+    // New setpoints every 20 ms (5 ms after each 20 ms mark) for 0.6 s, then none.
+    for k in 0..300u64 {
         let t = k * 5 * MS;
         let mut o = LinkOutput::default();
         if t.is_multiple_of(1000 * MS) {
             l.receive(t, &AUTOPILOT, &heartbeat(0, false), &mut o);
         }
-        l.set_setpoint(t, &setpoint(t));
+        if k % 4 == 1 && t < 600 * MS {
+            l.set_setpoint(t, &setpoint(t));
+            given.push(t);
+        }
         l.poll(t, &mut o);
         for m in o.send {
             if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) = m {
@@ -107,10 +112,25 @@ fn setpoint_stream_rate_mask_and_frame() {
             }
         }
     }
-    // 1 s at 50 Hz.
-    assert_eq!(sent.len(), 50);
-    let gaps: Vec<u64> = sent.windows(2).map(|w| w[1].0 - w[0].0).collect();
-    assert!(gaps.iter().all(|&g| g == 20 * MS), "{gaps:?}");
+    // Each new setpoint went out in the same call it came in (no wait for the timer), and no
+    // re-send came between two new ones.
+    let while_new: Vec<u64> = sent.iter().map(|s| s.0).filter(|&t| t < 600 * MS).collect();
+    assert_eq!(while_new, given);
+    // Then the last one is re-sent at 50 Hz until it is 0.5 s old.
+    let resent: Vec<u64> = sent
+        .iter()
+        .map(|s| s.0)
+        .filter(|&t| t >= 600 * MS)
+        .collect();
+    let last = *given.last().unwrap();
+    assert!(!resent.is_empty());
+    assert!(
+        resent.windows(2).all(|w| w[1] - w[0] == 20 * MS),
+        "{resent:?}"
+    );
+    assert_eq!(resent[0], last + 20 * MS);
+    assert!(*resent.last().unwrap() <= last + 500 * MS);
+    assert!(*resent.last().unwrap() > last + 480 * MS);
     let sp = &sent[0].1;
     // ENU (1, 2, 3) → NED (2, 1, −3); only the position is used.
     assert_eq!((sp.x, sp.y, sp.z), (2.0, 1.0, -3.0));
@@ -121,6 +141,33 @@ fn setpoint_stream_rate_mask_and_frame() {
         "ignore all but x, y, z (bit 9, force, clear)"
     );
     assert_eq!((sp.target_system, sp.target_component), (1, 1));
+}
+
+#[test]
+fn next_due_is_when_the_link_next_acts() {
+    // Polling only at the link's own deadlines gives the same messages as polling every 1 ms.
+    let run = |dense: bool| {
+        let (mut l, _) = connected(0);
+        l.set_setpoint(3 * MS, &setpoint(3 * MS));
+        let mut sent = Vec::new();
+        let mut t = 0u64;
+        while t < 2000 * MS {
+            let mut o = LinkOutput::default();
+            if t.is_multiple_of(1000 * MS) {
+                l.receive(t, &AUTOPILOT, &heartbeat(0, false), &mut o);
+            }
+            l.poll(t, &mut o);
+            for m in o.send {
+                sent.push((t, format!("{m:?}")));
+            }
+            let next = if dense { t + MS } else { l.next_due_ns() };
+            assert!(next > t, "deadline {next} not after {t}");
+            // Heartbeats come at whole seconds: wake for them too.
+            t = next.min((t / (1000 * MS) + 1) * 1000 * MS);
+        }
+        sent
+    };
+    assert_eq!(run(false), run(true));
 }
 
 #[test]

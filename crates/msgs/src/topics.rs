@@ -31,8 +31,10 @@ pub struct TopicInfo {
     pub consumers: &'static str,
     /// Recorded by the MCAP `default` profile (estimates, decisions, truth, events).
     pub in_default_log: bool,
-    /// An input of the stack (sensor or autopilot data): recorded at full rate by the `replay`
-    /// profile and re-published by `m7 replay`.
+    /// A possible boundary input of the companion graph (sensors, cameras, the autopilot's
+    /// MAVLink bytes, the simulator's stand-in detections): recorded at full rate by the
+    /// `replay` profile. `m7 replay` re-publishes those the companion reads and no companion
+    /// stage publishes.
     pub replay_input: bool,
 }
 
@@ -123,9 +125,9 @@ macro_rules! topic_table {
 topic_table! {
     messages {
         /// Simulation clock, one per lockstep tick.
-        CLOCK: Clock = "clock", "tick rate (sim)", "arena_sim", "log (replay profile), tools", default=false, input=true;
+        CLOCK: Clock = "clock", "tick rate (sim)", "arena_sim / m7 replay", "log, tools", default=true, input=true;
         /// IMU samples.
-        IMU: Imu = "imu", "200 Hz (≤ 1 kHz)", "arena_sim / mavlink_link", "vio, log", default=false, input=true;
+        IMU: Imu = "imu", "200 Hz (≤ 1 kHz)", "arena_sim / mavlink_link", "vio, log", default=true, input=true;
         /// Downward rangefinder.
         RANGE: Range = "range", "50 Hz", "arena_sim / mavlink_link", "vio, grid_loc, log", default=true, input=true;
         /// VIO estimate.
@@ -133,9 +135,9 @@ topic_table! {
         /// Grid localization fix.
         GRID_FIX: GridFix = "grid_fix", "≤ 150 Hz", "grid_loc", "vio, ukf, log", default=true, input=false;
         /// Target detections.
-        TARGETS: Targets = "targets", "30 Hz", "vision", "ukf, log", default=true, input=false;
+        TARGETS: Targets = "targets", "30 Hz", "vision (arena_sim's stand-in detector until then)", "ukf, log", default=true, input=true;
         /// Obstacle detections.
-        OBSTACLES: Obstacles = "obstacles", "30 Hz", "vision", "ukf, traj, log", default=true, input=false;
+        OBSTACLES: Obstacles = "obstacles", "30 Hz", "vision (arena_sim's stand-in detector until then)", "ukf, traj, log", default=true, input=true;
         /// Tracks of every ground robot.
         TRACKS: Tracks = "tracks", "30 Hz", "ukf", "mdp, log", default=true, input=false;
         /// Planner decisions.
@@ -145,19 +147,19 @@ topic_table! {
         /// Offboard setpoints.
         SETPOINT: Setpoint = "setpoint", "≥ 50 Hz", "traj", "mavlink_link, log", default=true, input=false;
         /// Autopilot and link status.
-        VEHICLE_STATUS: VehicleStatus = "vehicle_status", "10 Hz + on change", "mavlink_link", "mission, mdp, traj, log", default=true, input=true;
+        VEHICLE_STATUS: VehicleStatus = "vehicle_status", "10 Hz + on change", "mavlink_link", "mission, mdp, traj, log", default=true, input=false;
         /// The autopilot's state estimate, in m7's frames.
-        VEHICLE_LOCAL_POSITION: VehicleLocalPosition = "vehicle_local_position", "50 Hz", "mavlink_link", "mission, traj, log", default=true, input=true;
+        VEHICLE_LOCAL_POSITION: VehicleLocalPosition = "vehicle_local_position", "50 Hz", "mavlink_link", "mission, traj, ukf, log", default=true, input=false;
         /// Commands to the autopilot (arm, modes, land, kill).
         VEHICLE_COMMAND: VehicleCommand = "vehicle_command", "on demand", "mission", "mavlink_link, log", default=true, input=false;
         /// Outcomes of the commands.
-        VEHICLE_COMMAND_ACK: VehicleCommandAck = "vehicle_command_ack", "on demand", "mavlink_link", "mission, log", default=true, input=true;
+        VEHICLE_COMMAND_ACK: VehicleCommandAck = "vehicle_command_ack", "on demand", "mavlink_link", "mission, log", default=true, input=false;
         /// Operator messages: the autopilot's STATUSTEXT.
-        LOG_TEXT: LogText = "log_text", "on event", "mavlink_link", "log", default=true, input=true;
+        LOG_TEXT: LogText = "log_text", "on event", "mavlink_link", "log", default=true, input=false;
         /// MAVLink frames companion → autopilot (in-process link of `m7 sim`).
-        MAVLINK_TO_AUTOPILOT: MavlinkFrame = "mavlink/to_autopilot", "≈ 60 Hz", "mavlink_link", "arena_sim (autopilot), log (replay profile)", default=false, input=true;
+        MAVLINK_TO_AUTOPILOT: MavlinkFrame = "mavlink/to_autopilot", "≈ 60 Hz", "mavlink_link", "arena_sim (autopilot), log", default=true, input=false;
         /// MAVLink frames autopilot → companion (in-process link of `m7 sim`).
-        MAVLINK_FROM_AUTOPILOT: MavlinkFrame = "mavlink/from_autopilot", "≈ 200 Hz", "arena_sim (autopilot)", "mavlink_link, log (replay profile)", default=false, input=true;
+        MAVLINK_FROM_AUTOPILOT: MavlinkFrame = "mavlink/from_autopilot", "≈ 200 Hz", "arena_sim (autopilot) / m7 replay", "mavlink_link, log", default=true, input=true;
         /// Simulator ground truth.
         TRUTH: Truth = "truth", "50 Hz", "arena_sim", "log, tests", default=true, input=false;
         /// Game events and score.

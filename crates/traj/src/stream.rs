@@ -236,6 +236,16 @@ impl Streamer {
         }
     }
 
+    /// When [`Streamer::tick`] next has a setpoint to give without new input `[ns]`: a period
+    /// after the last one while there is a plan or a hold; `None` otherwise.
+    pub fn next_setpoint_ns(&self) -> Option<u64> {
+        if self.goal.is_none() || (self.plan.is_none() && self.hold.is_none()) {
+            return None;
+        }
+        let period = (1e9 / self.cfg.setpoint_rate) as u64;
+        Some(self.last_setpoint_ns.map_or(0, |t| t + period))
+    }
+
     /// Advances to `now` `[ns]`: the trajectory when one was planned, and the setpoint when
     /// one is due.
     pub fn tick(&mut self, now: u64) -> (Option<Setpoint>, Option<msgs::Trajectory>) {

@@ -24,6 +24,7 @@
 #![warn(missing_docs)]
 
 pub mod assign;
+pub mod contact;
 pub mod eval;
 pub mod footprint;
 pub mod obstacle;

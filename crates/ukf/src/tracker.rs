@@ -278,15 +278,24 @@ impl TrackerConfig {
     /// The Mission 7 arena and the competition firmware (`../shared/design.md`) with the
     /// detection model of the evaluation (σ 0.10 m, `P_d` 0.9).
     pub fn mission7() -> TrackerConfig {
+        Self::for_arena(20.0, 10, 4)
+    }
+
+    /// The Mission 7 firmware on a square field of side `field_size` `[m]` (origin at its
+    /// south-west corner, so centred at `field_size / 2`), with `targets` target robots (half
+    /// of them red, rounded up) and `obstacles` obstacle robots circling the centre: the
+    /// arena config's values (`arena.toml`), not a hard-coded field.
+    pub fn for_arena(field_size: f64, targets: u32, obstacles: u32) -> TrackerConfig {
+        let c = field_size / 2.0;
         let sigma_o = ((64.0f64 * 64.0 - 1.0) / 12.0).sqrt() * 1e-3;
         let per_segment = 2.0 * sigma_o * 0.85 / 0.258;
         let spin_rate = 2.0 * 0.165 / 0.258;
         TrackerConfig {
-            field_size: 20.0,
-            centre: [10.0, 10.0],
+            field_size,
+            centre: [c, c],
             robot_radius: 0.17,
-            targets_per_colour: 5,
-            obstacles: 4,
+            targets_per_colour: targets.div_ceil(2) as usize,
+            obstacles: obstacles as usize,
             detection_probability: 0.9,
             gate: 13.8,
             stale_gate: 2.0,
@@ -314,7 +323,7 @@ impl TrackerConfig {
             weight_floor: 1e-3,
             retire_probability: 0.95,
             spin_start_sigma: 0.08,
-            obstacle: ObstacleModel::mission7([10.0, 10.0], 0.10),
+            obstacle: ObstacleModel::mission7([c, c], 0.10),
         }
     }
 }

@@ -15,7 +15,6 @@ use msgs::{
     Decision, Header, TopicInfo, VehicleCommand, VehicleCommandAck, VehicleLocalPosition,
     VehicleStatus, action, command_result, flight_mode, link_state, vehicle_command,
 };
-use std::sync::{Arc, Mutex};
 
 /// The pattern's parameters (`[flight]` in `mission.toml`).
 #[derive(Debug, Clone, PartialEq)]
@@ -394,25 +393,36 @@ impl DemoFlight {
     }
 }
 
-/// The demonstration flight on the bus.
+/// How often the flight's clock-driven transitions are looked at when no input came `[ns]`.
+const DEMO_PERIOD_NS: u64 = 20_000_000;
+
+/// The demonstration flight on the bus. Its timer steps it every 20 ms while it flies (the
+/// pre-stream wait, command retries, the hover, the goal's repeat); its report is the run
+/// summary's `demo_flight`.
 pub struct DemoStage {
     flight: DemoFlight,
-    shared: Arc<Mutex<DemoReport>>,
+    last_ns: u64,
 }
 
 impl DemoStage {
-    /// The stage and a handle on its report.
-    pub fn new(cfg: DemoConfig) -> (DemoStage, Arc<Mutex<DemoReport>>) {
-        let flight = DemoFlight::new(cfg);
-        let shared = Arc::new(Mutex::new(flight.report().clone()));
-        (
-            DemoStage {
-                flight,
-                shared: shared.clone(),
-            },
-            shared,
-        )
+    /// The stage.
+    pub fn new(cfg: DemoConfig) -> DemoStage {
+        DemoStage {
+            flight: DemoFlight::new(cfg),
+            last_ns: 0,
+        }
     }
+}
+
+/// A [`DemoReport`] as JSON (the run summary's `demo_flight`).
+pub fn report_json(r: &DemoReport) -> serde_json::Value {
+    serde_json::json!({
+        "phase": r.phase,
+        "completed": r.completed,
+        "aborted": r.aborted,
+        "commands": r.commands,
+        "finished_at_s": r.finished_at,
+    })
 }
 
 impl Stage for DemoStage {
@@ -421,7 +431,6 @@ impl Stage for DemoStage {
     }
     fn inputs(&self) -> Vec<&'static TopicInfo> {
         vec![
-            CLOCK.info,
             VEHICLE_STATUS.info,
             VEHICLE_LOCAL_POSITION.info,
             VEHICLE_COMMAND_ACK.info,
@@ -432,6 +441,7 @@ impl Stage for DemoStage {
     }
     fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
         let now = out.now_ns();
+        self.last_ns = now;
         for r in inbox {
             if let Some(s) = r.get(VEHICLE_STATUS) {
                 self.flight.on_status(&s);
@@ -450,8 +460,14 @@ impl Stage for DemoStage {
         if let Some(c) = cmd {
             out.publish(VEHICLE_COMMAND, &c)?;
         }
-        *self.shared.lock().unwrap_or_else(|p| p.into_inner()) = self.flight.report().clone();
         Ok(())
+    }
+    fn deadline_ns(&self) -> Option<u64> {
+        let r = self.flight.report();
+        (!r.completed && r.aborted.is_none()).then_some(self.last_ns + DEMO_PERIOD_NS)
+    }
+    fn report(&self) -> serde_json::Value {
+        report_json(self.flight.report())
     }
 }
 

@@ -127,6 +127,7 @@ pub struct Mavlink {
     pub link_timeout: f64,
     pub command_timeout: f64,
     pub command_retries: u32,
+    pub timesync_period: f64,
     pub fly_url: String,
     pub sitl_onboard_bind: String,
     pub sitl_onboard_remote: String,
@@ -162,7 +163,7 @@ pub fn default_dir() -> PathBuf {
     if local.join("mission.toml").is_file() {
         local
     } else {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets")
     }
 }
 
@@ -276,6 +277,34 @@ impl Config {
                 toml::from_str(&text).map_err(|e| anyhow!("{}: {e}", p.display()))?;
             tables.insert(f, table);
         }
+        Self::from_tables(tables, dir, overrides)
+    }
+
+    /// The configuration a run recorded in its log ([`Config::to_toml`], the `config` field of
+    /// the `m7.run` metadata), with `overrides` applied; `origin` names it in errors.
+    pub fn from_run_toml(text: &str, origin: &Path, overrides: &[String]) -> Result<Config> {
+        let mut all: toml::Table = toml::from_str(text)
+            .map_err(|e| anyhow!("{}: the recorded configuration: {e}", origin.display()))?;
+        let mut tables = BTreeMap::new();
+        for f in FILES {
+            match all.remove(f) {
+                Some(toml::Value::Table(t)) => {
+                    tables.insert(f, t);
+                }
+                _ => bail!(
+                    "{}: the recorded configuration has no [{f}] table",
+                    origin.display()
+                ),
+            }
+        }
+        Self::from_tables(tables, origin, overrides)
+    }
+
+    fn from_tables(
+        mut tables: BTreeMap<&'static str, toml::Table>,
+        dir: &Path,
+        overrides: &[String],
+    ) -> Result<Config> {
         for o in overrides {
             apply_override(&mut tables, dir, o)?;
         }
@@ -837,6 +866,14 @@ impl Config {
         c.range("mavlink", "link_timeout", l.link_timeout, 0.2, 30.0, "s");
         c.range(
             "mavlink",
+            "timesync_period",
+            l.timesync_period,
+            0.0,
+            60.0,
+            "s",
+        );
+        c.range(
+            "mavlink",
             "command_timeout",
             l.command_timeout,
             0.05,
@@ -906,7 +943,7 @@ mod tests {
     use super::*;
 
     fn dir() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets")
     }
 
     #[test]

@@ -1,12 +1,11 @@
 //! The `traj` stage on the bus (issue 7): `decision` goals and `vehicle_local_position` into
 //! `traj::stream::Streamer`; publishes `trajectory` on every replan and `setpoint` at the
-//! configured rate (50 Hz) for `mavlink_link`.
+//! configured rate (50 Hz) for `mavlink_link`, on its own timer (no `clock` subscription).
 
 use crate::config::{Config, Vehicle};
 use bus::{Inbox, Outbox, Stage, StageError};
 use msgs::TopicInfo;
 use msgs::topics::*;
-use std::sync::{Arc, Mutex};
 use traj::stream::{StreamConfig, StreamReport, Streamer};
 
 /// The planner's vehicle from `vehicle.toml`: the one place the simulator's parameter type
@@ -35,26 +34,19 @@ pub fn stream_config(cfg: &Config) -> StreamConfig {
     }
 }
 
-/// The stage.
+/// The stage. Its timer is the streamer's next setpoint; its report is the run summary's `traj`.
 pub struct TrajStage {
     streamer: Streamer,
-    shared: Arc<Mutex<StreamReport>>,
 }
 
 impl TrajStage {
-    /// The stage and a handle on its report; an error when the vehicle cannot fly.
-    pub fn new(cfg: &Config) -> anyhow::Result<(TrajStage, Arc<Mutex<StreamReport>>)> {
+    /// The stage; an error when the vehicle cannot fly.
+    pub fn new(cfg: &Config) -> anyhow::Result<TrajStage> {
         let model = traj::Model::new(&planner_vehicle(&cfg.vehicle))
             .map_err(|e| anyhow::anyhow!("vehicle.toml: {e}"))?;
-        let streamer = Streamer::new(model, stream_config(cfg));
-        let shared = Arc::new(Mutex::new(streamer.report().clone()));
-        Ok((
-            TrajStage {
-                streamer,
-                shared: shared.clone(),
-            },
-            shared,
-        ))
+        Ok(TrajStage {
+            streamer: Streamer::new(model, stream_config(cfg)),
+        })
     }
 }
 
@@ -63,7 +55,7 @@ impl Stage for TrajStage {
         "traj".into()
     }
     fn inputs(&self) -> Vec<&'static TopicInfo> {
-        vec![CLOCK.info, DECISION.info, VEHICLE_LOCAL_POSITION.info]
+        vec![DECISION.info, VEHICLE_LOCAL_POSITION.info]
     }
     fn outputs(&self) -> Vec<&'static TopicInfo> {
         vec![TRAJECTORY.info, SETPOINT.info]
@@ -84,26 +76,25 @@ impl Stage for TrajStage {
         if let Some(sp) = sp {
             out.publish(SETPOINT, &sp)?;
         }
-        *self.shared.lock().unwrap_or_else(|p| p.into_inner()) = self.streamer.report().clone();
         Ok(())
+    }
+    fn deadline_ns(&self) -> Option<u64> {
+        self.streamer.next_setpoint_ns()
+    }
+    fn report(&self) -> serde_json::Value {
+        report_json(self.streamer.report())
     }
 }
 
-/// The report as the run summary's `traj` object.
-pub fn report_json(r: &Option<Arc<Mutex<StreamReport>>>) -> serde_json::Value {
-    match r {
-        None => serde_json::Value::Null,
-        Some(r) => {
-            let r = r.lock().unwrap_or_else(|p| p.into_inner());
-            serde_json::json!({
-                "plans": r.plans,
-                "plan_failures": r.plan_failures,
-                "last_error": r.last_error,
-                "planned_seconds": r.planned_seconds,
-                "tracking_samples": r.tracking_samples,
-                "tracking_rms_m": r.tracking_rms_m,
-                "tracking_max_m": r.tracking_max_m,
-            })
-        }
-    }
+/// A [`StreamReport`] as the run summary's `traj` object.
+pub fn report_json(r: &StreamReport) -> serde_json::Value {
+    serde_json::json!({
+        "plans": r.plans,
+        "plan_failures": r.plan_failures,
+        "last_error": r.last_error,
+        "planned_seconds": r.planned_seconds,
+        "tracking_samples": r.tracking_samples,
+        "tracking_rms_m": r.tracking_rms_m,
+        "tracking_max_m": r.tracking_max_m,
+    })
 }

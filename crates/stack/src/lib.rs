@@ -1,0 +1,23 @@
+//! # m7 stack
+//!
+//! The flight stack assembled: the configuration (`assets/*.toml`), the companion graph that
+//! runs on the vehicle ([`companion`]), and the three things that can feed it: the simulator
+//! ([`sim::SimWorld`], `m7 sim`), the autopilot over MAVLink (`m7 fly`), and a recorded log
+//! ([`replay`], `m7 replay`). `m7` (the binary) keeps the command line and the summary.
+//!
+//! Every stage is a pure core from an algorithm crate plus a thin adapter here
+//! ([`traj_stage::TrajStage`] around `traj::stream::Streamer`, [`tracking::UkfStage`] around
+//! `ukf::tracker::Tracker`, [`demo::DemoStage`] around [`demo::DemoFlight`]), so tests, replay
+//! and the Python bindings drive the same functions the vehicle runs.
+
+pub mod cameras;
+pub mod companion;
+pub mod config;
+pub mod demo;
+pub mod replay;
+pub mod sim;
+pub mod tracking;
+pub mod traj_stage;
+
+pub use companion::{AutopilotLink, boundary_inputs, companion};
+pub use config::Config;

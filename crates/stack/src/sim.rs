@@ -1,0 +1,419 @@
+//! The simulator as the companion graph's source (`m7 sim`) or alone on UDP (`m7 sitl`): the
+//! arena, its PX4-like autopilot and the autopilot's MAVLink links, the rendered cameras, and
+//! until `vision` exists the stand-in detector ([`SimDetector`]) that turns the simulator's
+//! truth into `targets` and `obstacles` (a stand-in for cameras plus vision, so it is part of
+//! the simulator: no companion stage reads truth).
+//!
+//! [`SimWorld::tick`] advances the world by one tick and publishes everything stamped at that
+//! tick: `clock`, `imu`, `range`, the autopilot's MAVLink bytes (`mavlink/from_autopilot`),
+//! `events`, and at 50 Hz `truth` and (with the detector) `targets`/`obstacles`, and camera
+//! frames. These, with their stamps, are the boundary `m7 replay` re-publishes.
+
+use crate::cameras::SimCameras;
+use crate::config::Config;
+use crate::tracking::{detection_cameras, footprint};
+use anyhow::{Context, Result};
+use arena_sim::autopilot::Sensors;
+use arena_sim::{Arena, ArenaConfig, Autopilot, LinkKind};
+use bus::{Inbox, Source};
+use camera::CameraModel;
+use mavlink_link::Transport;
+use msgs::topics::*;
+use msgs::{
+    Header, MavlinkFrame, ObstacleDetection, Obstacles, TargetDetection, Targets, TopicInfo, Truth,
+    color, event_kind,
+};
+use rand::SeedableRng;
+use serde_json::json;
+use std::net::UdpSocket;
+use ukf::eval::DetectionModel;
+use ukf::tracker::Class;
+
+/// The component id of the simulated autopilot (`MAV_COMP_ID_AUTOPILOT1`).
+pub const AUTOPILOT_COMPONENT: u8 = 1;
+
+/// Rate of the `truth` topic `[Hz]`.
+pub const TRUTH_RATE: f64 = 50.0;
+
+/// The arena's parameters from the configuration, at a tick of `tick_ns`.
+pub fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
+    let (a, v) = (&cfg.arena, &cfg.vehicle);
+    Ok(ArenaConfig {
+        seed: a.seed,
+        size: a.size,
+        profile: arena_sim::Profile::parse(&a.profile)
+            .with_context(|| format!("arena.profile = {:?}", a.profile))?,
+        target_count: a.target_count,
+        obstacle_count: a.obstacle_count,
+        target_start_radius: a.target_start_radius,
+        obstacle_circle_radius: a.obstacle_circle_radius,
+        tick_ns,
+        drone: true,
+        vehicle: v.clone(),
+        engage_all: false,
+    })
+}
+
+/// The lockstep tick of the configuration `[ns]`.
+pub fn tick_ns(cfg: &Config) -> u64 {
+    (1e9 / cfg.mission.tick_rate).round() as u64
+}
+
+/// A UDP link of the autopilot bound to `bind`, sending to `remote`.
+pub fn udp_link(bind: &str, remote: &str, what: &str) -> Result<Transport> {
+    let socket = UdpSocket::bind(bind).with_context(|| {
+        format!("cannot bind the {what} link to {bind} (is another PX4 SITL or `m7 sitl` running? change it with --set mavlink.sitl_{what}_bind=IP:PORT)")
+    })?;
+    socket
+        .connect(remote)
+        .with_context(|| format!("cannot aim the {what} link at {remote}"))?;
+    Ok(Transport::udp(socket, false)?)
+}
+
+/// How the simulated autopilot talks.
+pub enum AutopilotLinks {
+    /// `m7 sim`: the companion in process, over the bus, and optionally a ground station on UDP
+    /// (`m7 sim --realtime`, as PX4 SITL's 18570 → 14550).
+    Bus {
+        /// The ground-station link.
+        gcs: Option<Transport>,
+    },
+    /// `m7 sitl`: onboard and ground-station UDP links as PX4 SITL.
+    Udp {
+        /// The onboard (companion) link.
+        onboard: Transport,
+        /// The ground-station link.
+        gcs: Transport,
+    },
+}
+
+/// The stand-in detector of `m7 sim`: the documented detection model of `ukf::eval` applied to
+/// the simulator's truth on the first truth message (50 Hz) at or after each 30 Hz frame time
+/// (so frames come 20 or 40 ms apart, 25 per second): robots inside the floor footprint of the
+/// `down` camera and the four obliques at the drone's true pose, detected with probability 0.9
+/// at σ 0.10 m, plus 0.1 false alarms per frame.
+pub struct SimDetector {
+    model: DetectionModel,
+    cameras: Vec<CameraModel>,
+    rng: rand_pcg::Pcg64Mcg,
+    next_ns: u64,
+    frame: u64,
+}
+
+impl SimDetector {
+    /// Detections seeded from the run's seed.
+    pub fn new(rig: &camera::Rig, seed: u64) -> Self {
+        SimDetector {
+            model: DetectionModel::default(),
+            cameras: detection_cameras(rig),
+            rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x7669_7369_6f6e),
+            next_ns: 0,
+            frame: 0,
+        }
+    }
+
+    /// The frame due at `truth`'s time, if one is: the first truth message at or after each
+    /// frame time of the detection model's rate.
+    pub fn on_truth(&mut self, truth: &Truth) -> Option<(Targets, Obstacles)> {
+        if truth.header.stamp_ns < self.next_ns {
+            return None;
+        }
+        self.frame += 1;
+        self.next_ns = (self.frame as f64 * 1e9 / self.model.rate).round() as u64;
+        Some(self.detect(truth))
+    }
+
+    fn detect(&mut self, truth: &Truth) -> (Targets, Obstacles) {
+        let d = &truth.drone;
+        let fp = footprint(&self.model, &self.cameras, d.position, d.orientation);
+        let (dets, _) = self.model.detect(truth, &fp, &mut self.rng);
+        let header = Header {
+            stamp_ns: truth.header.stamp_ns,
+            ..Default::default()
+        };
+        let mut targets = Targets {
+            header,
+            ..Default::default()
+        };
+        let mut obstacles = Obstacles {
+            header,
+            ..Default::default()
+        };
+        for det in &dets {
+            let cov = det.covariance.map(|v| v as f32);
+            let (x, y) = (det.position[0] as f32, det.position[1] as f32);
+            match det.class {
+                Class::Obstacle => {
+                    let n = obstacles.count as usize;
+                    if n < obstacles.detections.len() {
+                        obstacles.detections[n] = ObstacleDetection {
+                            position: [x, y, 0.0],
+                            radius: arena_sim::world::ROBOT_RADIUS,
+                            height: f32::NAN,
+                            position_covariance: cov,
+                            points: 0,
+                        };
+                        obstacles.count += 1;
+                    }
+                }
+                class => {
+                    let n = targets.count as usize;
+                    if n < targets.detections.len() {
+                        targets.detections[n] = TargetDetection {
+                            position: [x, y, self.model.plate_height as f32],
+                            heading: f32::NAN,
+                            position_covariance: cov,
+                            pixel: [f32::NAN; 2],
+                            color: if class == Class::Red {
+                                color::RED
+                            } else {
+                                color::GREEN
+                            },
+                            camera_id: u32::MAX,
+                            confidence: 1.0,
+                            reserved: 0,
+                        };
+                        targets.count += 1;
+                    }
+                }
+            }
+        }
+        (targets, obstacles)
+    }
+}
+
+/// The simulated world of one run.
+pub struct SimWorld {
+    arena: Arena,
+    autopilot: Autopilot,
+    links: Vec<Transport>,
+    /// `links[0]` is the in-process pipe to the bus.
+    bus_link: bool,
+    cameras: Option<SimCameras>,
+    detector: Option<SimDetector>,
+    sensors: Sensors,
+    system_id: u8,
+    tick: u64,
+    tick_ns: u64,
+    truth_every: u64,
+    crash: Option<String>,
+    inbox: Inbox,
+}
+
+impl SimWorld {
+    /// The world of `cfg` with the autopilot on `links`; `cameras` renders the rig.
+    pub fn new(cfg: &Config, links: AutopilotLinks, cameras: Option<SimCameras>) -> Result<Self> {
+        let ap_id = cfg.vehicle.autopilot.system_id;
+        let (links, kinds, bus_link) = match links {
+            AutopilotLinks::Bus { gcs } => {
+                let mut l = vec![Transport::pipe(ap_id, AUTOPILOT_COMPONENT)];
+                let mut k = vec![LinkKind::Onboard];
+                if let Some(g) = gcs {
+                    l.push(g);
+                    k.push(LinkKind::Gcs);
+                }
+                (l, k, true)
+            }
+            AutopilotLinks::Udp { onboard, gcs } => (
+                vec![onboard, gcs],
+                vec![LinkKind::Onboard, LinkKind::Gcs],
+                false,
+            ),
+        };
+        let tick_ns = tick_ns(cfg);
+        Ok(SimWorld {
+            arena: Arena::new(arena_config(cfg, tick_ns)?),
+            autopilot: Autopilot::new(
+                cfg.vehicle.autopilot.clone(),
+                &cfg.vehicle,
+                cfg.arena.size,
+                &kinds,
+            ),
+            links,
+            bus_link,
+            cameras,
+            detector: bus_link.then(|| SimDetector::new(&cfg.rig, cfg.arena.seed)),
+            sensors: Sensors::default(),
+            system_id: ap_id,
+            tick: 0,
+            tick_ns,
+            truth_every: (cfg.mission.tick_rate / TRUTH_RATE).round().max(1.0) as u64,
+            crash: None,
+            inbox: Inbox::default(),
+        })
+    }
+
+    /// What the world publishes.
+    pub fn outputs(&self) -> Vec<&'static TopicInfo> {
+        let mut v = vec![CLOCK.info, IMU.info, RANGE.info, TRUTH.info, EVENTS.info];
+        if self.bus_link {
+            v.extend([MAVLINK_FROM_AUTOPILOT.info, TARGETS.info, OBSTACLES.info]);
+        }
+        if let Some(c) = &self.cameras {
+            v.extend(c.topics());
+        }
+        v
+    }
+
+    /// What the world reads (the companion's MAVLink bytes).
+    pub fn inputs(&self) -> Vec<&'static TopicInfo> {
+        if self.bus_link {
+            vec![MAVLINK_TO_AUTOPILOT.info]
+        } else {
+            vec![]
+        }
+    }
+
+    /// The time of the next tick `[ns]`.
+    pub fn next_time_ns(&self) -> u64 {
+        self.tick * self.tick_ns
+    }
+
+    /// Ticks run.
+    pub fn ticks(&self) -> u64 {
+        self.tick
+    }
+
+    /// The crash that ended the run, if one did.
+    pub fn crash(&self) -> Option<&str> {
+        self.crash.as_deref()
+    }
+
+    /// The arena.
+    pub fn arena(&self) -> &Arena {
+        &self.arena
+    }
+
+    /// The autopilot.
+    pub fn autopilot(&self) -> &Autopilot {
+        &self.autopilot
+    }
+
+    /// The cameras, when rendering.
+    pub fn cameras(&self) -> Option<&SimCameras> {
+        self.cameras.as_ref()
+    }
+
+    /// One tick at [`SimWorld::next_time_ns`] (the graph's clock must already show it): the
+    /// companion's MAVLink in, physics, autopilot, and everything stamped at the tick out.
+    /// `real_time_factor` goes into `clock` (NaN in lockstep).
+    pub fn tick(&mut self, source: &mut Source, real_time_factor: f32) -> Result<()> {
+        let t = self.next_time_ns();
+        // MAVLink in: frames the companion sent during the previous tick.
+        source.receive(&mut self.inbox)?;
+        for r in &self.inbox {
+            if let Some(f) = r.get(MAVLINK_TO_AUTOPILOT)
+                && let Some(p) = self.links[0].as_pipe()
+            {
+                p.push(f.data());
+            }
+        }
+        self.inbox.clear();
+        for (i, l) in self.links.iter_mut().enumerate() {
+            while let Some((h, m)) = l.try_recv()? {
+                self.autopilot.handle_message(i, &h, &m);
+            }
+        }
+        let step = if self.tick > 0 {
+            self.arena.step()
+        } else {
+            Default::default()
+        };
+        debug_assert_eq!(self.arena.time_ns(), t);
+        if let Some(truth) = self.arena.drone_truth() {
+            self.sensors = Sensors::from_sim(
+                &truth,
+                step.imu.as_ref(),
+                step.range.as_ref(),
+                &self.sensors,
+            );
+            let (commands, armed) = self.autopilot.step(t, &self.sensors);
+            self.arena.set_armed(armed);
+            self.arena.set_motor_commands(commands);
+        }
+        let out = source.outbox();
+        for (i, l) in self.links.iter_mut().enumerate() {
+            for m in self.autopilot.take_outgoing(i) {
+                l.send(self.system_id, AUTOPILOT_COMPONENT, &m)?;
+            }
+            if let Some(p) = l.as_pipe() {
+                for bytes in p.take_outgoing() {
+                    out.publish(MAVLINK_FROM_AUTOPILOT, &MavlinkFrame::new(t, &bytes))?;
+                }
+            }
+        }
+        if let Some(imu) = &step.imu {
+            out.publish(IMU, imu)?;
+        }
+        if let Some(range) = &step.range {
+            out.publish(RANGE, range)?;
+        }
+        let header = Header {
+            stamp_ns: t,
+            ..Default::default()
+        };
+        out.publish(
+            CLOCK,
+            &msgs::Clock {
+                header,
+                tick: self.tick,
+                real_time_factor,
+                reserved: 0,
+            },
+        )?;
+        for e in self.arena.events_messages(&step.events) {
+            out.publish(EVENTS, &e)?;
+        }
+        if self.tick.is_multiple_of(self.truth_every) {
+            let truth = self.arena.truth();
+            out.publish(TRUTH, &truth)?;
+            if let Some(d) = &mut self.detector
+                && let Some((targets, obstacles)) = d.on_truth(&truth)
+            {
+                out.publish(TARGETS, &targets)?;
+                out.publish(OBSTACLES, &obstacles)?;
+            }
+        }
+        if let Some(c) = &mut self.cameras {
+            c.tick(t, &self.arena, out)?;
+        }
+        if let Some(e) = step.events.iter().find(|e| e.kind == event_kind::CRASH) {
+            self.crash = Some(format!(
+                "the drone hit obstacle {} (robot or pole) at ({:.2}, {:.2}) m, t = {:.3} s",
+                e.robot_id,
+                e.position[0],
+                e.position[1],
+                t as f64 * 1e-9
+            ));
+        }
+        self.tick += 1;
+        Ok(())
+    }
+
+    /// The game and the flight as the run summary's fields.
+    pub fn outcome(&self) -> serde_json::Value {
+        let sc = self.arena.score();
+        let fl = self.autopilot.flight_log();
+        json!({
+            "ticks": self.tick,
+            "rendered": self.cameras.is_some(),
+            "camera_frames": self.cameras.as_ref().map(|c| {
+                c.topics().zip(&c.frames).map(|(t, n)| (t.name.to_string(), json!(n))).collect::<serde_json::Map<_, _>>()
+            }),
+            "render_adapter": self.cameras.as_ref().map(|c| c.adapter().to_string()),
+            "targets_over_green": sc.over_green,
+            "targets_lost": sc.lost,
+            "targets_remaining": self.arena.targets_remaining(),
+            "top_touches": sc.top_touches,
+            "blocks": sc.blocks,
+            "drone_crashed": sc.crashes > 0,
+            "crash": self.crash,
+            "took_off": fl.took_off,
+            "landed": fl.landed,
+            "max_altitude_m": fl.max_altitude,
+            "flight_seconds": fl.flight_seconds,
+            "failsafes": fl.failsafes,
+            "modes": fl.modes.iter().map(|(t, m)| json!({"t": t, "mode": m})).collect::<Vec<_>>(),
+        })
+    }
+}

@@ -1,0 +1,276 @@
+//! Tracking on the bus (issue 6): the `ukf` stage.
+//!
+//! [`UkfStage`] (`ukf`): `targets` and `obstacles` into `ukf::tracker::Tracker`, with the
+//! footprint for negative information from the vehicle's own pose (`vehicle_local_position`)
+//! and the rig, and the drone's own top touches and blocks inferred from that pose and the
+//! tracks (`ukf::contact`): nothing from the simulator. Publishes `tracks` after every
+//! `targets` message (the camera tick). The field and the robot counts come from `arena.toml`.
+//!
+//! In `m7 sim`, `targets` and `obstacles` come from the stand-in detector of the simulator
+//! ([`SimDetector`], until `vision` exists): part of the simulator, not of the companion.
+
+use crate::config::Config;
+use bus::{Inbox, Outbox, Stage, StageError};
+use camera::CameraModel;
+use msgs::topics::*;
+use msgs::{Header, Obstacles, RobotTrack, Targets, TopicInfo, Tracks, color, robot_kind};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use ukf::contact::{ContactConfig, ContactMonitor};
+use ukf::eval::DetectionModel;
+use ukf::footprint::Footprint;
+use ukf::tracker::{Class, Detection, DroneEvent, Frame, Tracker, TrackerConfig};
+
+/// The cameras whose footprint counts for detection (`vision`'s colour cameras).
+pub const DETECTION_CAMERAS: [&str; 5] = ["down", "front", "left", "right", "back"];
+
+/// The classes of a `targets` message.
+const TARGET_CLASSES: [Class; 2] = [Class::Red, Class::Green];
+
+/// The rig's detection cameras.
+pub fn detection_cameras(rig: &camera::Rig) -> Vec<CameraModel> {
+    DETECTION_CAMERAS
+        .iter()
+        .filter_map(|n| rig.get(n).map(|c| c.model.clone()))
+        .collect()
+}
+
+/// The floor footprint of `cams` for a body at `p` (world ENU `[m]`) with attitude `q`
+/// (`[x, y, z, w]`, body FLU → world ENU): the one conversion from the message arrays.
+pub(crate) fn footprint(
+    model: &DetectionModel,
+    cams: &[CameraModel],
+    p: [f32; 3],
+    q: [f32; 4],
+) -> Footprint {
+    let att = UnitQuaternion::from_quaternion(Quaternion::new(
+        q[3] as f64,
+        q[0] as f64,
+        q[1] as f64,
+        q[2] as f64,
+    ));
+    model.footprint(
+        cams,
+        Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64),
+        att,
+    )
+}
+
+/// The `ukf` stage.
+pub struct UkfStage {
+    tracker: Tracker,
+    model: DetectionModel,
+    cameras: Vec<CameraModel>,
+    contact: ContactMonitor,
+    pose: Option<([f32; 3], [f32; 4])>,
+    started: bool,
+    touches: u64,
+    blocks: u64,
+}
+
+impl UkfStage {
+    /// A tracker for the configured arena (`arena.toml`) with the rig's detection cameras; the
+    /// vehicle's size for its own touches and blocks.
+    pub fn new(cfg: &Config) -> Self {
+        let a = &cfg.arena;
+        let [hx, _, hz] = arena_sim::world::DRONE_HALF_EXTENTS;
+        UkfStage {
+            tracker: Tracker::new(
+                TrackerConfig::for_arena(a.size, a.target_count, a.obstacle_count),
+                0.0,
+            ),
+            model: DetectionModel::default(),
+            cameras: detection_cameras(&cfg.rig),
+            contact: ContactMonitor::new(ContactConfig::mission7(hx as f64, hz as f64)),
+            pose: None,
+            started: false,
+            touches: 0,
+            blocks: 0,
+        }
+    }
+
+    /// The tracker (for tests and tools).
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    fn advance(&mut self, stamp_ns: u64) {
+        let t = stamp_ns as f64 * 1e-9;
+        if !self.started {
+            self.tracker = Tracker::new(self.tracker.config.clone(), t);
+            self.started = true;
+        }
+        let dt = t - self.tracker.time();
+        if dt > 0.0 {
+            self.tracker.predict(dt);
+        }
+    }
+
+    /// Predicts to `stamp_ns` and fuses one message's detections of `classes`, with the
+    /// footprint at the vehicle's latest pose.
+    fn fuse(&mut self, stamp_ns: u64, detections: &[Detection], classes: &[Class]) {
+        self.advance(stamp_ns);
+        let fp = match self.pose {
+            Some((p, q)) => footprint(&self.model, &self.cameras, p, q),
+            None => Footprint::empty(),
+        };
+        self.tracker.update(Frame {
+            detections,
+            footprint: &fp,
+            classes,
+        });
+    }
+}
+
+/// `msgs::Tracks` from the tracker's estimates (confirmed and retired tracks; retired ones
+/// with all their probability on `robot_mode::LEFT_FIELD`). The timer phase is NaN, with an
+/// infinite variance, until the tracker knows it.
+pub fn tracks_message(tracker: &Tracker, stamp_ns: u64) -> Tracks {
+    let mut m = Tracks {
+        header: Header {
+            stamp_ns,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    match tracker.timer_offset() {
+        Some((o, sd)) => {
+            let p = tracker.config.period;
+            m.timer_phase = (tracker.time() - o).rem_euclid(p) as f32;
+            m.timer_phase_variance = (sd * sd) as f32;
+        }
+        None => {
+            m.timer_phase = f32::NAN;
+            m.timer_phase_variance = f32::INFINITY;
+        }
+    }
+    for e in tracker.estimates().iter().take(m.tracks.len()) {
+        let n = m.count as usize;
+        let mut probs = [0.0f32; 7];
+        for (p, v) in probs.iter_mut().zip(e.mode_probabilities) {
+            *p = v as f32;
+        }
+        m.tracks[n] = RobotTrack {
+            id: e.id,
+            kind: if e.class == Class::Obstacle {
+                robot_kind::OBSTACLE
+            } else {
+                robot_kind::TARGET
+            },
+            color: match e.class {
+                Class::Red => color::RED,
+                Class::Green => color::GREEN,
+                Class::Obstacle => color::UNKNOWN,
+            },
+            components: e.components as u32,
+            position: [e.mean[0] as f32, e.mean[1] as f32],
+            heading: e.mean[2] as f32,
+            speed: e.speed as f32,
+            covariance: e.cov.map(|v| v as f32),
+            mode_probabilities: probs,
+            time_in_mode: e.time_in_mode as f32,
+            reserved: 0,
+            last_seen_ns: (e.last_seen.max(0.0) * 1e9).round() as u64,
+        };
+        m.count += 1;
+    }
+    m
+}
+
+fn detections_of_targets(t: &Targets) -> Vec<Detection> {
+    t.detections
+        .iter()
+        .take(t.count as usize)
+        .filter_map(|d| {
+            let class = match d.color {
+                color::RED => Class::Red,
+                color::GREEN => Class::Green,
+                _ => return None,
+            };
+            Some(Detection {
+                class,
+                position: [d.position[0] as f64, d.position[1] as f64],
+                covariance: d.position_covariance.map(|v| v as f64),
+            })
+        })
+        .collect()
+}
+
+fn detections_of_obstacles(o: &Obstacles) -> Vec<Detection> {
+    o.detections
+        .iter()
+        .take(o.count as usize)
+        .map(|d| Detection {
+            class: Class::Obstacle,
+            position: [d.position[0] as f64, d.position[1] as f64],
+            covariance: d.position_covariance.map(|v| v as f64),
+        })
+        .collect()
+}
+
+impl UkfStage {
+    /// The vehicle's pose: the footprint's, and its own touches and blocks given to the tracker.
+    fn on_local(&mut self, l: &msgs::VehicleLocalPosition) {
+        self.pose = Some((l.position, l.orientation));
+        if !self.started {
+            return;
+        }
+        // Tracks as of the last detection (at most a camera frame old): the filters are
+        // predicted to the pose's time only when the drone did touch or block something.
+        let f = |v: [f32; 3]| v.map(f64::from);
+        let events = self
+            .contact
+            .on_pose(f(l.position), f(l.velocity), &self.tracker.estimates());
+        if !events.is_empty() {
+            self.advance(l.header.stamp_ns);
+        }
+        for e in events {
+            match e {
+                DroneEvent::TopTouch(_) => self.touches += 1,
+                DroneEvent::Block(_) => self.blocks += 1,
+            }
+            self.tracker.event(e);
+        }
+    }
+}
+
+impl Stage for UkfStage {
+    fn name(&self) -> String {
+        "ukf".into()
+    }
+    fn inputs(&self) -> Vec<&'static TopicInfo> {
+        vec![TARGETS.info, OBSTACLES.info, VEHICLE_LOCAL_POSITION.info]
+    }
+    fn outputs(&self) -> Vec<&'static TopicInfo> {
+        vec![TRACKS.info]
+    }
+    fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
+        for r in inbox {
+            if let Some(p) = r.get(VEHICLE_LOCAL_POSITION) {
+                self.on_local(&p);
+            } else if let Some(t) = r.get(TARGETS) {
+                self.fuse(
+                    t.header.stamp_ns,
+                    &detections_of_targets(&t),
+                    &TARGET_CLASSES,
+                );
+                out.publish(TRACKS, &tracks_message(&self.tracker, t.header.stamp_ns))?;
+            } else if let Some(o) = r.get(OBSTACLES) {
+                self.fuse(
+                    o.header.stamp_ns,
+                    &detections_of_obstacles(&o),
+                    &[Class::Obstacle],
+                );
+            }
+        }
+        Ok(())
+    }
+    fn report(&self) -> serde_json::Value {
+        let est = self.tracker.estimates();
+        serde_json::json!({
+            "tracks": est.iter().filter(|e| e.status == ukf::tracker::Status::Confirmed).count(),
+            "retired": est.iter().filter(|e| matches!(e.status, ukf::tracker::Status::Retired(_))).count(),
+            "own_top_touches": self.touches,
+            "own_blocks": self.blocks,
+        })
+    }
+}
