@@ -91,58 +91,150 @@ fn sim_writes_a_log_that_info_describes() {
     );
 }
 
+/// `(topic, log time, bytes)` of the raw messages on `topics`.
+fn on(v: &[(String, u64, Vec<u8>)], topics: &[&str]) -> Vec<(String, u64, Vec<u8>)> {
+    v.iter()
+        .filter(|m| topics.contains(&m.0.as_str()))
+        .cloned()
+        .collect()
+}
+
+fn replay(log: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let summary = out.with_extension("json");
+    run_ok(
+        m7().arg("replay")
+            .arg(log)
+            .arg("--log")
+            .arg(out)
+            .arg("--summary-json")
+            .arg(&summary)
+            .args(extra),
+    );
+    serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap()
+}
+
+/// What the companion computes.
+const OUTPUTS: [&str; 7] = [
+    "tracks",
+    "decision",
+    "trajectory",
+    "setpoint",
+    "mavlink/to_autopilot",
+    "vehicle_status",
+    "vehicle_local_position",
+];
+/// What the simulator fed it.
+const INPUTS: [&str; 6] = [
+    "clock",
+    "imu",
+    "range",
+    "targets",
+    "obstacles",
+    "mavlink/from_autopilot",
+];
+
 #[test]
-fn same_seed_same_bytes_and_replay_reproduces_inputs() {
+fn same_seed_same_bytes_and_replay_reruns_the_companion_byte_for_byte() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, _) = sim(
-        dir.path(),
-        "a",
-        &[
-            "--set",
-            "mission.log_profile=replay",
-            "--set",
-            "arena.seed=5",
-        ],
-    );
-    let (b, _) = sim(
-        dir.path(),
-        "b",
-        &[
-            "--set",
-            "mission.log_profile=replay",
-            "--set",
-            "arena.seed=5",
-        ],
-    );
+    let args = ["--set", "arena.seed=5", "--set", "mission.duration=6"];
+    let (a, _) = sim(dir.path(), "a", &args);
+    let (b, _) = sim(dir.path(), "b", &args);
     let ma = raw_messages(&a);
     assert!(ma.len() > 400);
     assert_eq!(ma, raw_messages(&b));
-    // Replay re-runs the stack on the recorded inputs (the simulator is not part of it).
-    let inputs = |v: Vec<(String, u64, Vec<u8>)>| -> Vec<(String, u64, Vec<u8>)> {
-        v.into_iter()
-            .filter(|m| msgs::topics::find(&m.0).is_some_and(|t| t.replay_input))
-            .collect()
-    };
-    let ma = inputs(ma);
+    // Replay re-runs every companion stage on the recorded boundary (the simulator is not part
+    // of it): the outputs come out again, byte for byte.
     let replayed = dir.path().join("replayed.mcap");
-    let summary = dir.path().join("replay.json");
-    run_ok(
-        m7().arg("replay")
-            .arg(&a)
-            .arg("--log")
-            .arg(&replayed)
-            .arg("--summary-json")
-            .arg(&summary),
-    );
+    let s = replay(&a, &replayed, &[]);
+    let mr = raw_messages(&replayed);
+    for t in OUTPUTS {
+        let (x, y) = (on(&ma, &[t]), on(&mr, &[t]));
+        assert!(!x.is_empty(), "the run published no `{t}`");
+        assert_eq!(
+            x.len(),
+            y.len(),
+            "`{t}`: {} recorded, {} replayed",
+            x.len(),
+            y.len()
+        );
+        assert!(x == y, "`{t}` differs after replay");
+    }
     assert_eq!(
-        ma,
-        raw_messages(&replayed),
-        "replay must reproduce every recorded input byte for byte"
+        on(&ma, &INPUTS),
+        on(&mr, &INPUTS),
+        "the boundary re-published as recorded"
     );
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert!(
+        on(&mr, &["truth", "events"]).is_empty(),
+        "truth is not an input"
+    );
     assert_eq!(s["seed"], 5);
-    assert_eq!(s["replayed_messages"].as_u64().unwrap(), ma.len() as u64);
+    assert_eq!(
+        s["replayed_messages"].as_u64().unwrap(),
+        on(&ma, &INPUTS).len() as u64
+    );
+    assert!(s["recorded_summary"]["stages"].is_array(), "{s}");
+    // The replay of a replay is the same again.
+    let twice = dir.path().join("twice.mcap");
+    replay(&replayed, &twice, &[]);
+    assert!(on(&raw_messages(&twice), &OUTPUTS) == on(&mr, &OUTPUTS));
+    // With another tracker gate the tracks change; the flight, which does not read them, not.
+    let gated = dir.path().join("gated.mcap");
+    replay(&a, &gated, &["--set", "mission.tracking.gate=0.6"]);
+    let mg = raw_messages(&gated);
+    assert!(
+        on(&mg, &["tracks"]) != on(&ma, &["tracks"]),
+        "--set changed nothing"
+    );
+    assert!(on(&mg, &["setpoint"]) == on(&ma, &["setpoint"]));
+}
+
+#[test]
+fn replay_of_a_log_without_the_boundary_says_what_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = run_ok(m7().args(["config", "--print"])).stdout;
+    let path = dir.path().join("thin.mcap");
+    let mut rc = log::RecorderConfig::new(&path, log::Profile::Default);
+    rc.metadata.insert("command".into(), "sim".into());
+    rc.metadata
+        .insert("config".into(), String::from_utf8(cfg).unwrap());
+    let mut rec = log::McapRecorder::create(rc).unwrap();
+    rec.record_message(
+        msgs::topics::CLOCK,
+        &msgs::Clock {
+            header: msgs::Header::default(),
+            tick: 0,
+            real_time_factor: 1.0,
+            reserved: 0,
+        },
+    )
+    .unwrap();
+    rec.finish().unwrap();
+    let out = m7()
+        .arg("replay")
+        .arg(&path)
+        .arg("--log")
+        .arg(dir.path().join("x.mcap"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for t in [
+        "`targets`",
+        "`obstacles`",
+        "`mavlink/from_autopilot`",
+        "cannot be replayed",
+    ] {
+        assert!(err.contains(t), "{t} not in: {err}");
+    }
+    // A log of `m7 sitl` has no companion to re-run.
+    let (sitl_cfg, _) = (dir.path().join("sitl.mcap"), ());
+    let mut rc = log::RecorderConfig::new(&sitl_cfg, log::Profile::Default);
+    rc.metadata.insert("command".into(), "sitl".into());
+    log::McapRecorder::create(rc).unwrap().finish().unwrap();
+    let out = m7().arg("replay").arg(&sitl_cfg).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("recorded by `m7 sitl`"));
 }
 
 #[test]

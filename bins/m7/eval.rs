@@ -77,7 +77,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
         acfg.seed = seed;
         acfg.drone = false;
         let mut arena = arena_sim::Arena::new(acfg);
-        let tracker = ukf::tracker::Tracker::new(ukf::tracker::TrackerConfig::mission7(), 0.0);
+        let tracker = ukf::tracker::Tracker::new(cfg.mission.tracking.tracker(&cfg.arena), 0.0);
         let mut ev = ukf::eval::Evaluation::new(tracker, cameras.clone(), seed);
         ev.keep_series = csv.is_some();
         let wall = std::time::Instant::now();

@@ -308,21 +308,14 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
         );
     }
     let stages = companion(&cfg, AutopilotLink::Bus)?;
-    let boundary = stack::boundary_inputs(&stages);
     // What the simulator fed the companion: without these the replay would be hollow.
-    let required: Vec<_> = boundary
-        .iter()
-        .copied()
-        .filter(|t| {
-            [
-                msgs::topics::MAVLINK_FROM_AUTOPILOT.info.name,
-                msgs::topics::TARGETS.info.name,
-                msgs::topics::OBSTACLES.info.name,
-            ]
-            .contains(&t.name)
-        })
+    use msgs::topics::{MAVLINK_FROM_AUTOPILOT, OBSTACLES, TARGETS};
+    let required: Vec<_> = stack::boundary_inputs(&stages)
+        .into_iter()
+        .filter(|t| [MAVLINK_FROM_AUTOPILOT.info, TARGETS.info, OBSTACLES.info].contains(t))
         .collect();
-    let plan = stack::replay::plan(&info, &boundary, &required, stack::sim::tick_ns(&cfg))?;
+    let outputs = stack::companion::outputs(&stages);
+    let plan = stack::replay::plan(&info, &outputs, &required, stack::sim::tick_ns(&cfg))?;
     let clock = Arc::new(SimClock::new());
     let mut run = Run::start(
         &args,

@@ -89,6 +89,34 @@ pub struct Mission {
     pub log_compress: bool,
     pub flight: Flight,
     pub traj: TrajSettings,
+    pub tracking: TrackingSettings,
+}
+
+/// The tracker (`[tracking]` in `mission.toml`): the association gates and confirmation.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingSettings {
+    /// Association gate on the squared Mahalanobis distance `[-]` (2 dof).
+    pub gate: f64,
+    /// The gate of a track not detected for 1 s `[-]`.
+    pub stale_gate: f64,
+    /// Detections that confirm a new track `[-]`.
+    pub confirm_hits: u32,
+}
+
+impl TrackingSettings {
+    /// The tracker for `arena` with these settings.
+    pub fn tracker(&self, arena: &Arena) -> ukf::tracker::TrackerConfig {
+        let mut t = ukf::tracker::TrackerConfig::for_arena(
+            arena.size,
+            arena.target_count,
+            arena.obstacle_count,
+        );
+        t.gate = self.gate;
+        t.stale_gate = self.stale_gate;
+        t.confirm_hits = self.confirm_hits;
+        t
+    }
 }
 
 /// The trajectory stage (`[traj]` in `mission.toml`).
@@ -647,6 +675,24 @@ impl Config {
             "m",
         );
         c.range("mission", "flight.hover", f.hover, 0.0, 60.0, "s");
+        let tr = &m.tracking;
+        c.range("mission", "tracking.gate", tr.gate, 0.5, 100.0, "");
+        c.range(
+            "mission",
+            "tracking.stale_gate",
+            tr.stale_gate,
+            0.1,
+            100.0,
+            "",
+        );
+        c.range(
+            "mission",
+            "tracking.confirm_hits",
+            tr.confirm_hits as f64,
+            1.0,
+            100.0,
+            "",
+        );
         let ap = &self.vehicle.autopilot;
         c.range(
             "vehicle",

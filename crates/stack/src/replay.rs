@@ -1,8 +1,9 @@
 //! A log as the companion graph's source (`m7 replay`).
 //!
 //! The companion is built again from the configuration the log recorded (with `--set`
-//! overrides applied), and the log re-publishes its **boundary** only: the topics the companion
-//! reads and none of its stages publishes ([`crate::companion::boundary_inputs`]). The replay
+//! overrides applied), and the log re-publishes its **boundary** only: the recorded inputs
+//! (sensors, cameras, the clock, `mavlink/from_autopilot`, and from `m7 sim` the stand-in
+//! detector's `targets` and `obstacles`) that none of the companion's stages publishes. The replay
 //! walks the recorded run's ticks (`mission.tick_rate` from 0 to the last recorded tick): at
 //! tick `t_k` it sets the clock, publishes every boundary message stamped in `(t_(k-1), t_k]`
 //! and settles the graph, as the simulator did. Every stage therefore sees what it saw in the
@@ -18,7 +19,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// What can be replayed from a log.
 #[derive(Debug, Clone)]
 pub struct ReplayPlan {
-    /// Boundary topics the log has, re-published.
+    /// Input topics the log has, re-published.
     pub inputs: Vec<&'static TopicInfo>,
     /// The lockstep tick `[ns]`.
     pub tick_ns: u64,
@@ -26,13 +27,13 @@ pub struct ReplayPlan {
     pub end_ns: u64,
 }
 
-/// The boundary inputs of a companion (`boundary`) checked against what `info` recorded. A
-/// topic the companion needs that the log lacks is an error naming it, unless nothing was ever
-/// published on it in the recorded run's kind (`odometry` before `vio` exists, cameras that no
-/// stage reads).
+/// What to re-publish from `info`'s log around a companion that publishes `outputs`: every
+/// recorded input topic (sensors, cameras, the clock, the autopilot's bytes, the stand-in
+/// detections: [`msgs::TopicInfo::replay_input`]) that no companion stage publishes. A topic in
+/// `required` that the log lacks is an error naming it.
 pub fn plan(
     info: &LogInfo,
-    boundary: &[&'static TopicInfo],
+    outputs: &[&'static TopicInfo],
     required: &[&'static TopicInfo],
     tick_ns: u64,
 ) -> Result<ReplayPlan> {
@@ -44,7 +45,7 @@ pub fn plan(
         .collect();
     if !missing.is_empty() {
         bail!(
-            "{} cannot be replayed: it lacks {} (the `{}` profile recorded it without them), which the companion reads; record with the default or the replay profile of this version",
+            "{} cannot be replayed: it lacks {}, which the companion reads (the `{}` profile recorded it without them); record with the default or the replay profile of this version",
             info.path.display(),
             missing
                 .iter()
@@ -54,7 +55,10 @@ pub fn plan(
             info.profile().unwrap_or("unknown"),
         );
     }
-    let inputs: Vec<_> = boundary.iter().copied().filter(|t| has(t)).collect();
+    let inputs: Vec<_> = msgs::TOPICS
+        .iter()
+        .filter(|t| t.replay_input && has(t) && !outputs.iter().any(|o| o.name == t.name))
+        .collect();
     let clock_end = info
         .channels
         .iter()

@@ -18,7 +18,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ukf::contact::{ContactConfig, ContactMonitor};
 use ukf::eval::DetectionModel;
 use ukf::footprint::Footprint;
-use ukf::tracker::{Class, Detection, DroneEvent, Frame, Tracker, TrackerConfig};
+use ukf::tracker::{Class, Detection, DroneEvent, Frame, Tracker};
 
 /// The cameras whose footprint counts for detection (`vision`'s colour cameras).
 pub const DETECTION_CAMERAS: [&str; 5] = ["down", "front", "left", "right", "back"];
@@ -74,10 +74,7 @@ impl UkfStage {
         let a = &cfg.arena;
         let [hx, _, hz] = arena_sim::world::DRONE_HALF_EXTENTS;
         UkfStage {
-            tracker: Tracker::new(
-                TrackerConfig::for_arena(a.size, a.target_count, a.obstacle_count),
-                0.0,
-            ),
+            tracker: Tracker::new(cfg.mission.tracking.tracker(a), 0.0),
             model: DetectionModel::default(),
             cameras: detection_cameras(&cfg.rig),
             contact: ContactMonitor::new(ContactConfig::mission7(hx as f64, hz as f64)),
