@@ -23,9 +23,13 @@ pub struct TrajArgs {
     /// Leave the end velocity, acceleration and jerk free (the optimiser chooses).
     #[arg(long, conflicts_with = "end_velocity")]
     pub free_end: bool,
-    /// Altitude floor and ceiling, world ENU z [m]: "FLOOR,CEILING".
+    /// Altitude floor and ceiling, world ENU z [m]: "FLOOR,CEILING" [default: mission.toml's
+    /// traj.altitude_limits, as the `traj` stage plans].
     #[arg(long, value_name = "FLOOR,CEILING")]
     pub altitude: Option<String>,
+    /// Plan without the altitude band and the arena's bounds (the closed-form minimum snap).
+    #[arg(long, conflicts_with = "altitude")]
+    pub unbounded: bool,
     /// Keep-out columns (obstacle poles): "x,y,radius; ..." [m].
     #[arg(long, value_name = "X,Y,R; ...")]
     pub keep_out: Option<String>,
@@ -101,8 +105,9 @@ fn list<T>(s: &str, what: &str, f: impl Fn(&str, &str) -> Result<T>) -> Result<V
         .collect()
 }
 
-/// The problem the arguments describe.
-pub fn problem(a: &TrajArgs) -> Result<Problem> {
+/// The problem the arguments describe, inside `cfg`'s arena (x, y in `[0, arena.size]`) and
+/// altitude band unless `--unbounded`.
+pub fn problem(a: &TrajArgs, cfg: &Config) -> Result<Problem> {
     let waypoints = list(&a.waypoints, "--waypoints: waypoint", |x, w| {
         let v = numbers_of(x, &[3, 4], w)?;
         Ok(Waypoint {
@@ -134,6 +139,28 @@ pub fn problem(a: &TrajArgs) -> Result<Problem> {
             bail!("--altitude: the floor {lo} m is above the ceiling {hi} m");
         }
         p.constraints.altitude = Some([lo, hi]);
+    } else if !a.unbounded {
+        p.constraints.altitude = Some(cfg.mission.traj.altitude_limits);
+    }
+    if !a.unbounded {
+        let size = cfg.arena.size;
+        for (i, w) in p.waypoints.iter().enumerate() {
+            let [x, y, _] = w.position;
+            if !(0.0..=size).contains(&x) || !(0.0..=size).contains(&y) {
+                bail!(
+                    "--waypoints: waypoint {} ({x}, {y}) lies outside the {size} m arena (arena.toml; --unbounded plans anyway)",
+                    i + 1
+                );
+            }
+        }
+        let [lo, hi] = p.constraints.altitude.unwrap_or([f64::MIN, f64::MAX]);
+        p.constraints.corridors = (0..p.waypoints.len() - 1)
+            .map(|segment| traj::Corridor {
+                segment,
+                min: [0.0, 0.0, lo],
+                max: [size, size, hi],
+            })
+            .collect();
     }
     if let Some(s) = &a.keep_out {
         p.constraints.keep_out = list(s, "--keep-out: column", |x, w| {
@@ -161,7 +188,7 @@ pub fn run(a: TrajArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(config::default_dir);
     let cfg = Config::load(&dir, &a.config.overrides)?;
-    let problem = problem(&a)?;
+    let problem = problem(&a, &cfg)?;
     let model = Model::new(&crate::traj_stage::planner_vehicle(&cfg.vehicle))
         .map_err(|e| anyhow::anyhow!("vehicle.toml: {e}"))?;
     let mut opts = MinTimeOptions::default();

@@ -64,8 +64,8 @@ pub const ROBOT_FRICTION: f32 = 0.3;
 pub const POLE_RADIUS: f32 = 0.05;
 /// Half extents of the drone's collision box (frame and legs) `[m]`.
 pub const DRONE_HALF_EXTENTS: [f32; 3] = [0.35, 0.35, 0.15];
-/// Standard gravity `[m/s^2]`.
-pub const GRAVITY: f64 = 9.81;
+/// Gravity `[m/s^2]` ([`msgs::GRAVITY`], shared with the planner).
+pub const GRAVITY: f64 = msgs::GRAVITY;
 /// Two shapes closer than this touch: bumpers, top switches and crashes `[m]`.
 pub const TOUCH_DISTANCE: f32 = 1e-3;
 /// A robot joins the rapier world when another robot's footprint or the drone's box comes

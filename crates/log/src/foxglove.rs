@@ -233,6 +233,7 @@ pub fn pose_in_frame(ns: u64, frame: &str, position: [f32; 3], orientation: [f32
     )
 }
 
+/// A `foxglove.SceneEntity` as a JSON value (the rare views: trajectories, the arena).
 fn entity(
     ns: u64,
     id: String,
@@ -245,16 +246,62 @@ fn entity(
            "cylinders": cylinders, "lines": lines, "triangles": [], "texts": [], "models": []})
 }
 
-/// The robots of a [`Truth`] as a `foxglove.SceneUpdate`: targets as discs with their plate
-/// colour, obstacles grey with their pole; removed robots are deleted.
-pub fn truth_scene(t: &Truth) -> Value {
+fn jrgba(r: f32, g: f32, b: f32, a: f32) -> String {
+    format!(
+        "{{\"r\":{},\"g\":{},\"b\":{},\"a\":{}}}",
+        jnum(r),
+        jnum(g),
+        jnum(b),
+        jnum(a)
+    )
+}
+
+/// A `foxglove.CylinderPrimitive` (`cylinder`) or `CubePrimitive` as JSON text.
+fn jprimitive(
+    cylinder: bool,
+    position: [f32; 3],
+    q: [f32; 4],
+    size: [f32; 3],
+    color: &str,
+) -> String {
+    format!(
+        "{{\"pose\":{{\"position\":{},\"orientation\":{}}},\"size\":{},{}\"color\":{color}}}",
+        jv3(position),
+        jq4(q),
+        jv3(size),
+        if cylinder {
+            "\"bottom_scale\":1.0,\"top_scale\":1.0,"
+        } else {
+            ""
+        }
+    )
+}
+
+/// A `foxglove.SceneEntity` in `world` with these cubes and cylinders (JSON texts), as JSON
+/// text. Ids must not need escaping.
+fn jentity(ns: u64, id: &str, cubes: &[String], cylinders: &[String]) -> String {
+    format!(
+        "{{\"timestamp\":{},\"frame_id\":\"world\",\"id\":\"{id}\",\"lifetime\":{{\"sec\":0,\"nsec\":0}},\"frame_locked\":false,\"metadata\":[],\"arrows\":[],\"cubes\":[{}],\"spheres\":[],\"cylinders\":[{}],\"lines\":[],\"triangles\":[],\"texts\":[],\"models\":[]}}",
+        jstamp(ns),
+        cubes.join(","),
+        cylinders.join(",")
+    )
+}
+
+/// The robots of a [`Truth`] as a `foxglove.SceneUpdate` (JSON text, formatted directly: it
+/// runs at 10 Hz for 14 robots): targets as discs with their plate colour, obstacles grey with
+/// their pole; removed robots are deleted.
+pub fn truth_scene(t: &Truth) -> String {
     let ns = t.header.stamp_ns;
     let mut entities = Vec::new();
     let mut deletions = Vec::new();
     for r in t.robots.iter().take(t.robot_count as usize) {
         let id = format!("robot{}", r.id);
         if r.mode == robot_mode::LEFT_FIELD {
-            deletions.push(json!({"timestamp": stamp(ns), "type": 0, "id": id}));
+            deletions.push(format!(
+                "{{\"timestamp\":{},\"type\":0,\"id\":\"{id}\"}}",
+                jstamp(ns)
+            ));
             continue;
         }
         let q = yaw_quat(r.heading);
@@ -262,36 +309,50 @@ pub fn truth_scene(t: &Truth) -> Value {
         let mut cylinders = Vec::new();
         let mut cubes = Vec::new();
         if r.kind == robot_kind::OBSTACLE {
-            cylinders.push(json!({"pose": {"position": v3([x, y, 0.1]), "orientation": q4(q)},
-                "size": v3([0.34, 0.34, 0.2]), "bottom_scale": 1.0, "top_scale": 1.0, "color": rgba(0.5, 0.5, 0.5, 1.0)}));
+            let grey = jrgba(0.5, 0.5, 0.5, 1.0);
+            cylinders.push(jprimitive(true, [x, y, 0.1], q, [0.34, 0.34, 0.2], &grey));
             let h = r.pole_height.max(0.0);
-            cylinders.push(json!({"pose": {"position": v3([x, y, h / 2.0]), "orientation": q4(q)},
-                "size": v3([0.05, 0.05, h]), "bottom_scale": 1.0, "top_scale": 1.0, "color": rgba(0.9, 0.9, 0.9, 1.0)}));
+            let white = jrgba(0.9, 0.9, 0.9, 1.0);
+            cylinders.push(jprimitive(
+                true,
+                [x, y, h / 2.0],
+                q,
+                [0.05, 0.05, h],
+                &white,
+            ));
         } else {
             let c = if r.color == msgs::color::GREEN {
-                rgba(0.1, 0.8, 0.2, 1.0)
+                jrgba(0.1, 0.8, 0.2, 1.0)
             } else {
-                rgba(0.9, 0.1, 0.1, 1.0)
+                jrgba(0.9, 0.1, 0.1, 1.0)
             };
-            cylinders.push(
-                json!({"pose": {"position": v3([x, y, 0.05]), "orientation": q4(q)},
-                "size": v3([0.34, 0.34, 0.1]), "bottom_scale": 1.0, "top_scale": 1.0, "color": c}),
-            );
+            cylinders.push(jprimitive(true, [x, y, 0.05], q, [0.34, 0.34, 0.1], &c));
             // A small cube at the front shows the heading.
             let (s, co) = r.heading.sin_cos();
-            cubes.push(json!({"pose": {"position": v3([x + 0.15 * co, y + 0.15 * s, 0.11]), "orientation": q4(q)},
-                "size": v3([0.04, 0.1, 0.02]), "color": rgba(0.1, 0.1, 0.1, 1.0)}));
+            let black = jrgba(0.1, 0.1, 0.1, 1.0);
+            cubes.push(jprimitive(
+                false,
+                [x + 0.15 * co, y + 0.15 * s, 0.11],
+                q,
+                [0.04, 0.1, 0.02],
+                &black,
+            ));
         }
-        entities.push(entity(ns, id, cubes, cylinders, vec![]));
+        entities.push(jentity(ns, &id, &cubes, &cylinders));
     }
-    json!({"deletions": deletions, "entities": entities})
+    format!(
+        "{{\"deletions\":[{}],\"entities\":[{}]}}",
+        deletions.join(","),
+        entities.join(",")
+    )
 }
 
-/// Tracker estimates as a `foxglove.SceneUpdate`: one translucent disc per track whose
-/// diameter is four standard deviations of its position (the larger axis).
-pub fn tracks_scene(t: &msgs::Tracks) -> Value {
+/// Tracker estimates as a `foxglove.SceneUpdate` (JSON text, at the tracks' 30 Hz): one
+/// translucent disc per track whose diameter is four standard deviations of its position (the
+/// larger axis).
+pub fn tracks_scene(t: &msgs::Tracks) -> String {
     let ns = t.header.stamp_ns;
-    let entities: Vec<Value> = t
+    let entities: Vec<String> = t
         .tracks
         .iter()
         .take(t.count as usize)
@@ -299,16 +360,21 @@ pub fn tracks_scene(t: &msgs::Tracks) -> Value {
             let sd = tr.covariance[0].max(tr.covariance[4]).max(0.0).sqrt();
             let d = (4.0 * sd).max(0.34);
             let c = match tr.color {
-                msgs::color::GREEN => rgba(0.1, 0.8, 0.2, 0.4),
-                msgs::color::RED => rgba(0.9, 0.1, 0.1, 0.4),
-                _ => rgba(0.5, 0.5, 0.5, 0.4),
+                msgs::color::GREEN => jrgba(0.1, 0.8, 0.2, 0.4),
+                msgs::color::RED => jrgba(0.9, 0.1, 0.1, 0.4),
+                _ => jrgba(0.5, 0.5, 0.5, 0.4),
             };
-            let cyl = json!({"pose": {"position": v3([tr.position[0], tr.position[1], 0.15]), "orientation": q4(yaw_quat(tr.heading))},
-                "size": v3([d, d, 0.02]), "bottom_scale": 1.0, "top_scale": 1.0, "color": c});
-            entity(ns, format!("track{}", tr.id), vec![], vec![cyl], vec![])
+            let cyl = jprimitive(
+                true,
+                [tr.position[0], tr.position[1], 0.15],
+                yaw_quat(tr.heading),
+                [d, d, 0.02],
+                &c,
+            );
+            jentity(ns, &format!("track{}", tr.id), &[], &[cyl])
         })
         .collect();
-    json!({"deletions": [], "entities": entities})
+    format!("{{\"deletions\":[],\"entities\":[{}]}}", entities.join(","))
 }
 
 /// A planned trajectory as a `foxglove.SceneUpdate`: its path as a line strip, sampled every

@@ -25,7 +25,8 @@ pub struct RecorderConfig {
     pub thumbnail_period_ns: u64,
     /// Downscale factor of thumbnails `[-]`.
     pub thumbnail_factor: u32,
-    /// Minimum spacing of robot scene updates `[ns]`.
+    /// Minimum spacing of the robots' and the tracks' scene updates (`/viz/truth/robots`,
+    /// `/viz/tracks`) `[ns]`.
     pub scene_period_ns: u64,
     /// Side of the square arena `[m]`.
     pub arena_size: f32,
@@ -81,6 +82,7 @@ pub struct McapRecorder<W: Write + Seek> {
     viz: Viz,
     last_thumbnail: BTreeMap<&'static str, u64>,
     last_scene: Option<u64>,
+    last_tracks_scene: Option<u64>,
     arena_written: bool,
     summary: RecordingSummary,
     frame_buf: Vec<u8>,
@@ -228,6 +230,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             viz,
             last_thumbnail: BTreeMap::new(),
             last_scene: None,
+            last_tracks_scene: None,
             arena_written: false,
             frame_buf: Vec::new(),
             summary: RecordingSummary {
@@ -354,7 +357,7 @@ impl<W: Write + Seek> McapRecorder<W> {
                 .is_none_or(|last| ns >= last + self.cfg.scene_period_ns)
             {
                 self.last_scene = Some(ns);
-                self.write_json(
+                self.write_json_text(
                     self.viz.robots,
                     "/viz/truth/robots",
                     ns,
@@ -368,8 +371,13 @@ impl<W: Write + Seek> McapRecorder<W> {
             self.write_json_text(self.viz.tf, "/tf", ns, &tf)?;
             let pose = foxglove::pose_in_frame(ns, "world", o.position, o.orientation);
             self.write_json_text(self.viz.odometry, "/viz/odometry", ns, &pose)?;
-        } else if let Some(t) = r.get(msgs::topics::TRACKS) {
-            self.write_json(
+        } else if let Some(t) = r.get(msgs::topics::TRACKS)
+            && self
+                .last_tracks_scene
+                .is_none_or(|last| ns >= last + self.cfg.scene_period_ns)
+        {
+            self.last_tracks_scene = Some(ns);
+            self.write_json_text(
                 self.viz.tracks,
                 "/viz/tracks",
                 ns,

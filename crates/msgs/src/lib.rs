@@ -28,6 +28,9 @@ pub use topics::{ImageTopic, TOPICS, Topic, TopicInfo, TopicKind, TopicVisitor, 
 
 /// Number of target robots in Mission 7.
 pub const MAX_TARGETS: usize = 10;
+/// Gravity `[m/s^2]`, world ENU −z: the one value the simulator's physics, its autopilot's
+/// controller and the trajectory planner all use.
+pub const GRAVITY: f64 = 9.81;
 /// Number of obstacle robots in Mission 7.
 pub const MAX_OBSTACLES: usize = 4;
 /// Capacity of every per-robot array: 10 targets + 4 obstacles.

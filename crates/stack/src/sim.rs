@@ -16,7 +16,6 @@ use anyhow::{Context, Result};
 use arena_sim::autopilot::Sensors;
 use arena_sim::{Arena, ArenaConfig, Autopilot, LinkKind};
 use bus::{Inbox, Source};
-use camera::CameraModel;
 use mavlink_link::Transport;
 use msgs::topics::*;
 use msgs::{
@@ -27,6 +26,7 @@ use rand::SeedableRng;
 use serde_json::json;
 use std::net::UdpSocket;
 use ukf::eval::DetectionModel;
+use ukf::footprint::FootprintModel;
 use ukf::tracker::Class;
 
 /// The component id of the simulated autopilot (`MAV_COMP_ID_AUTOPILOT1`).
@@ -94,7 +94,7 @@ pub enum AutopilotLinks {
 /// at σ 0.10 m, plus 0.1 false alarms per frame.
 pub struct SimDetector {
     model: DetectionModel,
-    cameras: Vec<CameraModel>,
+    footprint: FootprintModel,
     rng: rand_pcg::Pcg64Mcg,
     next_ns: u64,
     frame: u64,
@@ -105,7 +105,7 @@ impl SimDetector {
     pub fn new(rig: &camera::Rig, seed: u64) -> Self {
         SimDetector {
             model: DetectionModel::default(),
-            cameras: detection_cameras(rig),
+            footprint: DetectionModel::default().footprint_model(&detection_cameras(rig)),
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x7669_7369_6f6e),
             next_ns: 0,
             frame: 0,
@@ -125,7 +125,7 @@ impl SimDetector {
 
     fn detect(&mut self, truth: &Truth) -> (Targets, Obstacles) {
         let d = &truth.drone;
-        let fp = footprint(&self.model, &self.cameras, d.position, d.orientation);
+        let fp = footprint(&self.footprint, d.position, d.orientation);
         let (dets, _) = self.model.detect(truth, &fp, &mut self.rng);
         let header = Header {
             stamp_ns: truth.header.stamp_ns,

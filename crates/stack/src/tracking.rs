@@ -17,7 +17,7 @@ use msgs::{Header, Obstacles, RobotTrack, Targets, TopicInfo, Tracks, color, rob
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ukf::contact::{ContactConfig, ContactMonitor};
 use ukf::eval::DetectionModel;
-use ukf::footprint::Footprint;
+use ukf::footprint::{Footprint, FootprintModel};
 use ukf::tracker::{Class, Detection, DroneEvent, Frame, Tracker};
 
 /// The cameras whose footprint counts for detection (`vision`'s colour cameras).
@@ -34,32 +34,24 @@ pub fn detection_cameras(rig: &camera::Rig) -> Vec<CameraModel> {
         .collect()
 }
 
-/// The floor footprint of `cams` for a body at `p` (world ENU `[m]`) with attitude `q`
+/// The floor footprint of `model` for a body at `p` (world ENU `[m]`) with attitude `q`
 /// (`[x, y, z, w]`, body FLU → world ENU): the one conversion from the message arrays.
-pub(crate) fn footprint(
-    model: &DetectionModel,
-    cams: &[CameraModel],
-    p: [f32; 3],
-    q: [f32; 4],
-) -> Footprint {
+pub(crate) fn footprint(model: &FootprintModel, p: [f32; 3], q: [f32; 4]) -> Footprint {
     let att = UnitQuaternion::from_quaternion(Quaternion::new(
         q[3] as f64,
         q[0] as f64,
         q[1] as f64,
         q[2] as f64,
     ));
-    model.footprint(
-        cams,
-        Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64),
-        att,
-    )
+    model.at(Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64), att)
 }
 
 /// The `ukf` stage.
 pub struct UkfStage {
     tracker: Tracker,
-    model: DetectionModel,
-    cameras: Vec<CameraModel>,
+    footprint: FootprintModel,
+    /// The footprint at the newest pose (targets and obstacles of a frame share it).
+    footprint_at: Option<(([f32; 3], [f32; 4]), Footprint)>,
     contact: ContactMonitor,
     pose: Option<([f32; 3], [f32; 4])>,
     started: bool,
@@ -75,8 +67,8 @@ impl UkfStage {
         let [hx, _, hz] = arena_sim::world::DRONE_HALF_EXTENTS;
         UkfStage {
             tracker: Tracker::new(cfg.mission.tracking.tracker(a), 0.0),
-            model: DetectionModel::default(),
-            cameras: detection_cameras(&cfg.rig),
+            footprint: DetectionModel::default().footprint_model(&detection_cameras(&cfg.rig)),
+            footprint_at: None,
             contact: ContactMonitor::new(ContactConfig::mission7(hx as f64, hz as f64)),
             pose: None,
             started: false,
@@ -106,13 +98,20 @@ impl UkfStage {
     /// footprint at the vehicle's latest pose.
     fn fuse(&mut self, stamp_ns: u64, detections: &[Detection], classes: &[Class]) {
         self.advance(stamp_ns);
+        let empty = Footprint::empty();
         let fp = match self.pose {
-            Some((p, q)) => footprint(&self.model, &self.cameras, p, q),
-            None => Footprint::empty(),
+            Some(pose) => {
+                if self.footprint_at.as_ref().is_none_or(|(at, _)| *at != pose) {
+                    let fp = footprint(&self.footprint, pose.0, pose.1);
+                    self.footprint_at = Some((pose, fp));
+                }
+                self.footprint_at.as_ref().map_or(&empty, |(_, fp)| fp)
+            }
+            None => &empty,
         };
         self.tracker.update(Frame {
             detections,
-            footprint: &fp,
+            footprint: fp,
             classes,
         });
     }

@@ -34,8 +34,8 @@ pub use minsnap::{Boundary, Column, Constraints, Corridor, Problem, Waypoint};
 pub use mintime::{MinTimeOptions, MinTimeReport, plan_min_time};
 pub use poly::{Sample, Trajectory};
 
-/// Standard gravity as the simulator's physics applies it `[m/s^2]`.
-pub const GRAVITY: f64 = 9.81;
+/// Gravity `[m/s^2]` ([`msgs::GRAVITY`], the simulator's).
+pub const GRAVITY: f64 = msgs::GRAVITY;
 
 /// Why a trajectory could not be planned. Each names what the caller can change.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

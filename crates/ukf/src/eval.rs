@@ -36,7 +36,7 @@
 //!   (the mixture's position marginal; its density threshold from 400 samples).
 //!   `coverage_95_beyond`: the same at 10–20, 20–40 and ≥ 40 s (reported, not a target).
 
-use crate::footprint::Footprint;
+use crate::footprint::{Footprint, FootprintModel};
 use crate::tracker::{Class, Detection, Estimate, Frame, Status, Tracker, position_density};
 use crate::unscented::wrap_angle;
 use camera::CameraModel;
@@ -158,14 +158,13 @@ impl DetectionModel {
         position: Vector3<f64>,
         attitude: UnitQuaternion<f64>,
     ) -> Footprint {
-        Footprint::of_cameras(
-            cameras,
-            position,
-            attitude,
-            self.plate_height,
-            self.max_range,
-            12,
-        )
+        self.footprint_model(cameras).at(position, attitude)
+    }
+
+    /// The footprint geometry of `cameras` under this model (plate height, range, 12 samples
+    /// a side), built once for many poses.
+    pub fn footprint_model(&self, cameras: &[CameraModel]) -> FootprintModel {
+        FootprintModel::new(cameras, self.plate_height, self.max_range, 12)
     }
 
     /// One frame's detections of the robots in `truth`; `(detections, false alarms)`.

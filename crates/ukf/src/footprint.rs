@@ -32,6 +32,7 @@ impl Footprint {
 
     /// The footprint of `cameras` on a body at `position` (world ENU `[m]`) with `attitude`
     /// (body FLU → world ENU), on the plane `z = height` `[m]`, cut at `max_range` `[m]`.
+    /// To evaluate the same rig at many poses, build a [`FootprintModel`] once.
     pub fn of_cameras<'a>(
         cameras: impl IntoIterator<Item = &'a CameraModel>,
         position: Vector3<f64>,
@@ -40,34 +41,90 @@ impl Footprint {
         max_range: f64,
         samples: usize,
     ) -> Footprint {
+        FootprintModel::new(cameras, height, max_range, samples).at(position, attitude)
+    }
+
+    /// The area covered, counting overlaps twice `[m²]` (shoelace per polygon).
+    pub fn summed_area(&self) -> f64 {
+        self.polygons
+            .iter()
+            .map(|p| {
+                let mut a = 0.0;
+                for i in 0..p.len() {
+                    let (q, r) = (p[i], p[(i + 1) % p.len()]);
+                    a += q[0] * r[1] - r[0] * q[1];
+                }
+                0.5 * a.abs()
+            })
+            .sum()
+    }
+}
+
+/// A rig's footprint geometry: each camera's mount and the rays (camera frame) through its
+/// border samples, undistorted once. [`FootprintModel::at`] gives the footprint at a pose, the
+/// same as [`Footprint::of_cameras`] without undistorting every border pixel again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FootprintModel {
+    cameras: Vec<(camera::Mount, Vec<Vector3<f64>>)>,
+    height: f64,
+    max_range: f64,
+}
+
+impl FootprintModel {
+    /// `samples` points per side of each camera's image border, on the plane `z = height`
+    /// `[m]`, cut at `max_range` `[m]`.
+    pub fn new<'a>(
+        cameras: impl IntoIterator<Item = &'a CameraModel>,
+        height: f64,
+        max_range: f64,
+        samples: usize,
+    ) -> FootprintModel {
         let samples = samples.max(1);
-        let mut polygons = Vec::new();
-        for cam in cameras {
-            let pose = world_from_camera(position, attitude, &cam.mount);
-            let (w, h) = (cam.intrinsics.width as f64, cam.intrinsics.height as f64);
-            let mut border = Vec::with_capacity(4 * samples);
-            for i in 0..samples {
-                let s = i as f64 / samples as f64;
-                border.push((s * w, 0.0));
-            }
-            for i in 0..samples {
-                let s = i as f64 / samples as f64;
-                border.push((w, s * h));
-            }
-            for i in 0..samples {
-                let s = i as f64 / samples as f64;
-                border.push((w - s * w, h));
-            }
-            for i in 0..samples {
-                let s = i as f64 / samples as f64;
-                border.push((0.0, h - s * h));
-            }
+        let cameras = cameras
+            .into_iter()
+            .map(|cam| {
+                let (w, h) = (cam.intrinsics.width as f64, cam.intrinsics.height as f64);
+                let mut border = Vec::with_capacity(4 * samples);
+                for i in 0..samples {
+                    let s = i as f64 / samples as f64;
+                    border.push((s * w, 0.0));
+                }
+                for i in 0..samples {
+                    let s = i as f64 / samples as f64;
+                    border.push((w, s * h));
+                }
+                for i in 0..samples {
+                    let s = i as f64 / samples as f64;
+                    border.push((w - s * w, h));
+                }
+                for i in 0..samples {
+                    let s = i as f64 / samples as f64;
+                    border.push((0.0, h - s * h));
+                }
+                let rays = border
+                    .into_iter()
+                    .filter_map(|(u, v)| cam.intrinsics.pixel_ray(u, v))
+                    .collect();
+                (cam.mount, rays)
+            })
+            .collect();
+        FootprintModel {
+            cameras,
+            height,
+            max_range,
+        }
+    }
+
+    /// The footprint on a body at `position` (world ENU `[m]`) with `attitude` (body FLU →
+    /// world ENU).
+    pub fn at(&self, position: Vector3<f64>, attitude: UnitQuaternion<f64>) -> Footprint {
+        let (height, max_range) = (self.height, self.max_range);
+        let mut polygons = Vec::with_capacity(self.cameras.len());
+        for (mount, rays) in &self.cameras {
+            let pose = world_from_camera(position, attitude, mount);
             let c = pose.position;
-            let mut poly = Vec::with_capacity(border.len());
-            for (u, v) in border {
-                let Some(ray) = cam.intrinsics.pixel_ray(u, v) else {
-                    continue;
-                };
+            let mut poly = Vec::with_capacity(rays.len());
+            for ray in rays {
                 let d = pose.rotation * ray;
                 let horiz = d.x.hypot(d.y);
                 if horiz < 1e-9 {
@@ -87,21 +144,6 @@ impl Footprint {
             }
         }
         Footprint { polygons }
-    }
-
-    /// The area covered, counting overlaps twice `[m²]` (shoelace per polygon).
-    pub fn summed_area(&self) -> f64 {
-        self.polygons
-            .iter()
-            .map(|p| {
-                let mut a = 0.0;
-                for i in 0..p.len() {
-                    let (q, r) = (p[i], p[(i + 1) % p.len()]);
-                    a += q[0] * r[1] - r[0] * q[1];
-                }
-                0.5 * a.abs()
-            })
-            .sum()
     }
 }
 
