@@ -51,7 +51,7 @@ fn codec(c: &mut Criterion) {
 
 fn controller(c: &mut Criterion) {
     let v = VehicleParams::default_m7();
-    let mut ctl = Controller::new(v.autopilot.control.clone(), &v);
+    let mut ctl = Controller::new(v.autopilot.control.clone(), &v.airframe);
     let target = Target {
         position: [Some(11.0), Some(10.5), Some(2.0)],
         velocity: [Some(0.5), None, None],

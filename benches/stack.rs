@@ -95,9 +95,29 @@ fn median(v: &mut [f64]) -> f64 {
 
 fn game(_: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
-    let runs = 3;
+    // `cargo test --benches` runs this once without `--bench`, on the debug binary: a 5 s game
+    // as a smoke test, then nothing to time.
+    let timing = std::env::args().any(|a| a == "--bench");
+    let (runs, seconds) = if timing { (3, "600") } else { (1, "5") };
     let (mut wall, mut physics) = (Vec::new(), Vec::new());
     for i in 0..runs {
+        if !timing {
+            physics.push(0.0);
+            let log = dir.path().join("smoke.mcap");
+            let out = Command::new(env!("CARGO_BIN_EXE_m7"))
+                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .env("M7_LOG", "warn")
+                .args(["sim", "--no-render", "--duration", seconds, "--log"])
+                .arg(&log)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            continue;
+        }
         // The physics alone, as benches/arena.rs runs it: the floor under the whole game.
         let t = Instant::now();
         let mut a = arena_sim::Arena::new(arena_sim::ArenaConfig::mission7(1));
@@ -114,7 +134,15 @@ fn game(_: &mut Criterion) {
         let out = Command::new(env!("CARGO_BIN_EXE_m7"))
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .env("M7_LOG", "warn")
-            .args(["sim", "--no-render", "--seed", "1", "--log"])
+            .args([
+                "sim",
+                "--no-render",
+                "--seed",
+                "1",
+                "--duration",
+                seconds,
+                "--log",
+            ])
             .arg(&log)
             .arg("--summary-json")
             .arg(&summary)
@@ -133,6 +161,9 @@ fn game(_: &mut Criterion) {
                 size as f64 / 1e6
             );
         }
+    }
+    if !timing {
+        return;
     }
     let (w, p) = (median(&mut wall), median(&mut physics));
     println!(

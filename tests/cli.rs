@@ -250,7 +250,7 @@ fn bad_config_names_file_key_and_range() {
         "{err}"
     );
     let out = m7()
-        .args(["config", "--set", "vehicle.mass=-1"])
+        .args(["config", "--set", "vehicle.airframe.mass=-1"])
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -877,7 +877,21 @@ fn sim_tracks_every_robot_it_sees_beside_the_truth() {
         .map(|m| m.unwrap())
         .filter(|m| m.topic == "/viz/tracks")
         .count();
-    assert_eq!(viz, tracks.len());
+    // The Foxglove view at 10 Hz: one for the first tracks message at or after each 100 ms.
+    let mut last: Option<u64> = None;
+    let due = tracks
+        .iter()
+        .filter(|t| {
+            let ns = t.header.stamp_ns;
+            let d = last.is_none_or(|l| ns >= l + 100_000_000);
+            if d {
+                last = Some(ns);
+            }
+            d
+        })
+        .count();
+    assert_eq!(viz, due);
+    assert!((290..=310).contains(&viz), "{viz} views in 30 s");
     let (mut errors, mut last_count) = (Vec::new(), 0);
     for t in &tracks {
         let Some(gt) = truth
@@ -976,4 +990,49 @@ fn traj_plans_waypoints_from_the_shell() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(want), "{args:?}: {err}");
     }
+}
+
+#[test]
+fn a_ground_station_watches_sim_realtime_on_udp() {
+    // QGroundControl's end: a UDP socket the simulated autopilot's ground-station link sends to.
+    let gcs = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    gcs.set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let port = gcs.local_addr().unwrap().port();
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = m7()
+        .args(["sim", "--realtime", "--no-render", "--duration", "4"])
+        .args(["--set", "mavlink.sitl_gcs_bind=\"127.0.0.1:0\""])
+        .arg("--set")
+        .arg(format!("mavlink.sitl_gcs_remote=\"127.0.0.1:{port}\""))
+        .arg("--log")
+        .arg(dir.path().join("rt.mcap"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let (mut heartbeats, mut positions) = (0, 0);
+    let mut buf = [0u8; 512];
+    while t0.elapsed() < Duration::from_secs(8) && (heartbeats < 2 || positions < 10) {
+        let Ok(n) = gcs.recv(&mut buf) else { continue };
+        // MAVLink 2 frames from system 1, component 1; message id in bytes 7..10.
+        let mut i = 0;
+        while i + 12 <= n && buf[i] == 0xFD {
+            let len = buf[i + 1] as usize;
+            let id = u32::from_le_bytes([buf[i + 7], buf[i + 8], buf[i + 9], 0]);
+            assert_eq!((buf[i + 5], buf[i + 6]), (1, 1), "from the autopilot");
+            match id {
+                0 => heartbeats += 1,
+                32 => positions += 1,
+                _ => {}
+            }
+            i += 12 + len + if buf[i + 2] & 1 == 1 { 13 } else { 0 };
+        }
+    }
+    let status = child.wait().unwrap();
+    assert!(status.success());
+    assert!(
+        heartbeats >= 2 && positions >= 10,
+        "the ground station heard {heartbeats} HEARTBEAT and {positions} LOCAL_POSITION_NED"
+    );
 }

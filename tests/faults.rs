@@ -91,11 +91,11 @@ fn a_panicking_stage_stops_lockstep_with_its_name_and_the_log_keeps_the_summary(
     assert_eq!(reports.len(), 2);
     let r = LogReader::open(&path).unwrap();
     assert!(r.info().complete, "the log is finished");
-    assert_eq!(
-        r.info().messages,
-        10,
-        "every sample up to the fault is in the log"
-    );
+    let imu = r
+        .messages()
+        .filter(|m| m.as_ref().unwrap().topic == "imu")
+        .count();
+    assert_eq!(imu, 10, "every sample up to the fault is in the log");
     let s: serde_json::Value = serde_json::from_str(r.info().summary.as_ref().unwrap()).unwrap();
     assert_eq!(s["failed_stage"], "faulty");
     assert_eq!(

@@ -24,8 +24,9 @@
 //!   LOCAL_POSITION_NED, DISTANCE_SENSOR, EXTENDED_SYS_STATE, SYS_STATUS (simulated battery),
 //!   STATUSTEXT on mode changes and refusals, AUTOPILOT_VERSION on request, TIMESYNC replies.
 
-use crate::control::{self, ControlParams, Controller, Target};
-use crate::vehicle::VehicleParams;
+use crate::control::{self, Controller, Target};
+pub use crate::params::AutopilotParams;
+use crate::params::VehicleParams;
 use mavlink::dialects::common::*;
 use msgs::frames;
 
@@ -60,62 +61,6 @@ pub mod px4_mode {
 
 /// The force-disarm magic number of MAV_CMD_COMPONENT_ARM_DISARM's param2.
 pub const FORCE_DISARM_MAGIC: f32 = 21196.0;
-
-/// The autopilot's parameters (`[autopilot]` in `vehicle.toml`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AutopilotParams {
-    /// MAVLink system id of the vehicle `[-]`.
-    pub system_id: u8,
-    /// Time after boot until the state estimate is valid (EKF2 initialisation) `[s]`.
-    pub estimator_init: f64,
-    /// Setpoint timeout of OFFBOARD (PX4 `COM_OF_LOSS_T`) `[s]`.
-    pub offboard_loss_timeout: f64,
-    /// Time in the failsafe hold after an offboard loss before landing `[s]`.
-    pub offboard_loss_land_delay: f64,
-    /// Distance outside the field that triggers the geofence (land) `[m]`.
-    pub geofence_margin: f64,
-    /// Take-off altitude above the home position (PX4 `MIS_TAKEOFF_ALT`) `[m]`.
-    pub takeoff_altitude: f64,
-    /// Descent speed in LAND (PX4 `MPC_LAND_SPEED`) `[m/s]`.
-    pub land_speed: f64,
-    /// Largest tilt at which arming is allowed `[deg]`.
-    pub max_arm_tilt_deg: f64,
-    /// Disarm this long after landing (PX4 `COM_DISARM_LAND`) `[s]`.
-    pub disarm_after_land: f64,
-    /// Disarm this long after arming if the vehicle did not take off (`COM_DISARM_PRFLT`) `[s]`.
-    pub disarm_preflight: f64,
-    /// Battery cells in series `[-]`.
-    pub battery_cells: u32,
-    /// Battery capacity `[A h]`.
-    pub battery_capacity: f64,
-    /// Battery current per newton of total thrust `[A/N]`.
-    pub battery_current_per_newton: f64,
-    /// The cascaded controller.
-    pub control: ControlParams,
-}
-
-impl AutopilotParams {
-    /// The shipped `vehicle.toml` values.
-    pub fn default_m7() -> Self {
-        AutopilotParams {
-            system_id: 1,
-            estimator_init: 1.0,
-            offboard_loss_timeout: 0.5,
-            offboard_loss_land_delay: 3.0,
-            geofence_margin: 1.0,
-            takeoff_altitude: 2.5,
-            land_speed: 0.7,
-            max_arm_tilt_deg: 20.0,
-            disarm_after_land: 2.0,
-            disarm_preflight: 10.0,
-            battery_cells: 6,
-            battery_capacity: 10.0,
-            battery_current_per_newton: 0.6,
-            control: ControlParams::default_m7(),
-        }
-    }
-}
 
 /// Flight modes of the simulated autopilot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -329,7 +274,7 @@ impl Autopilot {
     ) -> Autopilot {
         let takeoff_altitude = params.takeoff_altitude;
         Autopilot {
-            ctl: Controller::new(params.control.clone(), vehicle),
+            ctl: Controller::new(params.control.clone(), &vehicle.airframe),
             p: params,
             v: vehicle.clone(),
             field: field_size,

@@ -6,11 +6,11 @@
 //! controllers run in NED/FRD; the structure and the gains' meaning are the same, only the
 //! signs of the frame axes differ (the MAVLink face of the autopilot converts at its boundary).
 
-use crate::vehicle::VehicleParams;
+use msgs::Airframe;
 
-/// Gravity `[m/s^2]`: the physics' own ([`crate::world::GRAVITY`]), so the hover
+/// Gravity `[m/s^2]`: the physics' own ([`msgs::GRAVITY`]), so the hover
 /// feed-forward balances the weight the simulator applies (it was 9.80665 against 9.81).
-pub const G: f64 = crate::world::GRAVITY;
+pub const G: f64 = msgs::GRAVITY;
 
 /// Controller gains and limits (`[autopilot]` in `vehicle.toml`). PX4 parameter names in the
 /// docs are the closest equivalents.
@@ -125,7 +125,7 @@ pub struct Output {
 #[derive(Debug, Clone)]
 pub struct Controller {
     p: ControlParams,
-    v: VehicleParams,
+    v: Airframe,
     vel_int: [f64; 3],
     rate_int: [f64; 3],
     prev_vel_err: Option<[f64; 3]>,
@@ -249,7 +249,7 @@ fn quat_from_axes(x: [f64; 3], y: [f64; 3], z: [f64; 3]) -> [f64; 4] {
 
 impl Controller {
     /// A controller for `vehicle` with gains `params`, integrators at zero.
-    pub fn new(params: ControlParams, vehicle: &VehicleParams) -> Controller {
+    pub fn new(params: ControlParams, vehicle: &Airframe) -> Controller {
         Controller {
             p: params,
             v: vehicle.clone(),
@@ -448,9 +448,9 @@ impl Controller {
         let mut rp = [0.0; 4];
         let mut yaw = [0.0; 4];
         for i in 0..4 {
-            // Inverse of `VehicleParams::wrench` for the symmetric X frame.
+            // Inverse of `Airframe::wrench` for the symmetric X frame.
             rp[i] = (pos[i][1].signum() * tau[0] - pos[i][0].signum() * tau[1]) / (4.0 * d);
-            yaw[i] = VehicleParams::MOTOR_YAW_SIGN[i] * tau[2] / (4.0 * k);
+            yaw[i] = Airframe::MOTOR_YAW_SIGN[i] * tau[2] / (4.0 * k);
         }
         let mut saturated = false;
         // Roll/pitch spread larger than the motors' range: scale it down.

@@ -17,6 +17,7 @@ pub mod autopilot;
 pub mod control;
 pub mod firmware;
 pub mod layout;
+pub mod params;
 pub mod sensors;
 pub mod vehicle;
 pub mod world;

@@ -413,11 +413,11 @@ impl Arena {
             let [hx, hy, hz] = DRONE_HALF_EXTENTS;
             let mass = MassProperties::new(
                 Vector::ZERO,
-                v.mass as f32,
+                v.airframe.mass as f32,
                 Vector::new(
-                    v.inertia[0] as f32,
-                    v.inertia[1] as f32,
-                    v.inertia[2] as f32,
+                    v.airframe.inertia[0] as f32,
+                    v.airframe.inertia[1] as f32,
+                    v.airframe.inertia[2] as f32,
                 ),
             );
             let body = RigidBodyBuilder::dynamic()
@@ -615,10 +615,10 @@ impl Arena {
             let b = &mut self.world.bodies[d.body];
             let q = *b.rotation();
             let wake = d.motors.armed || collective > 0.0;
-            let force =
-                q * Vector::new(0.0, 0.0, collective as f32) - b.linvel() * p.linear_drag as f32;
+            let force = q * Vector::new(0.0, 0.0, collective as f32)
+                - b.linvel() * p.airframe.linear_drag as f32;
             let torque = q * Vector::new(tau[0] as f32, tau[1] as f32, tau[2] as f32)
-                - b.angvel() * p.angular_drag as f32;
+                - b.angvel() * p.airframe.angular_drag as f32;
             b.reset_forces(false);
             b.reset_torques(false);
             b.add_force(force, wake);

@@ -36,7 +36,7 @@ fn free_fall_matches_the_closed_form_with_linear_drag() {
     let z0 = 5.0;
     a.place_drone([10.0, 10.0, z0]);
     let p = VehicleParams::default_m7();
-    let (m, c) = (p.mass, p.linear_drag);
+    let (m, c) = (p.airframe.mass, p.airframe.linear_drag);
     for k in 1..=100 {
         a.step();
         let t = k as f64 * 0.005;
@@ -55,7 +55,7 @@ fn hover_thrust_balances_weight() {
     let mut a = empty_arena();
     let p = VehicleParams::default_m7();
     a.place_drone([10.0, 10.0, 3.0]);
-    let hover = p.mass * GRAVITY / 4.0;
+    let hover = p.airframe.mass * GRAVITY / 4.0;
     a.set_armed(true);
     a.set_motor_commands([Motors::command_for(&p, hover); 4]);
     for _ in 0..100 {
@@ -63,7 +63,7 @@ fn hover_thrust_balances_weight() {
     }
     let thrust: f64 = a.motor_thrust().iter().sum();
     assert!(
-        (thrust - p.mass * GRAVITY).abs() / (p.mass * GRAVITY) < 0.01,
+        (thrust - p.airframe.mass * GRAVITY).abs() / (p.airframe.mass * GRAVITY) < 0.01,
         "4 × thrust = {thrust} N"
     );
     let (_, v0) = a.drone_state().unwrap();
@@ -93,7 +93,7 @@ fn motor_step_response_has_the_configured_time_constant() {
     m.command = [1.0, 0.5, 0.25, 0.0];
     let target = m.target(&p);
     let dt = 0.005;
-    let steps = (p.motor_time_constant / dt).round() as usize; // 7 steps = 35 ms
+    let steps = (p.airframe.motor_time_constant / dt).round() as usize; // 7 steps = 35 ms
     for _ in 0..steps {
         m.advance(&p, dt);
     }
@@ -111,7 +111,7 @@ fn motor_step_response_has_the_configured_time_constant() {
     for _ in 0..steps {
         a.step();
     }
-    let f = a.motor_thrust()[0] / p.motor_max_thrust;
+    let f = a.motor_thrust()[0] / p.airframe.motor_max_thrust;
     assert!((f - (1.0 - (-1.0f64).exp())).abs() < 1e-6, "{f}");
     // Disarmed motors do nothing.
     let mut d = Motors {

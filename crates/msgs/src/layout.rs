@@ -65,8 +65,30 @@ pub fn layout_of<T: Describe>() -> String {
         .join("\n")
 }
 
+#[doc(hidden)]
+#[cfg(feature = "iceoryx2")]
+#[macro_export]
+/// The struct of [`pod_struct!`], `ZeroCopySend` (this build of `msgs` has iceoryx2).
+macro_rules! __shm_struct {
+    ($tyname:literal; $($item:tt)*) => {
+        #[derive($crate::ZeroCopySend)]
+        #[type_name($tyname)]
+        $($item)*
+    };
+}
+
+#[doc(hidden)]
+#[cfg(not(feature = "iceoryx2"))]
+#[macro_export]
+/// The struct of [`pod_struct!`] (this build of `msgs` has no iceoryx2).
+macro_rules! __shm_struct {
+    ($tyname:literal; $($item:tt)*) => {
+        $($item)*
+    };
+}
+
 /// Defines a `#[repr(C)]`, `Copy`, padding-free (bytemuck `Pod`) struct that is `ZeroCopySend`
-/// and implements [`Describe`]. Padding is a compile error (bytemuck), so the bytes of every
+/// (with this crate's `iceoryx2` feature) and implements [`Describe`]. Padding is a compile error (bytemuck), so the bytes of every
 /// payload are fully defined and a seeded run logs identical bytes.
 #[macro_export]
 macro_rules! pod_struct {
@@ -76,12 +98,13 @@ macro_rules! pod_struct {
             $( $(#[$fmeta:meta])* pub $field:ident : $fty:ty ),* $(,)?
         }
     ) => {
-        $(#[$meta])*
-        #[repr(C)]
-        #[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable, $crate::ZeroCopySend)]
-        #[type_name($tyname)]
-        pub struct $name {
-            $( $(#[$fmeta])* pub $field: $fty ),*
+        $crate::__shm_struct! { $tyname;
+            $(#[$meta])*
+            #[repr(C)]
+            #[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+            pub struct $name {
+                $( $(#[$fmeta])* pub $field: $fty ),*
+            }
         }
 
         impl Default for $name {

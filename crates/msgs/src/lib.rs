@@ -1,9 +1,11 @@
 //! # m7 topic payloads
 //!
 //! Every message that travels between m7's stages is defined here, once. Payloads are
-//! `#[repr(C)]`, `Copy`, fixed size, free of padding and pointers (bytemuck `Pod`) and
-//! `ZeroCopySend`, so they live directly in iceoryx2 shared memory and their bytes are
-//! well defined (a seeded simulation logs identical bytes every time).
+//! `#[repr(C)]`, `Copy`, fixed size, free of padding and pointers (bytemuck `Pod`) and, with the
+//! `iceoryx2` feature (which `bus` turns on), `ZeroCopySend`, so they live directly in iceoryx2
+//! shared memory and their bytes are well defined (a seeded simulation logs identical bytes
+//! every time). Without the feature the crate has no iceoryx2 dependency: the pure algorithm
+//! crates (`ukf`, `traj`, `camera`, `arena_sim`) build without it.
 //!
 //! ## Conventions (as PX4's uORB `.msg` files state them)
 //! - **World frame: ENU**, z up, origin at the arena's south-west corner; the arena centre is
@@ -18,11 +20,27 @@
 //! - Fixed-capacity arrays carry a `count`; entries past `count` are zero.
 #![warn(missing_docs)]
 
+pub mod airframe;
 pub mod frames;
 pub mod layout;
 pub mod topics;
 
+#[cfg(feature = "iceoryx2")]
 pub use iceoryx2::prelude::ZeroCopySend;
+
+/// What shared memory needs of a payload: iceoryx2's `ZeroCopySend` with the `iceoryx2`
+/// feature (the runtime, `bus`, turns it on); nothing more without it, so the pure algorithm
+/// crates build without iceoryx2.
+#[cfg(feature = "iceoryx2")]
+pub trait ShmSafe: ZeroCopySend {}
+#[cfg(feature = "iceoryx2")]
+impl<T: ZeroCopySend> ShmSafe for T {}
+/// What shared memory needs of a payload (nothing without the `iceoryx2` feature).
+#[cfg(not(feature = "iceoryx2"))]
+pub trait ShmSafe {}
+#[cfg(not(feature = "iceoryx2"))]
+impl<T> ShmSafe for T {}
+pub use airframe::Airframe;
 pub use layout::{Describe, layout_of};
 pub use topics::{ImageTopic, TOPICS, Topic, TopicInfo, TopicKind, TopicVisitor, visit_topics};
 
@@ -48,7 +66,7 @@ pub const MAX_EVENTS: usize = 8;
 
 /// A payload that travels on a topic: padding-free, zero-copy, self-describing.
 pub trait Message:
-    bytemuck::Pod + ZeroCopySend + Describe + core::fmt::Debug + Default + PartialEq + Send + 'static
+    bytemuck::Pod + ShmSafe + Describe + core::fmt::Debug + Default + PartialEq + Send + 'static
 {
     /// The stable type name, `m7_msgs/<Type>`; also the iceoryx2 type name.
     const TYPE_NAME: &'static str;

@@ -443,12 +443,19 @@ impl Config {
             "m",
         );
         let v = &self.vehicle;
-        c.range("vehicle", "mass", v.mass, 0.1, 50.0, "kg");
-        c.range("vehicle", "arm_length", v.arm_length, 0.05, 2.0, "m");
-        for (i, m) in v.inertia.iter().enumerate() {
+        c.range("vehicle", "airframe.mass", v.airframe.mass, 0.1, 50.0, "kg");
+        c.range(
+            "vehicle",
+            "airframe.arm_length",
+            v.airframe.arm_length,
+            0.05,
+            2.0,
+            "m",
+        );
+        for (i, m) in v.airframe.inertia.iter().enumerate() {
             c.range(
                 "vehicle",
-                &format!("inertia[{i}]"),
+                &format!("airframe.inertia[{i}]"),
                 *m,
                 1e-4,
                 10.0,
@@ -457,41 +464,48 @@ impl Config {
         }
         c.range(
             "vehicle",
-            "motor_max_thrust",
-            v.motor_max_thrust,
+            "airframe.motor_max_thrust",
+            v.airframe.motor_max_thrust,
             1.0,
             200.0,
             "N",
         );
         c.range(
             "vehicle",
-            "motor_min_thrust",
-            v.motor_min_thrust,
+            "airframe.motor_min_thrust",
+            v.airframe.motor_min_thrust,
             0.0,
-            v.motor_max_thrust,
+            v.airframe.motor_max_thrust,
             "N",
         );
         c.range(
             "vehicle",
-            "motor_time_constant",
-            v.motor_time_constant,
+            "airframe.motor_time_constant",
+            v.airframe.motor_time_constant,
             0.0,
             1.0,
             "s",
         );
         c.range(
             "vehicle",
-            "yaw_moment_coefficient",
-            v.yaw_moment_coefficient,
+            "airframe.yaw_moment_coefficient",
+            v.airframe.yaw_moment_coefficient,
             0.0,
             1.0,
             "m",
         );
-        c.range("vehicle", "linear_drag", v.linear_drag, 0.0, 100.0, "N s/m");
         c.range(
             "vehicle",
-            "angular_drag",
-            v.angular_drag,
+            "airframe.linear_drag",
+            v.airframe.linear_drag,
+            0.0,
+            100.0,
+            "N s/m",
+        );
+        c.range(
+            "vehicle",
+            "airframe.angular_drag",
+            v.airframe.angular_drag,
             0.0,
             10.0,
             "N m s/rad",
@@ -630,8 +644,8 @@ impl Config {
             "mission",
             "traj.force_limits[0]",
             t.force_limits[0],
-            self.vehicle.motor_min_thrust,
-            self.vehicle.motor_max_thrust,
+            self.vehicle.airframe.motor_min_thrust,
+            self.vehicle.airframe.motor_max_thrust,
             "N",
         );
         c.range(
@@ -639,7 +653,7 @@ impl Config {
             "traj.force_limits[1]",
             t.force_limits[1],
             t.force_limits[0],
-            self.vehicle.motor_max_thrust,
+            self.vehicle.airframe.motor_max_thrust,
             "N",
         );
         c.range(
@@ -1000,7 +1014,7 @@ mod tests {
             arena_sim::AutopilotParams::default_m7()
         );
         assert_eq!(c.arena.size, 20.0);
-        assert_eq!(c.vehicle.motor_max_thrust, 25.0);
+        assert_eq!(c.vehicle.airframe.motor_max_thrust, 25.0);
     }
 
     #[test]

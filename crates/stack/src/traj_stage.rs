@@ -8,19 +8,9 @@ use msgs::TopicInfo;
 use msgs::topics::*;
 use traj::stream::{StreamConfig, StreamReport, Streamer};
 
-/// The planner's vehicle from `vehicle.toml`: the one place the simulator's parameter type
-/// becomes the planner's.
+/// The planner's vehicle: `vehicle.toml [airframe]`, the simulator's own definition.
 pub fn planner_vehicle(v: &Vehicle) -> traj::Vehicle {
-    traj::Vehicle {
-        mass: v.mass,
-        arm_length: v.arm_length,
-        inertia: v.inertia,
-        motor_min_thrust: v.motor_min_thrust,
-        motor_max_thrust: v.motor_max_thrust,
-        yaw_moment_coefficient: v.yaw_moment_coefficient,
-        linear_drag: v.linear_drag,
-        angular_drag: v.angular_drag,
-    }
+    v.airframe.clone()
 }
 
 /// The stage's settings from `mission.toml [traj]`.

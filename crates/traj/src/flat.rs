@@ -18,71 +18,52 @@
 //! construction's invariant `y_b·x_c = 0`, `ω_z = (ω_x z·x_c + ψ̇ y_b·y_c)/(x_b·x_c)` with
 //! `y_c = (−sin ψ, cos ψ, 0)`. Differentiating once more gives `ω̇`.
 
-use crate::poly::Sample;
 use crate::{GRAVITY, PlanError};
 use nalgebra::{
     Matrix3, Matrix4, Rotation3, SimdRealField, SimdValue, UnitQuaternion, Vector3, Vector4,
 };
 use simba::simd::WideF64x4;
 
-/// The quadrotor's parameters the planner needs (the binary fills them from `vehicle.toml`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Vehicle {
-    /// Mass `[kg]`.
-    pub mass: f64,
-    /// Centre-to-motor distance, X frame `[m]`.
-    pub arm_length: f64,
-    /// Principal inertia about body x, y, z (FLU) `[kg m^2]`.
-    pub inertia: [f64; 3],
-    /// Least thrust of one motor while flying `[N]`.
-    pub motor_min_thrust: f64,
-    /// Most thrust of one motor `[N]`.
-    pub motor_max_thrust: f64,
-    /// Yaw torque per newton of a motor's thrust `[m]`.
-    pub yaw_moment_coefficient: f64,
-    /// Linear drag, force = −c v, world frame `[N s/m]`.
-    pub linear_drag: f64,
-    /// Angular drag, torque = −c ω `[N m s/rad]`.
-    pub angular_drag: f64,
+/// The quadrotor's parameters the planner needs: the airframe of `vehicle.toml`
+/// ([`msgs::Airframe`], the simulator's own; `Vehicle::m7()` is the shipped one).
+pub use msgs::Airframe as Vehicle;
+
+/// The trajectory at one instant: the flat outputs and their derivatives, and the feed-forward
+/// the flatness map gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Time since the trajectory's start `[s]`.
+    pub t: f64,
+    /// Position, world ENU `[m]`.
+    pub position: [f64; 3],
+    /// Velocity, world ENU `[m/s]`.
+    pub velocity: [f64; 3],
+    /// Acceleration, world ENU `[m/s^2]`.
+    pub acceleration: [f64; 3],
+    /// Jerk, world ENU `[m/s^3]`.
+    pub jerk: [f64; 3],
+    /// Snap, world ENU `[m/s^4]`.
+    pub snap: [f64; 3],
+    /// Yaw, ENU (0 = east, CCW positive) `[rad]`.
+    pub yaw: f64,
+    /// Yaw rate `[rad/s]`.
+    pub yaw_rate: f64,
+    /// Yaw acceleration `[rad/s^2]`.
+    pub yaw_acceleration: f64,
 }
 
-impl Vehicle {
-    /// The shipped `assets/vehicle.toml` values.
-    pub fn m7() -> Vehicle {
-        Vehicle {
-            mass: 4.5,
-            arm_length: 0.33,
-            inertia: [0.09, 0.09, 0.16],
-            motor_min_thrust: 0.5,
-            motor_max_thrust: 25.0,
-            yaw_moment_coefficient: 0.016,
-            linear_drag: 0.35,
-            angular_drag: 0.02,
-        }
+/// The mixer of `v`'s X frame: `[collective N, τx, τy, τz N m] = A · f` (the geometry of
+/// [`msgs::Airframe::wrench`], as a matrix).
+pub fn mixer(v: &Vehicle) -> Matrix4<f64> {
+    let p = v.motor_positions();
+    let mut a = Matrix4::zeros();
+    for i in 0..4 {
+        a[(0, i)] = 1.0;
+        a[(1, i)] = p[i][1];
+        a[(2, i)] = -p[i][0];
+        a[(3, i)] = Vehicle::MOTOR_YAW_SIGN[i] * v.yaw_moment_coefficient;
     }
-
-    /// Motor positions in the body frame (FLU) `[m]`, PX4 quad-X order (1 front-right,
-    /// 2 back-left, 3 front-left, 4 back-right).
-    pub fn motor_positions(&self) -> [[f64; 2]; 4] {
-        let d = self.arm_length / std::f64::consts::SQRT_2;
-        [[d, -d], [-d, d], [d, d], [-d, -d]]
-    }
-
-    /// Yaw reaction sign of each motor (+1: pushes the body counter-clockwise).
-    pub const MOTOR_YAW_SIGN: [f64; 4] = [-1.0, -1.0, 1.0, 1.0];
-
-    /// The mixer: `[collective N, τx, τy, τz N m] = A · f`.
-    pub fn mixer(&self) -> Matrix4<f64> {
-        let p = self.motor_positions();
-        let mut a = Matrix4::zeros();
-        for i in 0..4 {
-            a[(0, i)] = 1.0;
-            a[(1, i)] = p[i][1];
-            a[(2, i)] = -p[i][0];
-            a[(3, i)] = Self::MOTOR_YAW_SIGN[i] * self.yaw_moment_coefficient;
-        }
-        a
-    }
+    a
 }
 
 /// The planner's model of a vehicle: its parameters and the mixer's inverse.
@@ -186,8 +167,7 @@ impl Model {
                 4.0 * v.motor_max_thrust
             )));
         }
-        let inv_mixer = v
-            .mixer()
+        let inv_mixer = mixer(v)
             .try_inverse()
             .ok_or_else(|| PlanError::BadVehicle("the mixer matrix is singular".into()))?;
         Ok(Model {
@@ -367,7 +347,7 @@ impl Model {
 
     /// Motor forces from the specific-thrust vector and its first two derivatives
     /// (`[t, ṫ, ẗ]`, world ENU), `[ψ̇, ψ̈]` and `(sin ψ, cos ψ)`: the verification's inner loop,
-    /// fed by [`crate::poly::ForceEval`].
+    /// fed by `poly::ForceEval`.
     #[inline]
     pub fn motor_forces_thrust(
         &self,

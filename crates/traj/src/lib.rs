@@ -29,10 +29,10 @@ pub mod mintime;
 pub mod poly;
 pub mod stream;
 
-pub use flat::{FlatState, Model, Vehicle};
+pub use flat::{FlatState, Model, Sample, Vehicle};
 pub use minsnap::{Boundary, Column, Constraints, Corridor, Problem, Waypoint};
 pub use mintime::{MinTimeOptions, MinTimeReport, plan_min_time};
-pub use poly::{Sample, Trajectory};
+pub use poly::Trajectory;
 
 /// Gravity `[m/s^2]` ([`msgs::GRAVITY`], the simulator's).
 pub const GRAVITY: f64 = msgs::GRAVITY;

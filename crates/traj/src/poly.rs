@@ -1,6 +1,6 @@
 //! Piecewise degree-7 polynomials in x, y, z and yaw, and sampling them.
 
-use crate::flat::{FlatState, Model};
+use crate::flat::{FlatState, Model, Sample};
 use nalgebra::SimdValue;
 use simba::simd::WideF64x4;
 
@@ -203,30 +203,6 @@ pub struct Trajectory {
     /// `coeffs[segment][axis][k]`: coefficient of τ^k, τ `[s]` since the segment's start;
     /// axes x, y, z `[m]` (world ENU) and yaw `[rad]`.
     pub coeffs: Vec<[[f64; N_COEFF]; N_AXES]>,
-}
-
-/// The trajectory at one instant: the flat outputs and their derivatives, and the feed-forward
-/// the flatness map gives.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    /// Time since the trajectory's start `[s]`.
-    pub t: f64,
-    /// Position, world ENU `[m]`.
-    pub position: [f64; 3],
-    /// Velocity, world ENU `[m/s]`.
-    pub velocity: [f64; 3],
-    /// Acceleration, world ENU `[m/s^2]`.
-    pub acceleration: [f64; 3],
-    /// Jerk, world ENU `[m/s^3]`.
-    pub jerk: [f64; 3],
-    /// Snap, world ENU `[m/s^4]`.
-    pub snap: [f64; 3],
-    /// Yaw, ENU (0 = east, CCW positive) `[rad]`.
-    pub yaw: f64,
-    /// Yaw rate `[rad/s]`.
-    pub yaw_rate: f64,
-    /// Yaw acceleration `[rad/s^2]`.
-    pub yaw_acceleration: f64,
 }
 
 impl Trajectory {
