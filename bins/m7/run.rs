@@ -280,14 +280,12 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
             log_file.display()
         )
     })?;
-    let mut overrides = args.config.overrides.clone();
     if args.seed.is_some() || args.duration.is_some() {
         bail!(
             "--seed and --duration do not apply to a replay: the log fixes both (use --set for the companion's settings)"
         );
     }
-    overrides.retain(|o| !o.trim().is_empty());
-    let cfg = Config::from_run_toml(recorded, log_file, &overrides)?;
+    let cfg = Config::from_run_toml(recorded, log_file, &args.config.overrides)?;
     let stop = stop_flag()?;
     let profile = info
         .profile()

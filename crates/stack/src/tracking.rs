@@ -213,9 +213,12 @@ impl UkfStage {
         // Tracks as of the last detection (at most a camera frame old): the filters are
         // predicted to the pose's time only when the drone did touch or block something.
         let f = |v: [f32; 3]| v.map(f64::from);
-        let events = self
-            .contact
-            .on_pose(f(l.position), f(l.velocity), &self.tracker.estimates());
+        let tracks = if self.contact.may_touch(f64::from(l.position[2])) {
+            self.tracker.estimates()
+        } else {
+            Vec::new()
+        };
+        let events = self.contact.on_pose(f(l.position), f(l.velocity), &tracks);
         if !events.is_empty() {
             self.advance(l.header.stamp_ns);
         }

@@ -80,6 +80,13 @@ impl ContactMonitor {
         }
     }
 
+    /// Whether a vehicle at height `z` (its reference point, world ENU `[m]`) is low enough
+    /// to touch a plate or rest on the floor: only then does [`ContactMonitor::on_pose`] need
+    /// the tracks (with none it still re-arms and ends a rest).
+    pub fn may_touch(&self, z: f64) -> bool {
+        z - self.cfg.bottom_offset <= self.cfg.plate_top + self.cfg.touch_margin
+    }
+
     /// The events a vehicle at `position` (world ENU `[m]`) moving at `velocity` (`[m/s]`)
     /// causes among `tracks` (the tracker's estimates at the same time).
     pub fn on_pose(
@@ -175,6 +182,8 @@ mod tests {
     #[test]
     fn no_touch_without_a_track_under_the_vehicle() {
         let mut m = monitor();
+        // The tracks matter only with the bottom within the touch band (0.29 m up here).
+        assert!(m.may_touch(0.28) && m.may_touch(0.16) && !m.may_touch(0.30));
         let t = [track(1, 5.6, 5.0, 0.0)];
         assert!(m.on_pose([5.0, 5.0, 0.26], [0.0; 3], &t).is_empty());
     }
