@@ -46,6 +46,10 @@ pub(crate) fn footprint(model: &FootprintModel, p: [f32; 3], q: [f32; 4]) -> Foo
     model.at(Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64), att)
 }
 
+/// Tracks older than this (since their last detection) take no part in the vehicle's own
+/// touches and blocks `[s]`.
+const CONTACT_FRESH_S: f64 = 0.5;
+
 /// The `ukf` stage.
 pub struct UkfStage {
     tracker: Tracker,
@@ -213,8 +217,14 @@ impl UkfStage {
         // Tracks as of the last detection (at most a camera frame old): the filters are
         // predicted to the pose's time only when the drone did touch or block something.
         let f = |v: [f32; 3]| v.map(f64::from);
+        // Only tracks detected in the last half second: a coasting track's mean near the
+        // landed vehicle says little about a bump (in a 10-minute game, coasting tracks gave
+        // most of the inferred blocks, at times no robot touched the vehicle).
         let tracks = if self.contact.may_touch(f64::from(l.position[2])) {
-            self.tracker.estimates()
+            let now = self.tracker.time();
+            let mut t = self.tracker.estimates();
+            t.retain(|e| now - e.last_seen < CONTACT_FRESH_S);
+            t
         } else {
             Vec::new()
         };
@@ -223,9 +233,16 @@ impl UkfStage {
             self.advance(l.header.stamp_ns);
         }
         for e in events {
+            let t = l.header.stamp_ns as f64 * 1e-9;
             match e {
-                DroneEvent::TopTouch(_) => self.touches += 1,
-                DroneEvent::Block(_) => self.blocks += 1,
+                DroneEvent::TopTouch(p) => {
+                    self.touches += 1;
+                    tracing::debug!(t, x = p[0], y = p[1], "own top touch");
+                }
+                DroneEvent::Block(p) => {
+                    self.blocks += 1;
+                    tracing::debug!(t, x = p[0], y = p[1], "own block");
+                }
             }
             self.tracker.event(e);
         }

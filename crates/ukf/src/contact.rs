@@ -6,7 +6,13 @@
 //!   event per descent: the monitor re-arms once the bottom is `rearm_height` above the plate.
 //! - **Block**: the vehicle rests on the floor (bottom within `floor_margin`, speed below
 //!   `rest_speed`) and a confirmed target track that is most probably driving comes within
-//!   `block_distance` of its centre, heading at it. One event per track and landing.
+//!   `block_distance` of its centre, heading at it. One event per approach: a track blocked
+//!   once is blocked again only after it has been `block_distance + rearm_height` away.
+//!
+//! Limitation: a robot pushing against the landed vehicle is below every camera's view, so its
+//! track coasts; fed only tracks detected in the last 0.5 s (as the `ukf` stage does) the
+//! monitor inferred none of the 30 bumps of a 10-minute game, and fed coasting tracks too,
+//! 17 blocks of which only 2 were real. The IMU (a jolt while landed) is the sensor for it.
 //!
 //! [`ContactMonitor::on_pose`] returns the events for [`crate::tracker::Tracker::event`], which
 //! gives them to the confirmed target nearest the position.
@@ -52,7 +58,9 @@ impl ContactConfig {
             under_radius: 0.25,
             floor_margin: 0.03,
             rest_speed: 0.15,
-            block_distance: half_width + 0.17 + 0.08,
+            // The box's corner is half_width·√2 from the centre: a bumper meets it at up
+            // to that plus the robot's radius (0.66 m for the m7 vehicle).
+            block_distance: half_width * std::f64::consts::SQRT_2 + 0.17 + 0.03,
         }
     }
 }
@@ -121,6 +129,12 @@ impl ContactMonitor {
             self.blocked.clear();
             return out;
         }
+        // A track blocked during this rest can be blocked again once it has left.
+        self.blocked.retain(|id| {
+            tracks
+                .iter()
+                .any(|e| e.id == *id && dist(e) <= c.block_distance + c.rearm_height)
+        });
         for e in tracks.iter().filter(|e| is_target(e)) {
             let driving = e.mode_probabilities[0] + e.mode_probabilities[1] > 0.5;
             let (dx, dy) = (xy[0] - e.mean[0], xy[1] - e.mean[1]);
@@ -196,6 +210,10 @@ mod tests {
         let first = m.on_pose([5.0, 5.0, 0.16], [0.0; 3], &t);
         assert_eq!(first, vec![DroneEvent::Block([4.45, 5.0])]);
         assert!(m.on_pose([5.0, 5.0, 0.16], [0.0; 3], &t).is_empty());
+        // Once it has driven off, the same robot can be blocked again.
+        let away = [track(1, 3.9, 5.0, 0.0), track(2, 5.5, 5.0, 0.0)];
+        assert!(m.on_pose([5.0, 5.0, 0.16], [0.0; 3], &away).is_empty());
+        assert_eq!(m.on_pose([5.0, 5.0, 0.16], [0.0; 3], &t).len(), 1);
         // Airborne in between: the same robot can be blocked again after the next landing.
         assert!(m.on_pose([5.0, 5.0, 1.0], [0.0; 3], &t).is_empty());
         assert_eq!(m.on_pose([5.0, 5.0, 0.16], [0.0; 3], &t).len(), 1);
