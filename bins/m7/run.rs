@@ -274,6 +274,17 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
             log_file.display()
         );
     }
+    let recorded_mode = info
+        .summary
+        .as_deref()
+        .and_then(|s| serde_json::from_str::<Value>(s).ok())
+        .and_then(|s| s["mode"].as_str().map(str::to_string));
+    if recorded_mode.as_deref() == Some("realtime") {
+        tracing::warn!(
+            "{} was recorded in realtime: its stages stepped as their inputs happened to arrive, so the replay (lockstep) will not reproduce its outputs byte for byte",
+            log_file.display()
+        );
+    }
     let recorded = info.metadata.get("config").with_context(|| {
         format!(
             "{} holds no recorded configuration (`config` in its m7.run metadata)",
