@@ -58,6 +58,10 @@ pub struct RunArgs {
     /// Do not render camera frames (the fast truth-only path; same as --set cameras.render.enabled=false).
     #[arg(long)]
     pub no_render: bool,
+    /// Perfect information: the planner gets the simulator's truth as `tracks` (the upper
+    /// bound; same as --set mission.tracking.perfect_info=true).
+    #[arg(long)]
+    pub perfect_info: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }

@@ -40,6 +40,9 @@ pub(crate) fn load_config(args: &RunArgs) -> Result<Config> {
     if let Some(d) = args.duration {
         overrides.push(format!("mission.duration={d:?}"));
     }
+    if args.perfect_info {
+        overrides.push("mission.tracking.perfect_info=true".into());
+    }
     Config::load(&dir, &overrides)
 }
 
@@ -209,12 +212,14 @@ fn merge(into: &mut Value, from: &Value) {
     }
 }
 
-/// `stages` (each stage's counts and report), and the reports of the demonstration flight and
-/// the planner also as `demo_flight` and `traj`.
+/// `stages` (each stage's counts and report), and the reports of the mission (or the
+/// demonstration flight), the trajectory stage and the tracker also as `mission`
+/// (`demo_flight`), `traj` and `ukf`.
 fn add_stages(summary: &mut Value, reports: &[StageReport]) {
     summary["stages"] = json!(reports.iter().map(StageReport::to_json).collect::<Vec<_>>());
     for (stage, key) in [
         ("demo_flight", "demo_flight"),
+        ("mission", "mission"),
         ("traj", "traj"),
         ("ukf", "ukf"),
     ] {
@@ -227,12 +232,16 @@ fn add_stages(summary: &mut Value, reports: &[StageReport]) {
 fn print_summary(s: &Value) {
     if let Some(g) = s.get("targets_over_green") {
         println!(
-            "game: {g} over green, {} lost, {} remaining, {} top touches, {} blocks, crashed: {} ({:.1} s simulated in {:.2} s wall)",
+            "game: {g} over green, {} lost, {} remaining, {} top touches, {} blocks, {} violations, crashed: {}, min obstacle clearance {} m ({:.1} s simulated in {:.2} s wall)",
             s["targets_lost"],
             s["targets_remaining"],
             s["top_touches"],
             s["blocks"],
+            s["violations"],
             s["drone_crashed"],
+            s["min_obstacle_clearance_m"]
+                .as_f64()
+                .map_or("-".into(), |c| format!("{c:.2}")),
             s["sim_seconds"].as_f64().unwrap_or(0.0),
             s["wall_seconds"].as_f64().unwrap_or(0.0),
         );

@@ -273,7 +273,11 @@ pub fn fly(url: Option<String>, args: RunArgs) -> Result<()> {
         failed.as_ref(),
         json!({"mavlink": endpoint.to_string(), "seed": cfg.arena.seed}),
     )?;
-    let demo = summary.get("demo_flight").cloned().unwrap_or(Value::Null);
+    let demo = summary
+        .get("mission")
+        .or_else(|| summary.get("demo_flight"))
+        .cloned()
+        .unwrap_or(Value::Null);
     println!(
         "flight: {}",
         if demo.is_null() {

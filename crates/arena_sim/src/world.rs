@@ -104,8 +104,11 @@ pub struct ArenaConfig {
     pub obstacle_circle_radius: f64,
     /// Simulation tick `[ns]`.
     pub tick_ns: u64,
-    /// Simulate the drone (on its pad at the centre).
+    /// Simulate the drone (on its pad at `drone_start`).
     pub drone: bool,
+    /// Centre of the drone's launch pad, world ENU x, y `[m]` (IARC 2017: one of the four
+    /// corner 1 m × 1 m squares; [`ArenaConfig::mission7`] puts it in the south-west one).
+    pub drone_start: [f64; 2],
     /// The vehicle.
     pub vehicle: VehicleParams,
     /// Keep every robot in the rapier world all the time (the reference the engagement
@@ -126,6 +129,7 @@ impl ArenaConfig {
             obstacle_circle_radius: 5.0,
             tick_ns: 5_000_000,
             drone: true,
+            drone_start: [0.5, 0.5],
             vehicle: VehicleParams::default_m7(),
             engage_all: false,
         }
@@ -193,6 +197,10 @@ pub struct Score {
     pub blocks: u32,
     /// Drone contacts with obstacles or poles.
     pub crashes: u32,
+    /// Drone–target contacts the rules do not allow: a contact that starts neither from
+    /// above (a top touch) nor in the target's front half (a block), i.e. a push with the
+    /// drone's body from the side or the rear.
+    pub violations: u32,
 }
 
 /// What one tick produced.
@@ -217,6 +225,8 @@ pub struct Arena {
     score: Score,
     /// Scratch for [`Arena::update_engagement`]: each robot's centre this tick.
     centres: Vec<Option<[f64; 2]>>,
+    /// Smallest [`Arena::obstacle_clearance`] so far `[m]`.
+    min_clearance: f64,
 }
 
 fn game_event(stamp_ns: u64, kind: u32, robot_id: u32, p: Vector) -> GameEvent {
@@ -421,7 +431,11 @@ impl Arena {
                 ),
             );
             let body = RigidBodyBuilder::dynamic()
-                .translation(Vector::new(size / 2.0, size / 2.0, hz))
+                .translation(Vector::new(
+                    cfg.drone_start[0] as f32,
+                    cfg.drone_start[1] as f32,
+                    hz,
+                ))
                 .additional_mass_properties(mass)
                 .additional_solver_iterations(3);
             let collider = ColliderBuilder::cuboid(hx, hy, hz)
@@ -451,6 +465,7 @@ impl Arena {
             tick: 0,
             score: Score::default(),
             centres: Vec::new(),
+            min_clearance: f64::INFINITY,
         }
     }
 
@@ -638,7 +653,7 @@ impl Arena {
                 .position(|r| r.collider == Some(ch) || r.pole == Some(ch))
         };
         let mut presses: Vec<(usize, bool)> = Vec::new();
-        let mut drone_touching: Vec<(usize, bool)> = Vec::new(); // (robot, from above)
+        let mut drone_touching: Vec<(usize, bool, bool)> = Vec::new(); // (robot, from above, into its front half)
         for pair in self.world.narrow_phase.contact_pairs() {
             if !pair.has_any_active_contact() {
                 continue;
@@ -659,22 +674,22 @@ impl Arena {
                 };
                 let by_drone = Some(other) == drone_collider;
                 let towards_other = n * sign;
+                let front = self.robots[i].body.is_some_and(|bh| {
+                    let (c, sn) = heading_cos_sin(self.world.bodies[bh].rotation());
+                    towards_other.dot(Vector::new(c, sn, 0.0)) > 0.0
+                });
                 if by_drone {
                     // The drone is above when the normal from the robot to it points up.
-                    drone_touching.push((i, towards_other.z > 0.7));
-                    if towards_other.z > 0.7 {
+                    let above = towards_other.z > 0.7;
+                    drone_touching.push((i, above, front));
+                    if above {
                         continue;
                     }
                 }
-                if Some(ch) != self.robots[i].collider {
+                if Some(ch) != self.robots[i].collider || self.robots[i].body.is_none() {
                     continue; // a pole has no bumper
                 }
-                let Some(bh) = self.robots[i].body else {
-                    continue;
-                };
-                let (c, sn) = heading_cos_sin(self.world.bodies[bh].rotation());
-                let forward = Vector::new(c, sn, 0.0);
-                if towards_other.dot(forward) > 0.0 {
+                if front {
                     presses.push((i, by_drone));
                 }
             }
@@ -698,7 +713,10 @@ impl Arena {
         }
         let mut crashing = false;
         let mut touched = vec![false; self.robots.len()];
-        for &(i, from_above) in &drone_touching {
+        for &(i, from_above, front) in &drone_touching {
+            if touched[i] {
+                continue; // one contact a robot a tick (a pole and a body, two manifolds)
+            }
             touched[i] = true;
             let r = &mut self.robots[i];
             let first = !r.drone_contact;
@@ -721,6 +739,11 @@ impl Arena {
                         out.events
                             .push(game_event(self.t_ns, event_kind::TOP_TOUCH, r.id, p));
                     }
+                }
+                Brain::Target(_) if first && !front => {
+                    self.score.violations += 1;
+                    out.events
+                        .push(game_event(self.t_ns, event_kind::VIOLATION, r.id, p));
                 }
                 Brain::Target(_) => {}
             }
@@ -761,7 +784,53 @@ impl Arena {
         }
         // 6. Sensors, stamped at the end of the tick.
         self.sample_sensors(dt, &mut out);
+        if let Some(c) = self.obstacle_clearance() {
+            self.min_clearance = self.min_clearance.min(c);
+        }
         out
+    }
+
+    /// The distance between the drone's box and the nearest obstacle robot (its body, a
+    /// 0.17 m cylinder up to the top plate, and its pole, a 0.05 m one up to its height) now
+    /// `[m]`; 0 in contact. The box is taken level (its yaw kept, its tilt ignored). `None`
+    /// without a drone or obstacles.
+    pub fn obstacle_clearance(&self) -> Option<f64> {
+        let d = self.drone.as_ref()?;
+        let b = &self.world.bodies[d.body];
+        let (p, yaw) = (b.translation(), yaw_of(b.rotation()));
+        let [hx, hy, hz] = DRONE_HALF_EXTENTS.map(f64::from);
+        let (bottom, top) = (p.z as f64 - hz, p.z as f64 + hz);
+        let (c, sn) = (yaw.cos(), yaw.sin());
+        let mut best: Option<f64> = None;
+        for r in &self.robots {
+            if !matches!(r.brain, Brain::Obstacle(_)) || r.left_at.is_some() {
+                continue;
+            }
+            let Some((pose, _, _)) = robot_state(&self.world, r) else {
+                continue;
+            };
+            // The obstacle's axis in the box's frame; the horizontal gap to the box.
+            let (dx, dy) = (pose.x - p.x as f64, pose.y - p.y as f64);
+            let (lx, ly) = (c * dx + sn * dy, -sn * dx + c * dy);
+            let h = ((lx.abs() - hx).max(0.0)).hypot((ly.abs() - hy).max(0.0));
+            let part = |radius: f64, height: f64| {
+                let gap_h = (h - radius).max(0.0);
+                let gap_v = (bottom - height).max(0.0) + (0.0 - top).max(0.0);
+                gap_h.hypot(gap_v)
+            };
+            let mut c = part(f64::from(ROBOT_RADIUS), f64::from(ROBOT_TOP));
+            if r.pole_height > 0.0 {
+                c = c.min(part(f64::from(POLE_RADIUS), f64::from(r.pole_height)));
+            }
+            best = Some(best.map_or(c, |b: f64| b.min(c)));
+        }
+        best
+    }
+
+    /// The smallest [`Arena::obstacle_clearance`] over the ticks so far `[m]` (infinite
+    /// before the first).
+    pub fn min_obstacle_clearance(&self) -> f64 {
+        self.min_clearance
     }
 
     /// Engages every robot that something could touch within the next ticks and disengages
@@ -959,6 +1028,7 @@ impl Arena {
                     top_touches: self.score.top_touches,
                     blocks: self.score.blocks,
                     crashes: self.score.crashes,
+                    violations: self.score.violations,
                     count: chunk.len() as u32,
                     ..Default::default()
                 };

@@ -463,6 +463,74 @@ pod_struct! {
         pub expected_value: f32,
         /// Probability the action has its intended effect `[-]`.
         pub success_probability: f32,
+        /// Velocity of the goal, world ENU `[m/s]`: the goal moves as `goal_position +
+        /// goal_velocity (t - stamp)` (following a target); NaN = a fixed goal, reached at rest.
+        pub goal_velocity: [f32; 3],
+        /// The mission's phase ([`mission_phase`]).
+        pub phase: u32,
+    }
+}
+
+/// The mission's phases ([`Decision::phase`]).
+pub mod mission_phase {
+    /// Not started (waiting for the link and the estimate).
+    pub const IDLE: u32 = 0;
+    /// Arming, switching to OFFBOARD, taking off.
+    pub const TAKEOFF: u32 = 1;
+    /// Looking for targets.
+    pub const SEARCH: u32 = 2;
+    /// Flying to a target or following it.
+    pub const APPROACH: u32 = 3;
+    /// Descending onto a target's top plate.
+    pub const TOUCH_DESCENT: u32 = 4;
+    /// Climbing away after a touch.
+    pub const CLIMB: u32 = 5;
+    /// Descending to land in a target's path.
+    pub const BLOCK_DESCENT: u32 = 6;
+    /// On the floor in a target's path, waiting for its bumper.
+    pub const BLOCK_WAIT: u32 = 7;
+    /// Landing at the end of the game (or on a failsafe).
+    pub const LAND: u32 = 8;
+    /// Landed and finished.
+    pub const DONE: u32 = 9;
+    /// Stopped commanding (link lost, left OFFBOARD, commands refused).
+    pub const STOPPED: u32 = 10;
+}
+
+/// What the drone did to a target ([`Maneuver::kind`]).
+pub mod maneuver_kind {
+    /// A top touch (45° clockwise turn expected).
+    pub const TOP_TOUCH: u32 = 1;
+    /// A block: the target's bumper met the landed drone (180° turn expected).
+    pub const BLOCK: u32 = 2;
+}
+
+/// How a [`Maneuver`] was known to have happened ([`Maneuver::evidence`]).
+pub mod maneuver_evidence {
+    /// The rangefinder read the plate at contact distance while above the floor.
+    pub const RANGEFINDER: u32 = 1;
+    /// The target's track came within contact distance of the landed drone.
+    pub const TRACK_CONTACT: u32 = 2;
+    /// The IMU felt the bump while landed.
+    pub const IMU: u32 = 3;
+}
+
+pod_struct! {
+    /// The mission's account of a touch or block it made, from the vehicle's own sensors and
+    /// commands (never from the simulator's events): the tracker branches the target on it.
+    pub struct Maneuver: "m7_msgs/Maneuver" {
+        /// `stamp_ns`: time of the contact.
+        pub header: Header,
+        /// Kind ([`maneuver_kind`]).
+        pub kind: u32,
+        /// Track id of the target acted on; `u32::MAX` for none.
+        pub target_id: u32,
+        /// Where the target was at the contact, world ENU `[m]`.
+        pub target_position: [f32; 2],
+        /// Where the drone was at the contact (its estimate), world ENU `[m]`.
+        pub drone_position: [f32; 3],
+        /// How the contact was sensed ([`maneuver_evidence`]).
+        pub evidence: u32,
     }
 }
 
@@ -810,6 +878,8 @@ pub mod event_kind {
     pub const CRASH: u32 = 5;
     /// The game time ran out.
     pub const TIME_UP: u32 = 6;
+    /// The drone touched a target other than by a top touch or a block (a rules violation).
+    pub const VIOLATION: u32 = 7;
 }
 
 pod_struct! {
@@ -841,6 +911,11 @@ pod_struct! {
         pub blocks: u32,
         /// Drone collisions with obstacles so far `[-]`; any is a failed run.
         pub crashes: u32,
+        /// Drone–target contacts the rules do not allow so far (neither a top touch nor a
+        /// block: a push with the drone's body, a side or rear contact) `[-]`.
+        pub violations: u32,
+        /// Reserved, always 0.
+        pub reserved: u32,
         /// Valid entries in `events` `[-]`.
         pub count: u32,
         /// New events, `count` valid.
@@ -857,7 +932,8 @@ messages! {
     Targets = "m7_msgs/Targets" v 1,
     Obstacles = "m7_msgs/Obstacles" v 1,
     Tracks = "m7_msgs/Tracks" v 1,
-    Decision = "m7_msgs/Decision" v 1,
+    Decision = "m7_msgs/Decision" v 2,
+    Maneuver = "m7_msgs/Maneuver" v 1,
     Trajectory = "m7_msgs/Trajectory" v 1,
     Setpoint = "m7_msgs/Setpoint" v 1,
     VehicleStatus = "m7_msgs/VehicleStatus" v 1,
@@ -867,7 +943,7 @@ messages! {
     MavlinkFrame = "m7_msgs/MavlinkFrame" v 1,
     LogText = "m7_msgs/LogText" v 1,
     Truth = "m7_msgs/Truth" v 1,
-    Events = "m7_msgs/Events" v 1,
+    Events = "m7_msgs/Events" v 2,
 }
 
 impl FrameHeader {

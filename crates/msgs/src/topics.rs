@@ -141,7 +141,9 @@ topic_table! {
         /// Tracks of every ground robot.
         TRACKS: Tracks = "tracks", "30 Hz", "ukf", "mdp, log", default=true, input=false;
         /// Planner decisions.
-        DECISION: Decision = "decision", "on change (≤ 10 Hz)", "mdp (the demonstration flight until then)", "traj, log", default=true, input=false;
+        DECISION: Decision = "decision", "on change (≤ 10 Hz)", "mission (mdp planner; the demonstration flight in tests)", "traj, log", default=true, input=false;
+        /// The mission's touches and blocks, as its own sensors saw them.
+        MANEUVER: Maneuver = "maneuver", "on event", "mission", "ukf, log", default=true, input=false;
         /// Planned trajectories.
         TRAJECTORY: Trajectory = "trajectory", "on replan", "traj", "log", default=true, input=false;
         /// Offboard setpoints.

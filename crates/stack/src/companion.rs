@@ -5,9 +5,10 @@
 //! | stage | reads | publishes |
 //! |---|---|---|
 //! | `mavlink_link` | `setpoint`, `vehicle_command`, `odometry`, `mavlink/from_autopilot` (pipe) | `vehicle_status`, `vehicle_local_position`, `vehicle_command_ack`, `log_text`, `mavlink/to_autopilot` (pipe), `imu`, `range` (`m7 fly`) |
-//! | `demo_flight` | `vehicle_status`, `vehicle_local_position`, `vehicle_command_ack` | `decision`, `vehicle_command` |
+//! | `mission` | `vehicle_status`, `vehicle_local_position`, `vehicle_command_ack`, `tracks`, `range`, `imu` | `decision`, `vehicle_command`, `maneuver` |
+//! | `demo_flight` (`flight.mode = "square"`, instead of `mission`) | `vehicle_status`, `vehicle_local_position`, `vehicle_command_ack` | `decision`, `vehicle_command` |
 //! | `traj` | `decision`, `vehicle_local_position` | `trajectory`, `setpoint` |
-//! | `ukf` | `targets`, `obstacles`, `vehicle_local_position` | `tracks` |
+//! | `ukf` (not with `tracking.perfect_info`: the simulator publishes `tracks`) | `targets`, `obstacles`, `vehicle_local_position`, `maneuver` | `tracks` |
 //!
 //! No companion stage reads the simulator's `truth` or `events` (a test checks it). The
 //! graph's **boundary** ([`boundary_inputs`]) is what the stages read that none of them
@@ -15,6 +16,7 @@
 
 use crate::config::Config;
 use crate::demo::{DemoConfig, DemoStage};
+use crate::mission_stage::MissionStage;
 use crate::tracking::UkfStage;
 use crate::traj_stage::TrajStage;
 use anyhow::Result;
@@ -78,13 +80,20 @@ pub fn companion(cfg: &Config, link: AutopilotLink) -> Result<Vec<Box<dyn Stage>
         link_config(cfg, sensors),
         transport,
     ))];
-    if cfg.mission.flight.enabled {
-        stages.push(Box::new(DemoStage::new(demo_config(cfg))));
-        stages.push(Box::new(TrajStage::new(cfg)?));
-    } else {
-        tracing::warn!("mission.flight.enabled = false: the drone does not fly");
+    match cfg.mission.flight.mode.as_str() {
+        "mission" => {
+            stages.push(Box::new(MissionStage::new(cfg)));
+            stages.push(Box::new(TrajStage::new(cfg)?));
+        }
+        "square" => {
+            stages.push(Box::new(DemoStage::new(demo_config(cfg))));
+            stages.push(Box::new(TrajStage::new(cfg)?));
+        }
+        _ => tracing::warn!("mission.flight.mode = \"off\": the drone does not fly"),
     }
-    stages.push(Box::new(UkfStage::new(cfg)));
+    if !cfg.mission.tracking.perfect_info {
+        stages.push(Box::new(UkfStage::new(cfg)));
+    }
     Ok(stages)
 }
 
@@ -147,7 +156,14 @@ mod tests {
         let b: Vec<_> = boundary_inputs(&stages).iter().map(|t| t.name).collect();
         assert_eq!(
             b,
-            ["odometry", "targets", "obstacles", "mavlink/from_autopilot"]
+            [
+                "imu",
+                "range",
+                "odometry",
+                "targets",
+                "obstacles",
+                "mavlink/from_autopilot"
+            ]
         );
         let o: Vec<_> = outputs(&stages).iter().map(|t| t.name).collect();
         for t in [

@@ -19,6 +19,23 @@ pub struct Arena {
     pub obstacle_count: u32,
     pub target_start_radius: f64,
     pub obstacle_circle_radius: f64,
+    /// The drone's launch square: `"south_west"`, `"south_east"`, `"north_west"`,
+    /// `"north_east"` (IARC 2017: a corner 1 m × 1 m square) or `"centre"`.
+    pub launch_corner: String,
+}
+
+impl Arena {
+    /// The launch square's centre, world ENU x, y `[m]`.
+    pub fn launch_position(&self) -> [f64; 2] {
+        let (lo, hi, c) = (0.5, self.size - 0.5, self.size / 2.0);
+        match self.launch_corner.as_str() {
+            "south_east" => [hi, lo],
+            "north_west" => [lo, hi],
+            "north_east" => [hi, hi],
+            "centre" => [c, c],
+            _ => [lo, lo],
+        }
+    }
 }
 
 /// The vehicle (`vehicle.toml`): the simulator's own parameter type, so the file and the
@@ -90,6 +107,8 @@ pub struct Mission {
     pub flight: Flight,
     pub traj: TrajSettings,
     pub tracking: TrackingSettings,
+    /// `[herding]`: the mission and its planner (validated by the `mission` crate).
+    pub herding: mission::MissionConfig,
 }
 
 /// The tracker (`[tracking]` in `mission.toml`): the association gates and confirmation.
@@ -102,6 +121,9 @@ pub struct TrackingSettings {
     pub stale_gate: f64,
     /// Detections that confirm a new track `[-]`.
     pub confirm_hits: u32,
+    /// Perfect information: `tracks` are the simulator's truth (the planner's upper bound;
+    /// `m7 sim --perfect-info`), and the `ukf` stage does not run. `m7 sim` only.
+    pub perfect_info: bool,
 }
 
 impl TrackingSettings {
@@ -133,7 +155,8 @@ pub struct TrajSettings {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Flight {
-    pub enabled: bool,
+    /// `"mission"` (herd: the `mission` crate), `"square"` (the demonstration flight), `"off"`.
+    pub mode: String,
     pub altitude: f64,
     pub half_side: f64,
     pub acceptance_radius: f64,
@@ -410,6 +433,18 @@ impl Config {
             "m",
         );
         c.one_of("arena", "profile", &a.profile, &["firmware", "paper"]);
+        c.one_of(
+            "arena",
+            "launch_corner",
+            &a.launch_corner,
+            &[
+                "south_west",
+                "south_east",
+                "north_west",
+                "north_east",
+                "centre",
+            ],
+        );
         c.range(
             "arena",
             "target_count",
@@ -494,6 +529,16 @@ impl Config {
             &["default", "replay"],
         );
         let f = &m.flight;
+        c.one_of(
+            "mission",
+            "flight.mode",
+            &f.mode,
+            &["mission", "square", "off"],
+        );
+        for e in m.herding.check() {
+            c.errors
+                .push(format!("{}: {e}", self.dir.join("mission.toml").display()));
+        }
         c.range("mission", "flight.altitude", f.altitude, 0.5, 10.0, "m");
         c.range(
             "mission",

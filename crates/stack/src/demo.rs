@@ -386,6 +386,8 @@ impl DemoFlight {
                     goal_time_ns: 0,
                     expected_value: f32::NAN,
                     success_probability: f32::NAN,
+                    goal_velocity: [f32::NAN; 3],
+                    phase: msgs::mission_phase::IDLE,
                 }
             })
         });

@@ -8,12 +8,14 @@
 //! Every stage is a pure core from an algorithm crate plus a thin adapter here
 //! ([`traj_stage::TrajStage`] around `traj::stream::Streamer`, [`tracking::UkfStage`] around
 //! `ukf::tracker::Tracker`, [`demo::DemoStage`] around [`demo::DemoFlight`]), so tests, replay
-//! and the Python bindings drive the same functions the vehicle runs.
+//! and the Python bindings drive the same functions the vehicle runs; [`mission_stage`] around
+//! `mission::Mission`, which decides with the `mdp` planner.
 
 pub mod cameras;
 pub mod companion;
 pub mod config;
 pub mod demo;
+pub mod mission_stage;
 pub mod replay;
 pub mod sim;
 pub mod tracking;

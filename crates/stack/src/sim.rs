@@ -19,8 +19,8 @@ use bus::{Inbox, Source};
 use mavlink_link::Transport;
 use msgs::topics::*;
 use msgs::{
-    Header, MavlinkFrame, ObstacleDetection, Obstacles, TargetDetection, Targets, TopicInfo, Truth,
-    color, event_kind,
+    Header, MavlinkFrame, ObstacleDetection, Obstacles, RobotTrack, TargetDetection, Targets,
+    TopicInfo, Tracks, Truth, color, event_kind, robot_kind, robot_mode,
 };
 use rand::SeedableRng;
 use serde_json::json;
@@ -49,6 +49,7 @@ pub fn arena_config(cfg: &Config, tick_ns: u64) -> Result<ArenaConfig> {
         obstacle_circle_radius: a.obstacle_circle_radius,
         tick_ns,
         drone: true,
+        drone_start: a.launch_position(),
         vehicle: v.clone(),
         engage_all: false,
     })
@@ -198,6 +199,51 @@ pub struct SimWorld {
     truth_every: u64,
     crash: Option<String>,
     inbox: Inbox,
+    /// Publish the truth as `tracks` (perfect information) instead of detections.
+    perfect_info: bool,
+    /// Game times of the targets scored and lost `[s]`.
+    scored_at: Vec<f64>,
+    lost_at: Vec<f64>,
+}
+
+/// Perfect information: the simulator's truth as a `tracks` message (ids are the robots',
+/// covariances 1e-6, the firmware's mode with probability 1, seen now, the true timer phase).
+pub fn truth_tracks(truth: &Truth) -> Tracks {
+    let mut m = Tracks {
+        header: Header {
+            stamp_ns: truth.header.stamp_ns,
+            ..Default::default()
+        },
+        timer_phase: f32::NAN,
+        timer_phase_variance: f32::INFINITY,
+        ..Default::default()
+    };
+    let n = (truth.robot_count as usize).min(truth.robots.len());
+    for r in &truth.robots[..n] {
+        if r.kind == robot_kind::TARGET && m.timer_phase.is_nan() {
+            m.timer_phase = r.timer_phase;
+            m.timer_phase_variance = 1e-6;
+        }
+        let mut probs = [0.0f32; robot_mode::COUNT];
+        probs[(r.mode as usize).min(robot_mode::COUNT - 1)] = 1.0;
+        let k = m.count as usize;
+        m.tracks[k] = RobotTrack {
+            id: r.id,
+            kind: r.kind,
+            color: r.color,
+            components: 1,
+            position: [r.position[0], r.position[1]],
+            heading: r.heading,
+            speed: r.velocity[0].hypot(r.velocity[1]),
+            covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
+            mode_probabilities: probs,
+            time_in_mode: r.time_in_mode,
+            reserved: 0,
+            last_seen_ns: truth.header.stamp_ns,
+        };
+        m.count += 1;
+    }
+    m
 }
 
 impl SimWorld {
@@ -232,7 +278,8 @@ impl SimWorld {
             links,
             bus_link,
             cameras,
-            detector: bus_link.then(|| SimDetector::new(&cfg.rig, cfg.arena.seed)),
+            detector: (bus_link && !cfg.mission.tracking.perfect_info)
+                .then(|| SimDetector::new(&cfg.rig, cfg.arena.seed)),
             sensors: Sensors::default(),
             system_id: ap_id,
             tick: 0,
@@ -240,13 +287,18 @@ impl SimWorld {
             truth_every: (cfg.mission.tick_rate / TRUTH_RATE).round().max(1.0) as u64,
             crash: None,
             inbox: Inbox::default(),
+            perfect_info: bus_link && cfg.mission.tracking.perfect_info,
+            scored_at: Vec::new(),
+            lost_at: Vec::new(),
         })
     }
 
     /// What the world publishes.
     pub fn outputs(&self) -> Vec<&'static TopicInfo> {
         let mut v = vec![CLOCK.info, IMU.info, RANGE.info, TRUTH.info, EVENTS.info];
-        if self.bus_link {
+        if self.perfect_info {
+            v.extend([MAVLINK_FROM_AUTOPILOT.info, TRACKS.info]);
+        } else if self.bus_link {
             v.extend([MAVLINK_FROM_AUTOPILOT.info, TARGETS.info, OBSTACLES.info]);
         }
         if let Some(c) = &self.cameras {
@@ -364,9 +416,21 @@ impl SimWorld {
         for e in self.arena.events_messages(&step.events) {
             out.publish(EVENTS, &e)?;
         }
+        for e in &step.events {
+            match e.kind {
+                event_kind::SCORED => self.scored_at.push(e.stamp_ns as f64 * 1e-9),
+                event_kind::LOST if e.robot_id < msgs::MAX_TARGETS as u32 => {
+                    self.lost_at.push(e.stamp_ns as f64 * 1e-9)
+                }
+                _ => {}
+            }
+        }
         if self.tick.is_multiple_of(self.truth_every) {
             let truth = self.arena.truth();
             out.publish(TRUTH, &truth)?;
+            if self.perfect_info {
+                out.publish(TRACKS, &truth_tracks(&truth))?;
+            }
             if let Some(d) = &mut self.detector
                 && let Some((targets, obstacles)) = d.on_truth(&truth)
             {
@@ -406,6 +470,11 @@ impl SimWorld {
             "targets_remaining": self.arena.targets_remaining(),
             "top_touches": sc.top_touches,
             "blocks": sc.blocks,
+            "violations": sc.violations,
+            "perfect_info": self.perfect_info,
+            "min_obstacle_clearance_m": Some(self.arena.min_obstacle_clearance()).filter(|c| c.is_finite()),
+            "scored_at_s": self.scored_at,
+            "lost_at_s": self.lost_at,
             "drone_crashed": sc.crashes > 0,
             "crash": self.crash,
             "took_off": fl.took_off,

@@ -2,8 +2,9 @@
 //!
 //! [`UkfStage`] (`ukf`): `targets` and `obstacles` into `ukf::tracker::Tracker`, with the
 //! footprint for negative information from the vehicle's own pose (`vehicle_local_position`)
-//! and the rig, and the drone's own top touches and blocks inferred from that pose and the
-//! tracks (`ukf::contact`): nothing from the simulator. Publishes `tracks` after every
+//! and the rig, and the drone's own top touches and blocks from the mission's `maneuver`
+//! reports (with the demonstration flight, which reports none: inferred from the pose and the
+//! tracks, `ukf::contact`): nothing from the simulator. Publishes `tracks` after every
 //! `targets` message (the camera tick). The field and the robot counts come from `arena.toml`.
 //!
 //! In `m7 sim`, `targets` and `obstacles` come from the stand-in detector of the simulator
@@ -61,6 +62,9 @@ pub struct UkfStage {
     started: bool,
     touches: u64,
     blocks: u64,
+    /// Infer the vehicle's own touches and blocks from its pose (`ukf::contact`) instead of
+    /// taking the mission's `maneuver` reports (the demonstration flight reports none).
+    infer_contacts: bool,
 }
 
 impl UkfStage {
@@ -78,6 +82,7 @@ impl UkfStage {
             started: false,
             touches: 0,
             blocks: 0,
+            infer_contacts: cfg.mission.flight.mode != "mission",
         }
     }
 
@@ -211,7 +216,7 @@ impl UkfStage {
     /// The vehicle's pose: the footprint's, and its own touches and blocks given to the tracker.
     fn on_local(&mut self, l: &msgs::VehicleLocalPosition) {
         self.pose = Some((l.position, l.orientation));
-        if !self.started {
+        if !self.started || !self.infer_contacts {
             return;
         }
         // Tracks as of the last detection (at most a camera frame old): the filters are
@@ -254,7 +259,11 @@ impl Stage for UkfStage {
         "ukf".into()
     }
     fn inputs(&self) -> Vec<&'static TopicInfo> {
-        vec![TARGETS.info, OBSTACLES.info, VEHICLE_LOCAL_POSITION.info]
+        let mut v = vec![TARGETS.info, OBSTACLES.info, VEHICLE_LOCAL_POSITION.info];
+        if !self.infer_contacts {
+            v.push(MANEUVER.info);
+        }
+        v
     }
     fn outputs(&self) -> Vec<&'static TopicInfo> {
         vec![TRACKS.info]
@@ -263,6 +272,20 @@ impl Stage for UkfStage {
         for r in inbox {
             if let Some(p) = r.get(VEHICLE_LOCAL_POSITION) {
                 self.on_local(&p);
+            } else if let Some(m) = r.get(MANEUVER) {
+                // The mission's own account of a touch or block: branch the target on it.
+                self.advance(m.header.stamp_ns);
+                let p = [
+                    f64::from(m.target_position[0]),
+                    f64::from(m.target_position[1]),
+                ];
+                if m.kind == msgs::maneuver_kind::TOP_TOUCH {
+                    self.touches += 1;
+                    self.tracker.event(DroneEvent::TopTouch(p));
+                } else if m.kind == msgs::maneuver_kind::BLOCK {
+                    self.blocks += 1;
+                    self.tracker.event(DroneEvent::Block(p));
+                }
             } else if let Some(t) = r.get(TARGETS) {
                 self.fuse(
                     t.header.stamp_ns,

@@ -4,6 +4,10 @@
 //! - A goal comes with every [`Decision`] whose action flies somewhere (`GOTO`, `SEARCH`,
 //!   `TOUCH`, `BLOCK`, `WAIT`). `NONE` and `LAND` stop the stream (the autopilot lands on its
 //!   own).
+//! - A goal may move (`goal_velocity` finite and non-zero: following a target): it is at
+//!   `goal_position + goal_velocity (t − stamp)`. The plan then ends on the moving goal at its
+//!   velocity (the end point found by one fixed-point step on the plan's duration), and after
+//!   the plan the setpoint follows the goal with its velocity as feed-forward.
 //! - When the goal moves by more than `replan_distance` (or there is no plan), a minimum-time
 //!   trajectory is planned from the current state: position and velocity from the estimate,
 //!   acceleration and jerk from the reference of the plan being flown (zero without one), to
@@ -58,20 +62,53 @@ pub struct StreamReport {
     sum_sq: f64,
 }
 
+/// A goal, fixed or moving.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Goal {
+    /// Position at `stamp_ns`, world ENU `[m]`.
+    position: [f64; 3],
+    /// Velocity, world ENU `[m/s]` (zero for a fixed goal).
+    velocity: [f64; 3],
+    /// Time of `position` `[ns]`.
+    stamp_ns: u64,
+    /// Yaw at the goal `[rad]`; `None` = keep.
+    yaw: Option<f64>,
+}
+
+impl Goal {
+    fn moving(&self) -> bool {
+        self.velocity.iter().any(|v| *v != 0.0)
+    }
+    /// Where the goal is at `t_ns` (a moving goal stops at the altitude limits).
+    fn at(&self, t_ns: u64, altitude: Option<[f64; 2]>) -> [f64; 3] {
+        let dt = (t_ns as f64 - self.stamp_ns as f64) * 1e-9;
+        let mut p = self.position;
+        for (p, v) in p.iter_mut().zip(self.velocity) {
+            *p += v * dt;
+        }
+        if let Some([lo, hi]) = altitude
+            && self.moving()
+        {
+            p[2] = p[2].clamp(lo, hi);
+        }
+        p
+    }
+}
+
 struct Active {
     trajectory: Trajectory,
     start_ns: u64,
-    goal: [f64; 3],
+    goal: Goal,
 }
 
 /// Goals to setpoints.
 pub struct Streamer {
     cfg: StreamConfig,
     model: Model,
-    goal: Option<([f64; 3], Option<f64>)>,
+    goal: Option<Goal>,
     plan: Option<Active>,
     /// A goal held by a plain position setpoint (already there, or planning failed).
-    hold: Option<[f64; 3]>,
+    hold: Option<Goal>,
     local: Option<VehicleLocalPosition>,
     last_setpoint_ns: Option<u64>,
     report: StreamReport,
@@ -123,7 +160,18 @@ impl Streamer {
                 let p = f64s(d.goal_position);
                 if p.iter().all(|x| x.is_finite()) {
                     let yaw = d.goal_yaw.is_finite().then_some(f64::from(d.goal_yaw));
-                    self.goal = Some((p, yaw));
+                    let v = f64s(d.goal_velocity);
+                    let velocity = if v.iter().all(|x| x.is_finite()) {
+                        v
+                    } else {
+                        [0.0; 3]
+                    };
+                    self.goal = Some(Goal {
+                        position: p,
+                        velocity,
+                        stamp_ns: d.header.stamp_ns,
+                        yaw,
+                    });
                 } else {
                     tracing::warn!("traj: ignoring a decision whose goal is not finite");
                 }
@@ -156,8 +204,9 @@ impl Streamer {
         }
     }
 
-    fn replan(&mut self, now: u64, goal: [f64; 3], yaw: Option<f64>) -> Option<msgs::Trajectory> {
+    fn replan(&mut self, now: u64, g: Goal) -> Option<msgs::Trajectory> {
         let local = self.local?;
+        let yaw = g.yaw;
         let p = f64s(local.position);
         let v = f64s(local.velocity);
         let current_yaw = yaw_of(local.orientation);
@@ -168,7 +217,7 @@ impl Streamer {
                 .sample(now.saturating_sub(act.start_ns) as f64 * 1e-9);
             (a, j, yaw0) = (s.acceleration, s.jerk, s.yaw);
         }
-        let problem = Problem {
+        let problem = |goal: [f64; 3]| Problem {
             waypoints: vec![
                 Waypoint {
                     position: p,
@@ -186,7 +235,10 @@ impl Streamer {
                 yaw_rate: Some(0.0),
                 yaw_acceleration: Some(0.0),
             },
-            end: Boundary::rest(),
+            end: Boundary {
+                velocity: Some(g.velocity),
+                ..Boundary::rest()
+            },
             constraints: Constraints::default(),
         };
         let opts = MinTimeOptions {
@@ -195,13 +247,25 @@ impl Streamer {
         };
         // The closed form first; the QP with the altitude limits only where its curve leaves
         // them (checked at 1 ms).
-        let mut result = plan_min_time(&problem, &self.model, &opts);
-        if let (Ok(r), Some(limits)) = (&result, self.cfg.altitude)
-            && !within_altitude(&r.trajectory, limits)
+        let solve = |problem: Problem| {
+            let mut result = plan_min_time(&problem, &self.model, &opts);
+            if let (Ok(r), Some(limits)) = (&result, self.cfg.altitude)
+                && !within_altitude(&r.trajectory, limits)
+            {
+                let mut p = problem.clone();
+                p.constraints.altitude = Some(limits);
+                result = plan_min_time(&p, &self.model, &opts);
+            }
+            result
+        };
+        let mut goal = g.at(now, self.cfg.altitude);
+        let mut result = solve(problem(goal));
+        if g.moving()
+            && let Ok(r) = &result
         {
-            let mut p = problem.clone();
-            p.constraints.altitude = Some(limits);
-            result = plan_min_time(&p, &self.model, &opts);
+            // Meet the goal where it will be when the plan ends (one fixed-point step).
+            goal = g.at(now + (r.total_time * 1e9) as u64, self.cfg.altitude);
+            result = solve(problem(goal));
         }
         match result {
             Ok(r) => {
@@ -212,7 +276,7 @@ impl Streamer {
                 self.plan = Some(Active {
                     trajectory: r.trajectory,
                     start_ns: now,
-                    goal,
+                    goal: g,
                 });
                 self.hold = None;
                 Some(msg)
@@ -220,7 +284,7 @@ impl Streamer {
             Err(crate::PlanError::DuplicateWaypoint { .. }) => {
                 // Already there: hold.
                 self.plan = None;
-                self.hold = Some(goal);
+                self.hold = Some(g);
                 None
             }
             Err(e) => {
@@ -230,7 +294,7 @@ impl Streamer {
                 self.report.plan_failures += 1;
                 self.report.last_error = Some(e.to_string());
                 self.plan = None;
-                self.hold = Some(goal);
+                self.hold = Some(g);
                 None
             }
         }
@@ -249,18 +313,26 @@ impl Streamer {
     /// Advances to `now` `[ns]`: the trajectory when one was planned, and the setpoint when
     /// one is due.
     pub fn tick(&mut self, now: u64) -> (Option<Setpoint>, Option<msgs::Trajectory>) {
-        let Some((goal, yaw)) = self.goal else {
+        let Some(goal) = self.goal else {
             return (None, None);
         };
         let mut planned = None;
         let rd = self.cfg.replan_distance;
-        let stale = match (&self.plan, self.hold) {
-            (Some(a), _) => dist(a.goal, goal) > rd,
-            (None, Some(h)) => dist(h, goal) > rd,
+        // Stale when the goal now is away from where the flown goal is now, or moves
+        // differently (a velocity change that shifts it by `rd` within a second).
+        let alt = self.cfg.altitude;
+        let differs = |g: &Goal| {
+            dist(g.at(now, alt), goal.at(now, alt)) > rd
+                || dist(g.velocity, goal.velocity) > rd
+                || g.yaw != goal.yaw && (g.moving() || goal.moving())
+        };
+        let stale = match (&self.plan, &self.hold) {
+            (Some(a), _) => differs(&a.goal),
+            (None, Some(h)) => differs(h),
             (None, None) => true,
         };
         if stale {
-            planned = self.replan(now, goal, yaw);
+            planned = self.replan(now, goal);
         }
         let period = (1e9 / self.cfg.setpoint_rate) as u64;
         let due = self.last_setpoint_ns.is_none_or(|t| now >= t + period);
@@ -281,7 +353,17 @@ impl Streamer {
                     sp.jerk = f(s.jerk);
                     sp.yaw_rate = s.yaw_rate as f32;
                 } else {
-                    sp.velocity = [0.0; 3];
+                    // After the plan: on the goal, moving with it.
+                    let end = a.start_ns + (a.trajectory.duration() * 1e9) as u64;
+                    let mut p = s.position;
+                    for (p, v) in p.iter_mut().zip(a.goal.velocity) {
+                        *p += v * now.saturating_sub(end) as f64 * 1e-9;
+                    }
+                    if let Some([lo, hi]) = self.cfg.altitude {
+                        p[2] = p[2].clamp(lo, hi);
+                    }
+                    sp.position = f(p);
+                    sp.velocity = f(a.goal.velocity);
                     sp.acceleration = [0.0; 3];
                     sp.jerk = [0.0; 3];
                     sp.yaw_rate = 0.0;
@@ -289,10 +371,12 @@ impl Streamer {
                 sp.yaw = s.yaw as f32;
             }
             None => {
-                // Hold: position with zero velocity feed-forward (PX4 position control).
-                sp.position = self.hold.unwrap_or(goal).map(|x| x as f32);
-                sp.velocity = [0.0; 3];
-                sp.yaw = yaw.map_or(f32::NAN, |y| y as f32);
+                // Hold: position (moving with the goal) with its velocity as feed-forward
+                // (PX4 position control).
+                let h = self.hold.unwrap_or(goal);
+                sp.position = h.at(now, self.cfg.altitude).map(|x| x as f32);
+                sp.velocity = h.velocity.map(|x| x as f32);
+                sp.yaw = h.yaw.map_or(f32::NAN, |y| y as f32);
             }
         }
         (Some(sp), planned)

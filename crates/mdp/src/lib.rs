@@ -1,0 +1,894 @@
+//! # mdp: which target to turn next, and how
+//!
+//! The herding planner of the seed paper's section J, finished: a Markov decision process whose
+//! actions are the drone's maneuvers on one target (k top touches, each a 45° clockwise turn; a
+//! block, a 180° turn), a revisit of a stale track, a search and a wait; whose action outcomes
+//! come from the scaled unscented transform of the target's belief (position, heading and the
+//! shared 20 s timer phase, `ukf::MerweScaled` sigma points) pushed through the target
+//! firmware's motion with **absorbing field edges** (over the green edge it scores, over another
+//! it is lost); and whose choice is greedy over a receding horizon: each candidate's gain over
+//! doing nothing, per second of drone time, replanned at every call (the mission calls at
+//! ≥ 1 Hz and on every event).
+//!
+//! Value of one sigma point's outcome over the horizon (until the target's next reversal after
+//! the maneuver ends, at least 6 s, at most the game's end):
+//! - over the green edge at time `t`: `1 − 0.2 (t − now) / horizon` (sooner is better);
+//! - over another edge: `−loss_penalty`;
+//! - still on the field: `progress_weight · Δy / field_size` (northward progress; the drone is
+//!   expected to correct it again after its next reversal).
+//!
+//! A maneuver applies to a sigma point only if that point is where the drone aims (within the
+//! drone's reach at the contact): the weight of the points it applies to is the action's success
+//! probability. Candidates whose contact point comes within `clearance` of an obstacle's
+//! predicted position, or lies off the field, are not considered.
+//!
+//! Not used: `ukf::tracker::Tracker::predict_ahead`. It predicts the tracker's own mixture
+//! (97 µs per target and 10 s) but has no absorbing edges (a robot predicted past the green
+//! edge would come back at its reversal) and needs the tracker's internal state, which the
+//! planner, reading only the `tracks` topic, does not have. The outcome model here uses the
+//! same firmware constants and the same sigma points.
+#![warn(missing_docs)]
+
+use msgs::{Tracks, robot_kind, robot_mode};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_4, PI};
+use ukf::MerweScaled;
+
+/// The planner's settings (`mission.toml [planner]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// Target cruise speed (firmware: 330 mm/s) `[m/s]`.
+    pub robot_speed: f64,
+    /// Period of the shared reversal timer `[s]` (20).
+    pub reversal_period: f64,
+    /// Duration of a 180° spin `[s]` (2.456).
+    pub reversal_spin: f64,
+    /// Robot radius: a robot leaves the field when its centre is this far past an edge `[m]`.
+    pub robot_radius: f64,
+    /// Effective horizontal acceleration of the drone's flights `[m/s^2]` (time estimates).
+    pub drone_acceleration: f64,
+    /// Top speed of the drone's flights `[m/s]` (time estimates).
+    pub drone_speed: f64,
+    /// From above a target at hover height to the contact with its plate `[s]`.
+    pub touch_descent_time: f64,
+    /// From one touch to the next on the same target (climb, spin, descent) `[s]`.
+    pub touch_cycle: f64,
+    /// Climb after the last touch `[s]`.
+    pub touch_climb_time: f64,
+    /// From above the landing point to standing on the floor `[s]`.
+    pub block_land_time: f64,
+    /// How long before the target's bumper arrives the drone should be standing `[s]`.
+    pub block_lead_time: f64,
+    /// Take-off after a block `[s]`.
+    pub takeoff_time: f64,
+    /// Distance from a robot's centre to the drone's at a bump (robot radius + box half side) `[m]`.
+    pub contact_distance: f64,
+    /// How far from the aimed point a target may be and still be touched `[m]`.
+    pub touch_reach: f64,
+    /// Least horizontal distance between a contact point and any obstacle's predicted position `[m]`.
+    pub clearance: f64,
+    /// Value of a target lost over a non-green edge `[-]` (negative of).
+    pub loss_penalty: f64,
+    /// Value of a field's length of northward progress `[-]`.
+    pub progress_weight: f64,
+    /// Heading diffusion of the firmware's 5 s noise segments `[rad^2/s]`.
+    pub heading_diffusion: f64,
+    /// Smallest gain worth acting on `[-]`.
+    pub min_gain: f64,
+    /// Factor on the score of the target being worked on (hysteresis) `[-]`.
+    pub commitment: f64,
+    /// A track not detected for this long is stale: worth a revisit `[s]`.
+    pub stale_after: f64,
+    /// Value of re-observing a stale track, at full staleness (20 s) `[-]`.
+    pub revisit_weight: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            robot_speed: 0.33,
+            reversal_period: 20.0,
+            reversal_spin: 2.456,
+            robot_radius: 0.17,
+            drone_acceleration: 2.5,
+            drone_speed: 3.5,
+            touch_descent_time: 1.3,
+            touch_cycle: 3.0,
+            touch_climb_time: 0.8,
+            block_land_time: 1.8,
+            block_lead_time: 0.8,
+            takeoff_time: 1.2,
+            contact_distance: 0.52,
+            touch_reach: 0.3,
+            clearance: 1.5,
+            loss_penalty: 1.0,
+            progress_weight: 1.0,
+            heading_diffusion: 0.002,
+            min_gain: 0.02,
+            commitment: 2.0,
+            stale_after: 4.0,
+            revisit_weight: 0.3,
+        }
+    }
+}
+
+impl PlannerConfig {
+    /// Out-of-range settings, each as `key = value: allowed lo ..= hi unit`.
+    pub fn check(&self) -> Vec<String> {
+        let mut e = Vec::new();
+        let mut r = |k: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                e.push(format!(
+                    "`planner.{k}` = {v} is out of range: allowed {lo} ..= {hi} {unit}"
+                ));
+            }
+        };
+        r("robot_speed", self.robot_speed, 0.01, 3.0, "m/s");
+        r("reversal_period", self.reversal_period, 1.0, 600.0, "s");
+        r("reversal_spin", self.reversal_spin, 0.1, 20.0, "s");
+        r("robot_radius", self.robot_radius, 0.0, 1.0, "m");
+        r(
+            "drone_acceleration",
+            self.drone_acceleration,
+            0.1,
+            20.0,
+            "m/s^2",
+        );
+        r("drone_speed", self.drone_speed, 0.1, 20.0, "m/s");
+        r(
+            "touch_descent_time",
+            self.touch_descent_time,
+            0.0,
+            20.0,
+            "s",
+        );
+        r("touch_cycle", self.touch_cycle, 0.5, 30.0, "s");
+        r("touch_climb_time", self.touch_climb_time, 0.0, 20.0, "s");
+        r("block_land_time", self.block_land_time, 0.0, 20.0, "s");
+        r("block_lead_time", self.block_lead_time, 0.0, 20.0, "s");
+        r("takeoff_time", self.takeoff_time, 0.0, 20.0, "s");
+        r("contact_distance", self.contact_distance, 0.1, 3.0, "m");
+        r("touch_reach", self.touch_reach, 0.01, 3.0, "m");
+        r("clearance", self.clearance, 0.0, 10.0, "m");
+        r("loss_penalty", self.loss_penalty, 0.0, 100.0, "");
+        r("progress_weight", self.progress_weight, 0.0, 100.0, "");
+        r(
+            "heading_diffusion",
+            self.heading_diffusion,
+            0.0,
+            1.0,
+            "rad^2/s",
+        );
+        r("min_gain", self.min_gain, 0.0, 10.0, "");
+        r("commitment", self.commitment, 1.0, 10.0, "");
+        r("stale_after", self.stale_after, 0.1, 600.0, "s");
+        r("revisit_weight", self.revisit_weight, 0.0, 100.0, "");
+        e
+    }
+
+    fn spin_rate(&self) -> f64 {
+        PI / self.reversal_spin
+    }
+}
+
+/// The planner's belief about one target.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Target {
+    /// Track id (not an identity: a robot may get a new one).
+    pub id: u32,
+    /// Position, world ENU `[m]`.
+    pub position: [f64; 2],
+    /// Heading, ENU `[rad]`.
+    pub heading: f64,
+    /// Covariance of (x `[m]`, y `[m]`, heading `[rad]`).
+    pub covariance: [[f64; 3]; 3],
+    /// Clockwise turn still to come of the spin it is in (0 when driving) `[rad]`.
+    pub spin_remaining: f64,
+    /// Time since its last detection `[s]`.
+    pub age: f64,
+}
+
+/// The planner's belief about one obstacle robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    /// Position, world ENU `[m]`.
+    pub position: [f64; 2],
+    /// Velocity, world ENU `[m/s]`.
+    pub velocity: [f64; 2],
+}
+
+impl Obstacle {
+    /// Where it will be `dt` `[s]` from now (constant velocity) `[m]`.
+    pub fn at(&self, dt: f64) -> [f64; 2] {
+        [
+            self.position[0] + self.velocity[0] * dt,
+            self.position[1] + self.velocity[1] * dt,
+        ]
+    }
+}
+
+/// What the planner knows at one instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Situation {
+    /// Now, on the run's clock `[s]`.
+    pub now: f64,
+    /// Game time now (since the start signal) `[s]`.
+    pub game_time: f64,
+    /// Game length `[s]`.
+    pub game_length: f64,
+    /// Side of the square field `[m]` (green edge at y = size).
+    pub field_size: f64,
+    /// The drone's position, world ENU `[m]`.
+    pub drone: [f64; 3],
+    /// Phase of the targets' shared 20 s timer now (time since the last reversal began) `[s]`.
+    pub timer_phase: f64,
+    /// Variance of `timer_phase` `[s^2]`.
+    pub timer_phase_variance: f64,
+    /// The targets still on the field.
+    pub targets: Vec<Target>,
+    /// The obstacle robots.
+    pub obstacles: Vec<Obstacle>,
+    /// The target being worked on, if any (its score gets `commitment`).
+    pub current: Option<u32>,
+}
+
+/// A planned action.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// `count` top touches on a target.
+    Touch {
+        /// Track id.
+        target: u32,
+        /// Touches `[-]`.
+        count: u32,
+    },
+    /// Land in the target's path and let its bumper hit the drone.
+    Block {
+        /// Track id.
+        target: u32,
+    },
+    /// Fly over a stale track's predicted position to see it again.
+    Revisit {
+        /// Track id.
+        target: u32,
+    },
+    /// Look for targets around a point.
+    Search,
+    /// Nothing worth doing: wait near the targets.
+    Wait,
+}
+
+/// The planner's choice.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Choice {
+    /// What to do.
+    pub action: Action,
+    /// Where: the first contact's point (touch), the landing point (block), the point to fly
+    /// over (revisit, search, wait), world ENU `[m]`.
+    pub aim: [f64; 2],
+    /// When the first contact is expected (touch, block), on the run's clock `[s]`; `now` plus
+    /// the flight time otherwise.
+    pub at: f64,
+    /// Value gained over doing nothing `[-]` (expected targets scored, in the value's units).
+    pub gain: f64,
+    /// Gain per second of drone time `[1/s]`: what the choice maximised.
+    pub score: f64,
+    /// Probability that the maneuver applies to the target (the sigma points it reaches) `[-]`.
+    pub success_probability: f64,
+    /// Drone time the action takes `[s]`.
+    pub duration: f64,
+    /// Candidates evaluated `[-]`.
+    pub candidates: u32,
+}
+
+/// How a rollout ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exit {
+    /// Still on the field at the horizon.
+    Inside,
+    /// Over the green edge at the time `[s]`.
+    Green(f64),
+    /// Over another edge at the time `[s]`.
+    Lost(f64),
+}
+
+/// A maneuver's contact in a rollout.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// When `[s]`.
+    pub t: f64,
+    /// A block (180°, the robot stops first) or a touch (45°).
+    pub block: bool,
+    /// Where the drone makes it, world ENU `[m]`.
+    pub aim: [f64; 2],
+    /// How far from `aim` the robot may be for it to happen `[m]`.
+    pub reach: f64,
+}
+
+/// A robot's state in a rollout.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotState {
+    /// Position `[m]`.
+    pub position: [f64; 2],
+    /// Heading `[rad]`: now, on input; after the spin in progress, on output.
+    pub heading: f64,
+    /// Clockwise turn left of the spin it is in `[rad]`.
+    pub spin_remaining: f64,
+}
+
+/// The firmware's motion of one robot from `t0` to `t1` `[s]`, with reversals at `next_rev`,
+/// `next_rev + period`, …, the `contacts` (each applies if the robot is driving and within its
+/// reach at its time), absorbing edges. Returns the exit, the final state and how many
+/// contacts applied.
+pub fn rollout(
+    cfg: &PlannerConfig,
+    field: f64,
+    start: RobotState,
+    t0: f64,
+    t1: f64,
+    mut next_rev: f64,
+    contacts: &[Contact],
+) -> (Exit, RobotState, u32) {
+    let rate = cfg.spin_rate();
+    let v = cfg.robot_speed;
+    let r = cfg.robot_radius;
+    let mut s = start;
+    // From here on `heading` is the heading after the spin in progress.
+    s.heading -= s.spin_remaining.max(0.0);
+    let mut t = t0;
+    let mut spin_end = if s.spin_remaining > 0.0 {
+        t0 + s.spin_remaining / rate
+    } else {
+        f64::NEG_INFINITY
+    };
+    let mut k = 0;
+    let mut applied = 0;
+    while next_rev < t0 {
+        next_rev += cfg.reversal_period;
+    }
+    while t < t1 - 1e-9 {
+        let ev = contacts.get(k).map_or(f64::INFINITY, |c| c.t);
+        if t < spin_end {
+            // Spinning in place; contacts during the spin are ignored (the firmware does).
+            let next = spin_end.min(t1).min(next_rev);
+            while k < contacts.len() && contacts[k].t <= next {
+                k += 1;
+            }
+            t = next;
+            if t >= spin_end - 1e-9 {
+                s.spin_remaining = 0.0;
+            } else {
+                s.spin_remaining = (spin_end - t) * rate;
+            }
+            if (t - next_rev).abs() < 1e-9 {
+                // The timer fires while it spins: a full 180° from here.
+                s.heading -= PI;
+                spin_end = t + cfg.reversal_spin;
+                s.spin_remaining = PI;
+                next_rev += cfg.reversal_period;
+            }
+            continue;
+        }
+        let next = t1.min(next_rev).min(ev);
+        let dt = next - t;
+        let (c, sn) = (s.heading.cos(), s.heading.sin());
+        // Earliest time the centre passes an edge by the radius.
+        let mut exit: Option<(f64, bool)> = None;
+        let mut check = |p: f64, d: f64, green_if_high: bool| {
+            if d > 1e-12 {
+                let tau = (field + r - p) / d;
+                if tau >= 0.0 && tau <= dt && exit.is_none_or(|e| tau < e.0) {
+                    exit = Some((tau, green_if_high));
+                }
+            } else if d < -1e-12 {
+                let tau = (-r - p) / d;
+                if tau >= 0.0 && tau <= dt && exit.is_none_or(|e| tau < e.0) {
+                    exit = Some((tau, false));
+                }
+            }
+        };
+        check(s.position[0], v * c, false);
+        check(s.position[1], v * sn, true);
+        if let Some((tau, green)) = exit {
+            s.position = [s.position[0] + v * c * tau, s.position[1] + v * sn * tau];
+            let at = t + tau;
+            return (
+                if green {
+                    Exit::Green(at)
+                } else {
+                    Exit::Lost(at)
+                },
+                s,
+                applied,
+            );
+        }
+        s.position = [s.position[0] + v * c * dt, s.position[1] + v * sn * dt];
+        t = next;
+        if (t - next_rev).abs() < 1e-9 {
+            s.heading -= PI;
+            spin_end = t + cfg.reversal_spin;
+            s.spin_remaining = PI;
+            next_rev += cfg.reversal_period;
+        } else if (t - ev).abs() < 1e-9 {
+            let ct = contacts[k];
+            k += 1;
+            let d = (s.position[0] - ct.aim[0]).hypot(s.position[1] - ct.aim[1]);
+            if d <= ct.reach {
+                applied += 1;
+                let turn = if ct.block { PI } else { FRAC_PI_4 };
+                s.heading -= turn;
+                spin_end = t + turn / rate;
+                s.spin_remaining = turn;
+            }
+        }
+    }
+    (Exit::Inside, s, applied)
+}
+
+/// The expected outcome of a target's belief under a set of contacts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Expected value `[-]`.
+    pub value: f64,
+    /// Probability of leaving over the green edge before the horizon `[-]`.
+    pub p_green: f64,
+    /// Probability of leaving over another edge before the horizon `[-]`.
+    pub p_lost: f64,
+    /// Probability that the first contact applies `[-]`.
+    pub p_applied: f64,
+}
+
+fn points() -> MerweScaled {
+    // n = 4, α = 1, β = 2, κ = 1: λ = 1, every weight positive (1/5 and 1/10).
+    MerweScaled::new(4, 1.0, 2.0, 1.0)
+}
+
+/// The unscented transform of `target`'s belief (x, y, heading, timer phase) through
+/// [`rollout`] from `now` to `horizon` `[s]`, scored as the module docs say.
+pub fn outcome(
+    cfg: &PlannerConfig,
+    sit: &Situation,
+    target: &Target,
+    horizon: f64,
+    contacts: &[Contact],
+) -> Outcome {
+    let sp = points();
+    let mut x = DVector::zeros(4);
+    x[0] = target.position[0];
+    x[1] = target.position[1];
+    x[2] = target.heading;
+    x[3] = sit.timer_phase;
+    let mut p = DMatrix::zeros(4, 4);
+    for i in 0..3 {
+        for j in 0..3 {
+            p[(i, j)] = target.covariance[i][j];
+        }
+    }
+    let span = (horizon - sit.now).max(0.0);
+    p[(2, 2)] += cfg.heading_diffusion * span;
+    p[(3, 3)] = sit.timer_phase_variance.clamp(1e-6, 25.0);
+    for i in 0..4 {
+        p[(i, i)] = p[(i, i)].max(1e-8);
+    }
+    let pts = match sp.points(&x, &p) {
+        Ok(m) => m,
+        Err(_) => DMatrix::from_fn(1, 4, |_, j| x[j]),
+    };
+    let (wm, _) = sp.weights();
+    let mut out = Outcome {
+        value: 0.0,
+        p_green: 0.0,
+        p_lost: 0.0,
+        p_applied: 0.0,
+    };
+    let n = pts.nrows();
+    let wsum: f64 = if n == 1 { 1.0 } else { wm.iter().sum() };
+    for i in 0..n {
+        let w = if n == 1 { 1.0 } else { wm[i] / wsum };
+        let phase = pts[(i, 3)];
+        let next_rev = sit.now + (cfg.reversal_period - phase.rem_euclid(cfg.reversal_period));
+        let start = RobotState {
+            position: [pts[(i, 0)], pts[(i, 1)]],
+            heading: pts[(i, 2)],
+            spin_remaining: target.spin_remaining,
+        };
+        let (exit, end, applied) = rollout(
+            cfg,
+            sit.field_size,
+            start,
+            sit.now,
+            horizon,
+            next_rev,
+            contacts,
+        );
+        if applied > 0 {
+            out.p_applied += w;
+        }
+        let v = match exit {
+            Exit::Green(t) => {
+                out.p_green += w;
+                1.0 - 0.2 * (t - sit.now) / span.max(1.0)
+            }
+            Exit::Lost(_) => {
+                out.p_lost += w;
+                -cfg.loss_penalty
+            }
+            Exit::Inside => {
+                cfg.progress_weight * (end.position[1] - start.position[1]) / sit.field_size
+            }
+        };
+        out.value += w * v;
+    }
+    out
+}
+
+/// Time the drone needs to fly `d` `[m]` from rest to rest (trapezoidal speed profile) `[s]`.
+pub fn flight_time(cfg: &PlannerConfig, d: f64) -> f64 {
+    let (a, v) = (cfg.drone_acceleration, cfg.drone_speed);
+    if d <= v * v / a {
+        2.0 * (d.max(0.0) / a).sqrt()
+    } else {
+        d / v + v / a
+    }
+}
+
+/// The mean path of `target` (no contacts): its position at `t` `[s]`.
+pub fn mean_position(cfg: &PlannerConfig, sit: &Situation, target: &Target, t: f64) -> [f64; 2] {
+    let next_rev =
+        sit.now + (cfg.reversal_period - sit.timer_phase.rem_euclid(cfg.reversal_period));
+    let start = RobotState {
+        position: target.position,
+        heading: target.heading,
+        spin_remaining: target.spin_remaining,
+    };
+    rollout(
+        cfg,
+        sit.field_size,
+        start,
+        sit.now,
+        t.max(sit.now),
+        next_rev,
+        &[],
+    )
+    .1
+    .position
+}
+
+/// The earliest time the drone, flying from where it is, can be over `target`'s mean path
+/// with `lead` `[s]` to spare, and the point there.
+fn intercept(cfg: &PlannerConfig, sit: &Situation, target: &Target, lead: f64) -> (f64, [f64; 2]) {
+    let d0 = |p: [f64; 2]| (p[0] - sit.drone[0]).hypot(p[1] - sit.drone[1]);
+    let mut t = sit.now + flight_time(cfg, d0(target.position)) + lead;
+    for _ in 0..4 {
+        let p = mean_position(cfg, sit, target, t);
+        t = sit.now + flight_time(cfg, d0(p)) + lead;
+    }
+    (t, mean_position(cfg, sit, target, t))
+}
+
+/// The next reversal at or after `t` `[s]`.
+fn next_reversal(cfg: &PlannerConfig, sit: &Situation, t: f64) -> f64 {
+    let mut r = sit.now + (cfg.reversal_period - sit.timer_phase.rem_euclid(cfg.reversal_period));
+    while r < t {
+        r += cfg.reversal_period;
+    }
+    r
+}
+
+impl Situation {
+    fn game_end(&self) -> f64 {
+        self.now + (self.game_length - self.game_time).max(0.0)
+    }
+    fn inside(&self, p: [f64; 2], margin: f64) -> bool {
+        p.iter()
+            .all(|&x| x >= margin && x <= self.field_size - margin)
+    }
+    fn clear_of_obstacles(&self, p: [f64; 2], from: f64, to: f64, clearance: f64) -> bool {
+        self.obstacles.iter().all(|o| {
+            let mut t = from;
+            loop {
+                let q = o.at(t - self.now);
+                if (q[0] - p[0]).hypot(q[1] - p[1]) < clearance {
+                    return false;
+                }
+                if t >= to {
+                    return true;
+                }
+                t = (t + 0.5).min(to);
+            }
+        })
+    }
+}
+
+/// Chooses the next action (see the module docs).
+pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
+    let mut best: Option<Choice> = None;
+    let mut candidates = 0;
+    let end = sit.game_end();
+    let consider = |c: Choice, best: &mut Option<Choice>| {
+        if best.is_none_or(|b| c.score > b.score) {
+            *best = Some(c);
+        }
+    };
+    for tg in &sit.targets {
+        let commit = if sit.current == Some(tg.id) {
+            cfg.commitment
+        } else {
+            1.0
+        };
+        // Revisit a stale track.
+        if tg.age > cfg.stale_after {
+            candidates += 1;
+            let d = (tg.position[0] - sit.drone[0]).hypot(tg.position[1] - sit.drone[1]);
+            let dur = flight_time(cfg, d);
+            let gain = cfg.revisit_weight * (tg.age / 20.0).min(1.0);
+            consider(
+                Choice {
+                    action: Action::Revisit { target: tg.id },
+                    aim: tg.position,
+                    at: sit.now + dur,
+                    gain,
+                    score: commit * gain / (dur + 1.0),
+                    success_probability: 1.0,
+                    duration: dur,
+                    candidates: 0,
+                },
+                &mut best,
+            );
+            continue;
+        }
+        // Touches.
+        let (t_hover, _) = intercept(cfg, sit, tg, 0.0);
+        for count in 1..=4u32 {
+            candidates += 1;
+            let mut contacts = Vec::new();
+            let mut ok = true;
+            for k in 0..count {
+                let t = t_hover + cfg.touch_descent_time + k as f64 * cfg.touch_cycle;
+                // Aim at the mean path, with the turns of the touches before.
+                let aim = {
+                    let next_rev = next_reversal(cfg, sit, sit.now);
+                    let (_, s, _) = rollout(
+                        cfg,
+                        sit.field_size,
+                        RobotState {
+                            position: tg.position,
+                            heading: tg.heading,
+                            spin_remaining: tg.spin_remaining,
+                        },
+                        sit.now,
+                        t,
+                        next_rev,
+                        &contacts,
+                    );
+                    s.position
+                };
+                if !sit.inside(aim, 0.3)
+                    || !sit.clear_of_obstacles(aim, t - 1.5, t + 1.0, cfg.clearance)
+                {
+                    ok = false;
+                    break;
+                }
+                contacts.push(Contact {
+                    t,
+                    block: false,
+                    aim,
+                    reach: cfg.touch_reach,
+                });
+            }
+            if !ok {
+                break;
+            }
+            let last = contacts.last().map_or(sit.now, |c| c.t);
+            let done = last + cfg.touch_climb_time;
+            if done > end {
+                break;
+            }
+            let horizon = (next_reversal(cfg, sit, done) + cfg.reversal_spin)
+                .max(done + 6.0)
+                .min(end);
+            let with = outcome(cfg, sit, tg, horizon, &contacts);
+            let without = outcome(cfg, sit, tg, horizon, &[]);
+            let gain = with.value - without.value;
+            let dur = done - sit.now;
+            consider(
+                Choice {
+                    action: Action::Touch {
+                        target: tg.id,
+                        count,
+                    },
+                    aim: contacts[0].aim,
+                    at: contacts[0].t,
+                    gain,
+                    score: commit * gain / (dur + 1.0),
+                    success_probability: with.p_applied,
+                    duration: dur,
+                    candidates: 0,
+                },
+                &mut best,
+            );
+        }
+        // A block: standing `block_lead_time` before the bumper arrives.
+        candidates += 1;
+        let (t_over, _) = intercept(cfg, sit, tg, cfg.block_land_time + cfg.block_lead_time);
+        let t_bump = t_over;
+        let at_bump = mean_position(cfg, sit, tg, t_bump);
+        // The drone's centre one contact distance ahead of the robot at the bump, on its path.
+        let heading_then = {
+            let next_rev = next_reversal(cfg, sit, sit.now);
+            rollout(
+                cfg,
+                sit.field_size,
+                RobotState {
+                    position: tg.position,
+                    heading: tg.heading,
+                    spin_remaining: tg.spin_remaining,
+                },
+                sit.now,
+                t_bump,
+                next_rev,
+                &[],
+            )
+            .1
+            .heading
+        };
+        let land = [
+            at_bump[0] + cfg.contact_distance * heading_then.cos(),
+            at_bump[1] + cfg.contact_distance * heading_then.sin(),
+        ];
+        let done = t_bump + cfg.takeoff_time;
+        if sit.inside(land, 0.5)
+            && sit.clear_of_obstacles(
+                land,
+                t_bump - cfg.block_land_time - 1.0,
+                done,
+                cfg.clearance,
+            )
+            && done <= end
+        {
+            let contacts = [Contact {
+                t: t_bump,
+                block: true,
+                aim: at_bump,
+                reach: cfg.touch_reach,
+            }];
+            let horizon = (next_reversal(cfg, sit, done) + cfg.reversal_spin)
+                .max(done + 6.0)
+                .min(end);
+            let with = outcome(cfg, sit, tg, horizon, &contacts);
+            let without = outcome(cfg, sit, tg, horizon, &[]);
+            let gain = with.value - without.value;
+            let dur = done - sit.now;
+            consider(
+                Choice {
+                    action: Action::Block { target: tg.id },
+                    aim: land,
+                    at: t_bump,
+                    gain,
+                    score: commit * gain / (dur + 1.0),
+                    success_probability: with.p_applied,
+                    duration: dur,
+                    candidates: 0,
+                },
+                &mut best,
+            );
+        }
+    }
+    let mut choice = match best {
+        Some(c) if c.gain >= cfg.min_gain => c,
+        _ => {
+            // Nothing worth doing: search when nothing is known, else wait over the targets.
+            let action = if sit.targets.is_empty() {
+                Action::Search
+            } else {
+                Action::Wait
+            };
+            let aim = if sit.targets.is_empty() {
+                [sit.field_size / 2.0, sit.field_size / 2.0]
+            } else {
+                let n = sit.targets.len() as f64;
+                let c = sit.targets.iter().fold([0.0, 0.0], |a, t| {
+                    [a[0] + t.position[0] / n, a[1] + t.position[1] / n]
+                });
+                c
+            };
+            let d = (aim[0] - sit.drone[0]).hypot(aim[1] - sit.drone[1]);
+            Choice {
+                action,
+                aim,
+                at: sit.now + flight_time(cfg, d),
+                gain: 0.0,
+                score: 0.0,
+                success_probability: 1.0,
+                duration: flight_time(cfg, d),
+                candidates: 0,
+            }
+        }
+    };
+    choice.candidates = candidates;
+    choice
+}
+
+/// The planner's beliefs from a `tracks` message at `now` `[s]`: the targets still on the field
+/// (not retired) and the obstacles, and the timer phase with its variance (the message's, or
+/// `fallback_phase` with a variance of 0.01 s² where the tracker does not know it yet).
+pub fn beliefs(
+    cfg: &PlannerConfig,
+    tracks: &Tracks,
+    now: f64,
+    fallback_phase: f64,
+) -> (Vec<Target>, Vec<Obstacle>, f64, f64) {
+    let mut targets = Vec::new();
+    let mut obstacles = Vec::new();
+    let n = (tracks.count as usize).min(tracks.tracks.len());
+    let rate = cfg.spin_rate();
+    for t in &tracks.tracks[..n] {
+        let pos = [f64::from(t.position[0]), f64::from(t.position[1])];
+        let h = f64::from(t.heading);
+        if !(pos.iter().all(|x| x.is_finite()) && h.is_finite()) {
+            continue;
+        }
+        let mp = &t.mode_probabilities;
+        if mp[robot_mode::LEFT_FIELD as usize] > 0.5 {
+            continue;
+        }
+        if t.kind == robot_kind::OBSTACLE {
+            let s = f64::from(t.speed);
+            let s = if s.is_finite() { s } else { 0.0 };
+            obstacles.push(Obstacle {
+                position: pos,
+                velocity: [s * h.cos(), s * h.sin()],
+            });
+            continue;
+        }
+        if t.kind != robot_kind::TARGET {
+            continue;
+        }
+        let (mut best, mut bp) = (0usize, -1.0f32);
+        for (i, &p) in mp.iter().enumerate() {
+            if p > bp {
+                (best, bp) = (i, p);
+            }
+        }
+        let tim = f64::from(t.time_in_mode).max(0.0);
+        let tim = if tim.is_finite() { tim } else { 0.0 };
+        let spin_remaining = match best as u32 {
+            robot_mode::SPIN_TIMER | robot_mode::SPIN_BUMP => (PI - rate * tim).max(0.0),
+            robot_mode::SPIN_TOUCH => (FRAC_PI_4 - rate * tim).max(0.0),
+            _ => 0.0,
+        };
+        let mut cov = [[0.0; 3]; 3];
+        for (i, row) in cov.iter_mut().enumerate() {
+            for (j, c) in row.iter_mut().enumerate() {
+                let v = f64::from(t.covariance[i * 3 + j]);
+                *c = if v.is_finite() { v } else { 0.0 };
+            }
+        }
+        let age = if t.last_seen_ns == 0 {
+            f64::INFINITY
+        } else {
+            (now - t.last_seen_ns as f64 * 1e-9).max(0.0)
+        };
+        targets.push(Target {
+            id: t.id,
+            position: pos,
+            // The heading it will drive on once the current spin is over.
+            heading: h,
+            covariance: cov,
+            spin_remaining,
+            age,
+        });
+    }
+    let (phase, var) = if tracks.timer_phase.is_finite() && tracks.timer_phase_variance.is_finite()
+    {
+        (
+            f64::from(tracks.timer_phase),
+            f64::from(tracks.timer_phase_variance),
+        )
+    } else {
+        (fallback_phase, 0.01)
+    };
+    (targets, obstacles, phase, var)
+}

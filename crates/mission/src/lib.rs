@@ -1,0 +1,1260 @@
+//! # mission: Mission 7, from the pad to the landing
+//!
+//! The pure state machine the `mission` stage runs (`stack::mission_stage`): the autopilot's
+//! status, estimate and command acknowledgements, the `tracks`, the rangefinder and the IMU in;
+//! `decision` goals (for `traj`), `vehicle_command`s (for `mavlink_link`) and `maneuver`s (for the
+//! tracker) out. The clock is an argument ([`Mission::tick`]), as in `traj::stream::Streamer`.
+//!
+//! - **Preflight**: wait for the link and a finite estimate; stream the pad as a goal for
+//!   `offboard_prestream` (PX4 refuses OFFBOARD without a setpoint stream); ARM, then OFFBOARD;
+//!   refusals are retried 5 times a second apart, then the mission stops.
+//! - **Take off** to the cruise height (above the obstacles' 2 m poles).
+//! - **Herd**: ask the planner (`mdp::decide`) at every `replan_period` and after every maneuver,
+//!   then fly its choice:
+//!   - *top touch*: fly over the target (at the hover height when the straight path keeps the
+//!     clearance from every obstacle, else at the cruise height), follow it (its predicted
+//!     velocity as feed-forward), descend at `descent_speed` while following, and climb back to
+//!     the hover height on contact. The contact is sensed: the rangefinder (at the bottom of the
+//!     frame) reads under `touch_range` or nothing (below its minimum range) while the estimate
+//!     says the drone is above the floor by a plate's height;
+//!   - *block*: fly over the landing point in the target's path, land there `block_lead_time`
+//!     before the bumper is due, wait for the bump (an IMU jolt, or the target's track within
+//!     contact distance), take off;
+//!   - *revisit* / *search* / *wait*: fly over the planner's point at the cruise height.
+//!   Each sensed contact is published as a [`Maneuver`].
+//! - **Land** `land_before_end` before the game's end (or when told to): fly to the nearest point
+//!   clear of every robot, command LAND, wait for the disarm.
+//! - **Failsafes**: a lost link or the autopilot leaving OFFBOARD stops the mission (PX4's own
+//!   failsafe decides); an auto-disarm on the floor mid-game (PX4's `COM_DISARM_LAND`) re-arms.
+//!
+//! Never read: the simulator's truth and events.
+#![warn(missing_docs)]
+
+use mdp::{Action, Choice, PlannerConfig, Situation, Target};
+use msgs::{
+    Decision, Header, Imu, Maneuver, Range, Tracks, VehicleCommand, VehicleCommandAck,
+    VehicleLocalPosition, VehicleStatus, action, command_result, flight_mode, link_state,
+    maneuver_evidence, maneuver_kind, mission_phase, vehicle_command,
+};
+use serde::{Deserialize, Serialize};
+
+/// The mission's settings (`mission.toml [herding]`). Heights are of the drone's resting
+/// position on the floor (its home), so 0 is standing on the floor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionConfig {
+    /// Transit height, above the obstacles' poles (up to 2 m) `[m]`.
+    pub cruise_height: f64,
+    /// Height over a target between touches, and of low transits `[m]`.
+    pub hover_height: f64,
+    /// Descent speed onto a top plate `[m/s]`.
+    pub descent_speed: f64,
+    /// A rangefinder reading under this (or none: below its minimum) is the plate `[m]`.
+    pub touch_range: f64,
+    /// Height band of the estimate in which a short reading is a plate, not the floor `[m]`.
+    pub plate_height: [f64; 2],
+    /// Horizontal distance over the target at which the descent starts `[m]`.
+    pub arrival_radius: f64,
+    /// Give up a touch descent after this long `[s]`.
+    pub touch_timeout: f64,
+    /// Give up waiting for a bump this long after it was due `[s]`.
+    pub block_timeout: f64,
+    /// Horizontal specific force that is a bump while standing `[m/s^2]`.
+    pub bump_acceleration: f64,
+    /// Replan period while flying to a target `[s]`.
+    pub replan_period: f64,
+    /// Start landing this long before the game's end `[s]`.
+    pub land_before_end: f64,
+    /// Distance from every robot of the final landing point `[m]`.
+    pub land_clearance: f64,
+    /// Goal repeat period while it does not change `[s]`.
+    pub goal_repeat: f64,
+    /// The planner.
+    pub planner: PlannerConfig,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        MissionConfig {
+            cruise_height: 2.4,
+            hover_height: 0.8,
+            descent_speed: 0.6,
+            touch_range: 0.06,
+            plate_height: [0.05, 0.11],
+            arrival_radius: 0.2,
+            touch_timeout: 3.0,
+            block_timeout: 2.0,
+            bump_acceleration: 1.5,
+            replan_period: 1.0,
+            land_before_end: 12.0,
+            land_clearance: 1.5,
+            goal_repeat: 1.0,
+            planner: PlannerConfig::default(),
+        }
+    }
+}
+
+impl MissionConfig {
+    /// Out-of-range settings, each as `` `key` = value is out of range: allowed lo ..= hi unit ``.
+    pub fn check(&self) -> Vec<String> {
+        let mut e = Vec::new();
+        let mut r = |k: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                e.push(format!(
+                    "`herding.{k}` = {v} is out of range: allowed {lo} ..= {hi} {unit}"
+                ));
+            }
+        };
+        r("cruise_height", self.cruise_height, 0.3, 10.0, "m");
+        r(
+            "hover_height",
+            self.hover_height,
+            0.3,
+            self.cruise_height,
+            "m",
+        );
+        r("descent_speed", self.descent_speed, 0.1, 2.0, "m/s");
+        r("touch_range", self.touch_range, 0.0, 0.5, "m");
+        r("plate_height[0]", self.plate_height[0], 0.0, 1.0, "m");
+        r(
+            "plate_height[1]",
+            self.plate_height[1],
+            self.plate_height[0],
+            1.0,
+            "m",
+        );
+        r("arrival_radius", self.arrival_radius, 0.02, 2.0, "m");
+        r("touch_timeout", self.touch_timeout, 0.5, 30.0, "s");
+        r("block_timeout", self.block_timeout, 0.1, 30.0, "s");
+        r(
+            "bump_acceleration",
+            self.bump_acceleration,
+            0.1,
+            50.0,
+            "m/s^2",
+        );
+        r("replan_period", self.replan_period, 0.05, 10.0, "s");
+        r("land_before_end", self.land_before_end, 0.0, 120.0, "s");
+        r("land_clearance", self.land_clearance, 0.0, 10.0, "m");
+        r("goal_repeat", self.goal_repeat, 0.05, 10.0, "s");
+        e.extend(
+            self.planner
+                .check()
+                .into_iter()
+                .map(|s| s.replace("`planner.", "`herding.planner.")),
+        );
+        e
+    }
+}
+
+/// The arena as the mission needs it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Field {
+    /// Side of the square field `[m]` (green edge at y = size).
+    pub size: f64,
+    /// Game length `[s]`; the game starts at time 0 of the run's clock.
+    pub game_length: f64,
+}
+
+/// How the mission went, for the run's summary.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MissionReport {
+    /// Current (or final) phase.
+    pub phase: String,
+    /// Landed and disarmed after the game.
+    pub completed: bool,
+    /// Why the mission stopped early.
+    pub aborted: Option<String>,
+    /// Commands sent and their results.
+    pub commands: Vec<String>,
+    /// Planner calls `[-]`.
+    pub decisions: u64,
+    /// Touches sensed (published) `[-]`.
+    pub touches: u32,
+    /// Blocks sensed (published) `[-]`.
+    pub blocks: u32,
+    /// Touch descents that ended without a contact `[-]`.
+    pub touch_misses: u32,
+    /// Blocks whose target never bumped `[-]`.
+    pub block_misses: u32,
+    /// Re-arms after an auto-disarm on the floor `[-]`.
+    pub rearms: u32,
+    /// Choices by kind: touch, block, revisit, search, wait `[-]`.
+    pub choices: [u32; 5],
+    /// Time the mission ended `[s]`.
+    pub finished_at: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Herd {
+    Select,
+    /// Flying to the choice (over the target or the landing point, or to the point).
+    Transit {
+        choice: Choice,
+        target: Option<u32>,
+        planned_ns: u64,
+    },
+    Descend {
+        target: u32,
+        since: u64,
+        z0: f64,
+    },
+    Climb {
+        target: u32,
+    },
+    BlockDescend {
+        target: u32,
+        land: [f64; 2],
+        bump_due: f64,
+    },
+    BlockWait {
+        target: u32,
+        land: [f64; 2],
+        bump_due: f64,
+        since: u64,
+    },
+    BlockTakeoff {
+        land: [f64; 2],
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    WaitLink,
+    Prestream { since: u64 },
+    Arming,
+    Offboard,
+    Takeoff,
+    Herd(Herd),
+    LandTransit { point: [f64; 2] },
+    Landing,
+    Done,
+    Stopped,
+}
+
+/// One tick's outputs.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Output {
+    /// A goal for `traj`.
+    pub decision: Option<Decision>,
+    /// A command for the autopilot.
+    pub command: Option<VehicleCommand>,
+    /// A sensed touch or block.
+    pub maneuver: Option<Maneuver>,
+}
+
+const MAX_ATTEMPTS: u32 = 5;
+const RETRY_DELAY_NS: u64 = 1_000_000_000;
+const PRESTREAM_NS: u64 = 500_000_000;
+
+fn name_of(c: u16) -> &'static str {
+    match c {
+        vehicle_command::ARM => "ARM",
+        vehicle_command::DISARM => "DISARM",
+        vehicle_command::SET_MODE_OFFBOARD => "SET_MODE_OFFBOARD",
+        vehicle_command::LAND => "LAND",
+        _ => "?",
+    }
+}
+
+fn result_name(r: u8) -> &'static str {
+    match r {
+        command_result::ACCEPTED => "ACCEPTED",
+        command_result::TEMPORARILY_REJECTED => "TEMPORARILY_REJECTED",
+        command_result::DENIED => "DENIED",
+        command_result::UNSUPPORTED => "UNSUPPORTED",
+        command_result::FAILED => "FAILED",
+        command_result::TIMEOUT => "TIMEOUT",
+        command_result::LINK_LOST => "LINK_LOST",
+        command_result::NO_SETPOINT_STREAM => "NO_SETPOINT_STREAM",
+        _ => "OTHER",
+    }
+}
+
+/// A goal: where, how it moves, what for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Goal {
+    action: u32,
+    target: u32,
+    position: [f64; 3],
+    velocity: [f64; 3],
+    at_ns: u64,
+    value: f64,
+    success: f64,
+}
+
+/// The state machine.
+pub struct Mission {
+    cfg: MissionConfig,
+    field: Field,
+    phase: Phase,
+    status: Option<VehicleStatus>,
+    local: Option<VehicleLocalPosition>,
+    tracks: Option<Tracks>,
+    range: Option<(u64, f32)>,
+    imu: Option<Imu>,
+    home: [f64; 3],
+    waiting_for: Option<(u32, u16)>,
+    attempts: u32,
+    next_request: u32,
+    retry: Option<(u16, u64)>,
+    seen_offboard: bool,
+    last_goal: Option<(u64, Goal)>,
+    last_choice: Option<Choice>,
+    report: MissionReport,
+    /// The position of the target being worked on when last seen (re-association).
+    last_target_position: Option<[f64; 2]>,
+    /// The time of the current tick `[s]` (for the log lines).
+    now_s: f64,
+}
+
+fn hyp(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+impl Mission {
+    /// A mission that starts when the link is up.
+    pub fn new(cfg: MissionConfig, field: Field) -> Mission {
+        Mission {
+            cfg,
+            field,
+            phase: Phase::WaitLink,
+            status: None,
+            local: None,
+            tracks: None,
+            range: None,
+            imu: None,
+            home: [0.0; 3],
+            waiting_for: None,
+            attempts: 0,
+            next_request: 1,
+            retry: None,
+            seen_offboard: false,
+            last_goal: None,
+            last_choice: None,
+            report: MissionReport {
+                phase: "wait_link".into(),
+                ..Default::default()
+            },
+            last_target_position: None,
+            now_s: 0.0,
+        }
+    }
+
+    /// The report so far.
+    pub fn report(&self) -> &MissionReport {
+        &self.report
+    }
+
+    /// Still running (not done, not stopped).
+    pub fn active(&self) -> bool {
+        !matches!(self.phase, Phase::Done | Phase::Stopped)
+    }
+
+    /// The newest vehicle status.
+    pub fn on_status(&mut self, s: &VehicleStatus) {
+        self.status = Some(*s);
+    }
+    /// The newest autopilot estimate.
+    pub fn on_local(&mut self, l: &VehicleLocalPosition) {
+        if l.position.iter().chain(&l.velocity).all(|x| x.is_finite()) {
+            self.local = Some(*l);
+        }
+    }
+    /// The newest tracks.
+    pub fn on_tracks(&mut self, t: &Tracks) {
+        self.tracks = Some(*t);
+    }
+    /// A rangefinder sample.
+    pub fn on_range(&mut self, r: &Range) {
+        self.range = Some((r.header.stamp_ns, r.distance));
+    }
+    /// An IMU sample.
+    pub fn on_imu(&mut self, i: &Imu) {
+        self.imu = Some(*i);
+    }
+
+    /// A command outcome; may answer with the next command.
+    pub fn on_ack(&mut self, a: &VehicleCommandAck, now: u64) -> Option<VehicleCommand> {
+        let (id, cmd) = self.waiting_for?;
+        if a.request_id != id {
+            return None;
+        }
+        self.waiting_for = None;
+        self.report
+            .commands
+            .push(format!("{}: {}", name_of(cmd), result_name(a.result)));
+        if a.result != command_result::ACCEPTED {
+            if self.attempts >= MAX_ATTEMPTS {
+                self.stop(
+                    now,
+                    format!(
+                        "{} failed {} times (last: {})",
+                        name_of(cmd),
+                        self.attempts,
+                        result_name(a.result)
+                    ),
+                );
+                return None;
+            }
+            self.retry = Some((cmd, now + RETRY_DELAY_NS));
+            return None;
+        }
+        self.attempts = 0;
+        match (cmd, &self.phase) {
+            (vehicle_command::ARM, Phase::Arming) => {
+                self.set_phase(Phase::Offboard);
+                Some(self.request(vehicle_command::SET_MODE_OFFBOARD, now, true))
+            }
+            (vehicle_command::SET_MODE_OFFBOARD, Phase::Offboard) => {
+                self.set_phase(Phase::Takeoff);
+                None
+            }
+            _ => None,
+        }
+    }
+
+    fn request(&mut self, command: u16, now: u64, fresh: bool) -> VehicleCommand {
+        if fresh {
+            self.attempts = 0;
+        }
+        self.attempts += 1;
+        let id = self.next_request;
+        self.next_request += 1;
+        self.waiting_for = Some((id, command));
+        VehicleCommand {
+            header: Header {
+                stamp_ns: now,
+                ..Default::default()
+            },
+            command,
+            reserved0: 0,
+            request_id: id,
+        }
+    }
+
+    fn phase_name(p: &Phase) -> &'static str {
+        match p {
+            Phase::WaitLink => "wait_link",
+            Phase::Prestream { .. } => "prestream",
+            Phase::Arming => "arming",
+            Phase::Offboard => "offboard",
+            Phase::Takeoff => "takeoff",
+            Phase::Herd(h) => match h {
+                Herd::Select => "select",
+                Herd::Transit { .. } => "transit",
+                Herd::Descend { .. } => "touch_descent",
+                Herd::Climb { .. } => "climb",
+                Herd::BlockDescend { .. } => "block_descent",
+                Herd::BlockWait { .. } => "block_wait",
+                Herd::BlockTakeoff { .. } => "block_takeoff",
+            },
+            Phase::LandTransit { .. } => "land_transit",
+            Phase::Landing => "landing",
+            Phase::Done => "done",
+            Phase::Stopped => "stopped",
+        }
+    }
+
+    fn phase_code(&self) -> u32 {
+        match &self.phase {
+            Phase::WaitLink | Phase::Prestream { .. } => mission_phase::IDLE,
+            Phase::Arming | Phase::Offboard | Phase::Takeoff => mission_phase::TAKEOFF,
+            Phase::Herd(h) => match h {
+                Herd::Select => mission_phase::SEARCH,
+                Herd::Transit { .. } => mission_phase::APPROACH,
+                Herd::Descend { .. } => mission_phase::TOUCH_DESCENT,
+                Herd::Climb { .. } | Herd::BlockTakeoff { .. } => mission_phase::CLIMB,
+                Herd::BlockDescend { .. } => mission_phase::BLOCK_DESCENT,
+                Herd::BlockWait { .. } => mission_phase::BLOCK_WAIT,
+            },
+            Phase::LandTransit { .. } | Phase::Landing => mission_phase::LAND,
+            Phase::Done => mission_phase::DONE,
+            Phase::Stopped => mission_phase::STOPPED,
+        }
+    }
+
+    fn set_phase(&mut self, p: Phase) {
+        let name = Self::phase_name(&p);
+        if name != self.report.phase {
+            let h = self
+                .local
+                .map_or(f64::NAN, |l| f64::from(l.position[2]) - self.home[2]);
+            tracing::debug!(
+                t = format!("{:.2}", self.now_s),
+                phase = name,
+                height = format!("{h:.2}"),
+                "mission"
+            );
+            self.report.phase = name.into();
+        }
+        self.phase = p;
+    }
+
+    fn stop(&mut self, now: u64, why: String) {
+        tracing::error!("mission stopped: {why}");
+        self.report.aborted = Some(why);
+        self.report.finished_at = Some(now as f64 * 1e-9);
+        self.set_phase(Phase::Stopped);
+    }
+
+    fn z_of(&self, height: f64) -> f64 {
+        self.home[2] + height
+    }
+
+    /// The planner's situation now.
+    fn situation(&self, now: u64, current: Option<u32>) -> Option<Situation> {
+        let local = self.local?;
+        let t = now as f64 * 1e-9;
+        let pc = &self.cfg.planner;
+        let fallback = t.rem_euclid(pc.reversal_period);
+        let (targets, obstacles, phase, var) = match &self.tracks {
+            Some(tr) => mdp::beliefs(pc, tr, t, fallback),
+            None => (Vec::new(), Vec::new(), fallback, 0.01),
+        };
+        // The beliefs are for the tracks' time: move them to now.
+        let stamp = self.tracks.map_or(t, |tr| tr.header.stamp_ns as f64 * 1e-9);
+        let lag = (t - stamp).clamp(0.0, 2.0);
+        let mut sit = Situation {
+            now: stamp,
+            game_time: stamp,
+            game_length: self.field.game_length,
+            field_size: self.field.size,
+            drone: local.position.map(f64::from),
+            timer_phase: phase,
+            timer_phase_variance: var,
+            targets,
+            obstacles,
+            current,
+        };
+        if lag > 0.0 {
+            let moved: Vec<Target> = sit
+                .targets
+                .iter()
+                .map(|tg| {
+                    let mut m = tg.clone();
+                    m.position = mdp::mean_position(pc, &sit, tg, t);
+                    m
+                })
+                .collect();
+            for o in &mut sit.obstacles {
+                o.position = o.at(lag);
+            }
+            sit.targets = moved;
+            sit.timer_phase = (phase + lag).rem_euclid(pc.reversal_period);
+            sit.now = t;
+            sit.game_time = t;
+        }
+        Some(sit)
+    }
+
+    /// The target `id` now (by id, else the nearest to where it was last, within 1 m).
+    fn find_target(&mut self, sit: &Situation, id: u32) -> Option<Target> {
+        let found = sit
+            .targets
+            .iter()
+            .find(|t| t.id == id)
+            .cloned()
+            .or_else(|| {
+                let last = self.last_target_position?;
+                sit.targets
+                    .iter()
+                    .filter(|t| hyp(t.position, last) < 1.0)
+                    .min_by(|a, b| hyp(a.position, last).total_cmp(&hyp(b.position, last)))
+                    .cloned()
+            });
+        if let Some(t) = &found {
+            self.last_target_position = Some(t.position);
+        }
+        found
+    }
+
+    fn target_velocity(&self, tg: &Target) -> [f64; 2] {
+        if tg.spin_remaining > 0.0 {
+            return [0.0; 2];
+        }
+        let v = self.cfg.planner.robot_speed;
+        [v * tg.heading.cos(), v * tg.heading.sin()]
+    }
+
+    /// Whether the straight path from the drone to `to` keeps the clearance from every
+    /// obstacle (with the planner's margin of 0.5 m more).
+    fn low_path_clear(&self, sit: &Situation, to: [f64; 2]) -> bool {
+        let from = [sit.drone[0], sit.drone[1]];
+        let c = self.cfg.planner.clearance + 0.5;
+        let len = hyp(from, to);
+        (0..=10).all(|k| {
+            let f = k as f64 / 10.0;
+            let p = [
+                from[0] + f * (to[0] - from[0]),
+                from[1] + f * (to[1] - from[1]),
+            ];
+            let t = mdp::flight_time(&self.cfg.planner, f * len);
+            sit.obstacles
+                .iter()
+                .all(|o| hyp(o.position, p) >= c && hyp(o.at(t), p) >= c)
+        })
+    }
+
+    /// The safety layer over every herding goal: with an obstacle predicted within the
+    /// clearance of the drone (now or in the next 2 s) below the cruise height, the goal climbs
+    /// to the cruise height and moves away from the obstacle; a descent or a block in progress
+    /// is abandoned.
+    fn keep_clear(&mut self, now: u64, p: [f64; 3], g: Goal) -> Goal {
+        let Some(sit) = self.situation(now, None) else {
+            return g;
+        };
+        let here = [p[0], p[1]];
+        let c = self.cfg.planner.clearance;
+        let z_cruise = self.z_of(self.cfg.cruise_height);
+        let threat = sit
+            .obstacles
+            .iter()
+            .map(|o| {
+                let d = (0..=4)
+                    .map(|k| hyp(o.at(k as f64 * 0.5), here))
+                    .fold(f64::INFINITY, f64::min);
+                (d, o.position)
+            })
+            .filter(|(d, _)| *d < c)
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        let Some((d, at)) = threat else {
+            return g;
+        };
+        if p[2] >= z_cruise - 0.1 && g.position[2] >= z_cruise - 0.1 {
+            return g; // over the poles
+        }
+        if matches!(
+            self.phase,
+            Phase::Herd(Herd::Descend { .. } | Herd::BlockDescend { .. } | Herd::BlockWait { .. })
+        ) {
+            tracing::debug!(
+                t = format!("{:.2}", self.now_s),
+                d,
+                "obstacle: maneuver abandoned"
+            );
+            self.set_phase(Phase::Herd(Herd::Select));
+        }
+        let away = [here[0] - at[0], here[1] - at[1]];
+        let n = away[0].hypot(away[1]).max(1e-6);
+        let push = (c - d).max(0.0) + 0.3;
+        Goal {
+            action: action::GOTO,
+            target: u32::MAX,
+            position: [
+                here[0] + away[0] / n * push,
+                here[1] + away[1] / n * push,
+                z_cruise,
+            ],
+            velocity: [0.0; 3],
+            at_ns: now,
+            value: f64::NAN,
+            success: f64::NAN,
+        }
+    }
+
+    /// The goal on the way to `dest` (moving at `vel`), arriving at the hover height: straight
+    /// there at the hover height when the low path keeps the clearance (or within 1 m of it),
+    /// else up to the cruise height first (in place: a climb spread along the path passed a
+    /// pole at 1 m), across at the cruise height, and down near `dest`.
+    fn transit(
+        &self,
+        sit: &Situation,
+        p: [f64; 3],
+        dest: [f64; 2],
+        vel: [f64; 3],
+    ) -> ([f64; 3], [f64; 3]) {
+        let here = [p[0], p[1]];
+        let (z_hover, z_cruise) = (
+            self.z_of(self.cfg.hover_height),
+            self.z_of(self.cfg.cruise_height),
+        );
+        if hyp(here, dest) < 1.0 || self.low_path_clear(sit, dest) {
+            return ([dest[0], dest[1], z_hover], vel);
+        }
+        if p[2] < z_cruise - 0.2 {
+            return ([here[0], here[1], z_cruise], [0.0; 3]);
+        }
+        ([dest[0], dest[1], z_cruise], vel)
+    }
+
+    fn obstacle_near(&self, sit: &Situation, p: [f64; 2], c: f64) -> bool {
+        sit.obstacles
+            .iter()
+            .any(|o| hyp(o.position, p) < c || hyp(o.at(1.5), p) < c)
+    }
+
+    fn height(&self) -> f64 {
+        self.local
+            .map_or(0.0, |l| f64::from(l.position[2]) - self.home[2])
+    }
+
+    /// Advances at `now` `[ns]`.
+    pub fn tick(&mut self, now: u64) -> Output {
+        self.now_s = now as f64 * 1e-9;
+        let mut out = Output::default();
+        let (Some(status), Some(local)) = (self.status, self.local) else {
+            return out;
+        };
+        let link_up = status.link == link_state::CONNECTED;
+        let airborne_phase = !matches!(
+            self.phase,
+            Phase::WaitLink | Phase::Prestream { .. } | Phase::Done | Phase::Stopped
+        );
+        if airborne_phase && !link_up {
+            self.stop(
+                now,
+                "MAVLink link lost: no longer commanding (PX4's failsafe decides)".into(),
+            );
+            return out;
+        }
+        let in_offboard = matches!(
+            self.phase,
+            Phase::Takeoff | Phase::Herd(_) | Phase::LandTransit { .. }
+        );
+        if in_offboard && status.mode == flight_mode::OFFBOARD {
+            self.seen_offboard = true;
+        }
+        if in_offboard && self.seen_offboard && status.armed == 0 {
+            // PX4 disarmed on the floor (COM_DISARM_LAND during a block): arm again.
+            self.report.rearms += 1;
+            self.seen_offboard = false;
+            self.set_phase(Phase::Arming);
+            out.command = Some(self.request(vehicle_command::ARM, now, true));
+            return out;
+        }
+        if in_offboard && self.seen_offboard && status.mode != flight_mode::OFFBOARD {
+            self.stop(
+                now,
+                format!("the autopilot left OFFBOARD (mode {})", status.mode),
+            );
+            return out;
+        }
+        if let Some((c, at)) = self.retry
+            && now >= at
+            && self.phase != Phase::Stopped
+        {
+            self.retry = None;
+            out.command = Some(self.request(c, now, false));
+        }
+        let t = now as f64 * 1e-9;
+        let p = local.position.map(f64::from);
+        let v = local.velocity.map(f64::from);
+        let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        let end_soon = t >= self.field.game_length - self.cfg.land_before_end;
+        let mut goal: Option<Goal> = None;
+        let hold = |pos: [f64; 3]| Goal {
+            action: action::GOTO,
+            target: u32::MAX,
+            position: pos,
+            velocity: [0.0; 3],
+            at_ns: 0,
+            value: f64::NAN,
+            success: f64::NAN,
+        };
+        if end_soon && matches!(self.phase, Phase::Takeoff | Phase::Herd(_)) {
+            let point = self.landing_point(now);
+            self.set_phase(Phase::LandTransit { point });
+        }
+        match self.phase.clone() {
+            Phase::WaitLink => {
+                if link_up {
+                    self.home = p;
+                    self.set_phase(Phase::Prestream { since: now });
+                }
+            }
+            Phase::Prestream { since } => {
+                goal = Some(hold(self.home));
+                if now - since >= PRESTREAM_NS {
+                    self.set_phase(Phase::Arming);
+                    out.command = Some(self.request(vehicle_command::ARM, now, true));
+                }
+            }
+            Phase::Arming | Phase::Offboard => {
+                goal = Some(hold([p[0], p[1], p[2].max(self.home[2])]));
+            }
+            Phase::Takeoff => {
+                let up = [p[0], p[1], self.z_of(self.cfg.cruise_height)];
+                goal = Some(hold(up));
+                if (p[2] - up[2]).abs() < 0.3 {
+                    self.set_phase(Phase::Herd(Herd::Select));
+                }
+            }
+            Phase::Herd(h) => {
+                goal = self.herd(h, now, p, v, &mut out);
+                goal = goal.map(|g| self.keep_clear(now, p, g));
+            }
+            Phase::LandTransit { point } => {
+                let z = p[2].max(self.z_of(self.cfg.hover_height));
+                let g = [point[0], point[1], z];
+                goal = Some(hold(g));
+                if hyp([p[0], p[1]], point) < 0.3 && speed < 0.3 {
+                    self.set_phase(Phase::Landing);
+                    out.command = Some(self.request(vehicle_command::LAND, now, true));
+                }
+            }
+            Phase::Landing => {
+                if status.armed == 0 {
+                    self.report.completed = true;
+                    self.report.finished_at = Some(t);
+                    self.set_phase(Phase::Done);
+                }
+            }
+            Phase::Done | Phase::Stopped => {}
+        }
+        if let Some(g) = goal {
+            out.decision = self.publish_goal(now, g);
+        } else if matches!(self.phase, Phase::Landing)
+            && self
+                .last_goal
+                .is_some_and(|(_, g)| g.action != action::LAND)
+        {
+            let g = Goal {
+                action: action::LAND,
+                ..hold(p)
+            };
+            out.decision = self.publish_goal(now, g);
+        }
+        out
+    }
+
+    /// The nearest point (on a 1 m lattice around the drone) that every robot's predicted path
+    /// keeps `land_clearance` from over the next 10 s.
+    fn landing_point(&self, now: u64) -> [f64; 2] {
+        let Some(sit) = self.situation(now, None) else {
+            return [self.home[0], self.home[1]];
+        };
+        let pc = &self.cfg.planner;
+        let here = [sit.drone[0], sit.drone[1]];
+        let mut best: Option<([f64; 2], f64)> = None;
+        for i in -8i32..=8 {
+            for j in -8i32..=8 {
+                let q = [here[0] + i as f64, here[1] + j as f64];
+                if !q
+                    .iter()
+                    .all(|&x| (1.0..=self.field.size - 1.0).contains(&x))
+                {
+                    continue;
+                }
+                let d = hyp(q, here);
+                if best.is_some_and(|b| d >= b.1) {
+                    continue;
+                }
+                let clear = (0..=10).all(|k| {
+                    let tt = sit.now + k as f64;
+                    sit.targets.iter().all(|tg| {
+                        hyp(mdp::mean_position(pc, &sit, tg, tt), q) >= self.cfg.land_clearance
+                    }) && sit
+                        .obstacles
+                        .iter()
+                        .all(|o| hyp(o.at(k as f64), q) >= self.cfg.land_clearance + 0.5)
+                });
+                if clear {
+                    best = Some((q, d));
+                }
+            }
+        }
+        best.map_or([self.home[0], self.home[1]], |b| b.0)
+    }
+
+    fn choose(&mut self, now: u64, current: Option<u32>) -> Option<Choice> {
+        let sit = self.situation(now, current)?;
+        let c = mdp::decide(&self.cfg.planner, &sit);
+        tracing::trace!(t = format!("{:.2}", self.now_s), action = ?c.action, gain = c.gain, score = c.score, p = c.success_probability, at = c.at - self.now_s, aim = ?c.aim, "planner");
+        self.report.decisions += 1;
+        let k = match c.action {
+            Action::Touch { .. } => 0,
+            Action::Block { .. } => 1,
+            Action::Revisit { .. } => 2,
+            Action::Search => 3,
+            Action::Wait => 4,
+        };
+        if current.is_none() || self.last_choice.is_none_or(|l| l.action != c.action) {
+            self.report.choices[k] += 1;
+        }
+        self.last_choice = Some(c);
+        Some(c)
+    }
+
+    fn herd(
+        &mut self,
+        h: Herd,
+        now: u64,
+        p: [f64; 3],
+        v: [f64; 3],
+        out: &mut Output,
+    ) -> Option<Goal> {
+        let t = now as f64 * 1e-9;
+        let cfg = self.cfg.clone();
+        let z_cruise = self.z_of(cfg.cruise_height);
+        let z_hover = self.z_of(cfg.hover_height);
+        let here = [p[0], p[1]];
+        match h {
+            Herd::Select => {
+                let c = self.choose(now, None)?;
+                let target = match c.action {
+                    Action::Touch { target, .. } | Action::Block { target } => Some(target),
+                    _ => None,
+                };
+                if let Some(id) = target {
+                    self.last_target_position = self
+                        .situation(now, None)
+                        .and_then(|s| s.targets.iter().find(|t| t.id == id).map(|t| t.position));
+                }
+                self.set_phase(Phase::Herd(Herd::Transit {
+                    choice: c,
+                    target,
+                    planned_ns: now,
+                }));
+                None
+            }
+            Herd::Transit {
+                choice,
+                target,
+                planned_ns,
+            } => {
+                // Replan at the period.
+                if now >= planned_ns + (cfg.replan_period * 1e9) as u64 {
+                    let c = self.choose(now, target)?;
+                    let nt = match c.action {
+                        Action::Touch { target, .. } | Action::Block { target } => Some(target),
+                        _ => None,
+                    };
+                    if nt != target {
+                        self.last_target_position = None;
+                        if let Some(id) = nt {
+                            self.last_target_position = self.situation(now, None).and_then(|s| {
+                                s.targets.iter().find(|t| t.id == id).map(|t| t.position)
+                            });
+                        }
+                    }
+                    self.set_phase(Phase::Herd(Herd::Transit {
+                        choice: c,
+                        target: nt,
+                        planned_ns: now,
+                    }));
+                    return self.last_goal.map(|g| g.1);
+                }
+                let sit = self.situation(now, target)?;
+                let (value, success) = (choice.gain, choice.success_probability);
+                match choice.action {
+                    Action::Touch { target: id, .. } => {
+                        let Some(tg) = self.find_target(&sit, id) else {
+                            self.set_phase(Phase::Herd(Herd::Select));
+                            return None;
+                        };
+                        let tv = self.target_velocity(&tg);
+                        let over = hyp(here, tg.position);
+                        let rel = (v[0] - tv[0]).hypot(v[1] - tv[1]);
+                        let pc = &cfg.planner;
+                        let to_rev =
+                            pc.reversal_period - sit.timer_phase.rem_euclid(pc.reversal_period);
+                        if over < cfg.arrival_radius
+                            && rel < 0.3
+                            && (p[2] - z_hover).abs() < 0.25
+                            && tg.spin_remaining <= 0.0
+                            && to_rev > cfg.touch_timeout.min(2.5)
+                            && !self.obstacle_near(&sit, tg.position, pc.clearance)
+                        {
+                            self.set_phase(Phase::Herd(Herd::Descend {
+                                target: tg.id,
+                                since: now,
+                                z0: p[2],
+                            }));
+                        }
+                        let (position, velocity) =
+                            self.transit(&sit, p, tg.position, [tv[0], tv[1], 0.0]);
+                        Some(Goal {
+                            action: action::TOUCH,
+                            target: tg.id,
+                            position,
+                            velocity,
+                            at_ns: (choice.at * 1e9) as u64,
+                            value,
+                            success,
+                        })
+                    }
+                    Action::Block { target: id } => {
+                        let Some(tg) = self.find_target(&sit, id) else {
+                            self.set_phase(Phase::Herd(Herd::Select));
+                            return None;
+                        };
+                        let land = choice.aim;
+                        let arrived = hyp(here, land) < 0.25 && (p[2] - z_hover).abs() < 0.25;
+                        let land_at =
+                            choice.at - cfg.planner.block_lead_time - cfg.planner.block_land_time;
+                        if arrived && t >= land_at - 0.2 && tg.spin_remaining <= 0.0 {
+                            self.set_phase(Phase::Herd(Herd::BlockDescend {
+                                target: tg.id,
+                                land,
+                                bump_due: choice.at,
+                            }));
+                        }
+                        let (position, velocity) = self.transit(&sit, p, land, [0.0; 3]);
+                        Some(Goal {
+                            action: action::BLOCK,
+                            target: tg.id,
+                            position,
+                            velocity,
+                            at_ns: (choice.at * 1e9) as u64,
+                            value,
+                            success,
+                        })
+                    }
+                    Action::Revisit { target: id } => Some(Goal {
+                        action: action::SEARCH,
+                        target: id,
+                        position: [choice.aim[0], choice.aim[1], z_cruise],
+                        velocity: [0.0; 3],
+                        at_ns: (choice.at * 1e9) as u64,
+                        value,
+                        success,
+                    }),
+                    Action::Search | Action::Wait => Some(Goal {
+                        action: if choice.action == Action::Search {
+                            action::SEARCH
+                        } else {
+                            action::WAIT
+                        },
+                        target: u32::MAX,
+                        position: [choice.aim[0], choice.aim[1], z_cruise],
+                        velocity: [0.0; 3],
+                        at_ns: 0,
+                        value,
+                        success,
+                    }),
+                }
+            }
+            Herd::Descend { target, since, z0 } => {
+                let sit = self.situation(now, Some(target))?;
+                let Some(tg) = self.find_target(&sit, target) else {
+                    self.set_phase(Phase::Herd(Herd::Climb { target }));
+                    return None;
+                };
+                let height = self.height();
+                let r = self
+                    .range
+                    .filter(|(s, _)| now.saturating_sub(*s) < 100_000_000);
+                let short =
+                    r.is_some_and(|(_, d)| !d.is_finite() || f64::from(d) < cfg.touch_range);
+                let on_plate =
+                    short && (cfg.plate_height[0]..=cfg.plate_height[1]).contains(&height);
+                if on_plate {
+                    self.report.touches += 1;
+                    out.maneuver = Some(Maneuver {
+                        header: Header {
+                            stamp_ns: now,
+                            ..Default::default()
+                        },
+                        kind: maneuver_kind::TOP_TOUCH,
+                        target_id: tg.id,
+                        target_position: tg.position.map(|x| x as f32),
+                        drone_position: p.map(|x| x as f32),
+                        evidence: maneuver_evidence::RANGEFINDER,
+                    });
+                    self.set_phase(Phase::Herd(Herd::Climb { target }));
+                    return None;
+                }
+                let elapsed = now.saturating_sub(since) as f64 * 1e-9;
+                let why = if elapsed > cfg.touch_timeout {
+                    Some("timeout")
+                } else if height < cfg.plate_height[0] * 0.5 {
+                    Some("reached the floor")
+                } else if hyp(here, tg.position) > 0.45 {
+                    Some("lost the target")
+                } else if self.obstacle_near(&sit, here, cfg.planner.clearance * 0.8) {
+                    Some("obstacle")
+                } else {
+                    None
+                };
+                if let Some(why) = why {
+                    tracing::debug!(t = format!("{t:.2}"), why, "touch missed");
+                    self.report.touch_misses += 1;
+                    self.set_phase(Phase::Herd(Herd::Climb { target }));
+                    return None;
+                }
+                let tv = self.target_velocity(&tg);
+                let z_goal = (z0 - cfg.descent_speed * elapsed).max(self.home[2]);
+                Some(Goal {
+                    action: action::TOUCH,
+                    target: tg.id,
+                    position: [tg.position[0], tg.position[1], z_goal],
+                    velocity: [
+                        tv[0],
+                        tv[1],
+                        if z_goal > self.home[2] {
+                            -cfg.descent_speed
+                        } else {
+                            0.0
+                        },
+                    ],
+                    at_ns: now,
+                    value: f64::NAN,
+                    success: f64::NAN,
+                })
+            }
+            Herd::Climb { target } => {
+                let sit = self.situation(now, Some(target))?;
+                let tg = self.find_target(&sit, target);
+                let (xy, tv) = match &tg {
+                    Some(tg) => (tg.position, self.target_velocity(tg)),
+                    None => (here, [0.0; 2]),
+                };
+                if p[2] > z_hover - 0.2 || tg.is_none() {
+                    self.set_phase(Phase::Herd(Herd::Select));
+                }
+                Some(Goal {
+                    action: action::TOUCH,
+                    target,
+                    position: [xy[0], xy[1], z_hover],
+                    velocity: [tv[0], tv[1], 0.0],
+                    at_ns: now,
+                    value: f64::NAN,
+                    success: f64::NAN,
+                })
+            }
+            Herd::BlockDescend {
+                target,
+                land,
+                bump_due,
+            } => {
+                let landed = self.status.is_some_and(|s| s.landed != 0) || self.height() < 0.03;
+                if landed {
+                    self.set_phase(Phase::Herd(Herd::BlockWait {
+                        target,
+                        land,
+                        bump_due,
+                        since: now,
+                    }));
+                }
+                if t > bump_due + cfg.block_timeout {
+                    self.report.block_misses += 1;
+                    self.set_phase(Phase::Herd(Herd::BlockTakeoff { land }));
+                }
+                Some(Goal {
+                    action: action::BLOCK,
+                    target,
+                    position: [land[0], land[1], self.home[2]],
+                    velocity: [0.0; 3],
+                    at_ns: (bump_due * 1e9) as u64,
+                    value: f64::NAN,
+                    success: f64::NAN,
+                })
+            }
+            Herd::BlockWait {
+                target,
+                land,
+                bump_due,
+                since,
+            } => {
+                let sit = self.situation(now, Some(target));
+                let tg = sit.as_ref().and_then(|s| self.find_target(s, target));
+                // The touchdown's own transient is not a bump: the IMU counts after 0.3 s.
+                let settled = now.saturating_sub(since) > 300_000_000;
+                let jolt = settled
+                    && self.imu.is_some_and(|i| {
+                        now.saturating_sub(i.header.stamp_ns) < 50_000_000
+                            && f64::from(i.accel[0]).hypot(f64::from(i.accel[1]))
+                                > cfg.bump_acceleration
+                    });
+                let near = tg
+                    .as_ref()
+                    .is_some_and(|tg| hyp(tg.position, here) < cfg.planner.contact_distance + 0.08);
+                if jolt || near {
+                    self.report.blocks += 1;
+                    let tp = tg.as_ref().map_or(here, |t| t.position);
+                    out.maneuver = Some(Maneuver {
+                        header: Header {
+                            stamp_ns: now,
+                            ..Default::default()
+                        },
+                        kind: maneuver_kind::BLOCK,
+                        target_id: tg.as_ref().map_or(target, |t| t.id),
+                        target_position: tp.map(|x| x as f32),
+                        drone_position: p.map(|x| x as f32),
+                        evidence: if jolt {
+                            maneuver_evidence::IMU
+                        } else {
+                            maneuver_evidence::TRACK_CONTACT
+                        },
+                    });
+                    self.set_phase(Phase::Herd(Herd::BlockTakeoff { land }));
+                } else if t > bump_due + cfg.block_timeout {
+                    self.report.block_misses += 1;
+                    self.set_phase(Phase::Herd(Herd::BlockTakeoff { land }));
+                }
+                Some(Goal {
+                    action: action::BLOCK,
+                    target,
+                    position: [land[0], land[1], self.home[2]],
+                    velocity: [0.0; 3],
+                    at_ns: (bump_due * 1e9) as u64,
+                    value: f64::NAN,
+                    success: f64::NAN,
+                })
+            }
+            Herd::BlockTakeoff { land } => {
+                if self.height() > cfg.hover_height - 0.3 {
+                    self.set_phase(Phase::Herd(Herd::Select));
+                }
+                Some(Goal {
+                    action: action::GOTO,
+                    target: u32::MAX,
+                    position: [land[0], land[1], z_hover],
+                    velocity: [0.0; 3],
+                    at_ns: now,
+                    value: f64::NAN,
+                    success: f64::NAN,
+                })
+            }
+        }
+    }
+
+    fn publish_goal(&mut self, now: u64, g: Goal) -> Option<Decision> {
+        let repeat = (self.cfg.goal_repeat * 1e9) as u64;
+        let due = match self.last_goal {
+            None => true,
+            Some((at, last)) => {
+                // Where the last goal is now, against the new one.
+                let dt = now.saturating_sub(at) as f64 * 1e-9;
+                let moved = (0..3)
+                    .map(|i| (last.position[i] + last.velocity[i] * dt - g.position[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let dv = (0..3)
+                    .map(|i| (last.velocity[i] - g.velocity[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                last.action != g.action
+                    || last.target != g.target
+                    || moved > 0.03
+                    || dv > 0.03
+                    || now >= at + repeat
+            }
+        };
+        if !due {
+            return None;
+        }
+        self.last_goal = Some((now, g));
+        let moving = g.velocity.iter().any(|x| *x != 0.0);
+        Some(Decision {
+            header: Header {
+                stamp_ns: now,
+                ..Default::default()
+            },
+            action: g.action,
+            target_id: g.target,
+            goal_position: g.position.map(|x| x as f32),
+            goal_yaw: f32::NAN,
+            goal_time_ns: g.at_ns,
+            expected_value: g.value as f32,
+            success_probability: g.success as f32,
+            goal_velocity: if moving {
+                g.velocity.map(|x| x as f32)
+            } else {
+                [f32::NAN; 3]
+            },
+            phase: self.phase_code(),
+        })
+    }
+}
