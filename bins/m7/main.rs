@@ -3,6 +3,7 @@
 //! `m7` (or `m7 sim`) runs a simulated mission; `m7 fly` runs on the companion computer;
 //! `m7 replay`, `m7 info` work on MCAP logs; `m7 topics` attaches to a running stack.
 
+mod campaign;
 mod eval;
 mod run;
 mod sim;
@@ -114,6 +115,10 @@ enum Command {
     /// Plan a minimum-time trajectory through waypoints and print its duration, the solve
     /// time and the motor forces (`m7 traj --waypoints "x,y,z; x,y,z"`).
     Traj(traj_cmd::TrajArgs),
+    /// Play one truth-only game per seed (child `m7 sim` processes, several at a time) and
+    /// aggregate them: mean targets over green with its 95 % CI, crashes, violations, the
+    /// herding curve (`m7 campaign --seeds 1-20 --summary-json campaign.json`).
+    Campaign(campaign::CampaignArgs),
     /// Show the configuration.
     Config {
         /// Print the merged configuration (files + --set) as TOML.
@@ -204,6 +209,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Some(Command::Topics { cmd }) => tools::topics(cmd),
         Some(Command::Eval { cmd }) => eval::run(cmd),
         Some(Command::Traj(a)) => traj_cmd::run(a),
+        Some(Command::Campaign(a)) => campaign::run(a),
         Some(Command::Config { print, config }) => {
             let dir = config
                 .config_dir
