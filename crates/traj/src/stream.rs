@@ -59,6 +59,8 @@ pub struct StreamReport {
     pub tracking_max_m: f64,
     /// Sum of the planned durations `[s]`.
     pub planned_seconds: f64,
+    /// Braking plans flown because the goal could not be reached from the state `[-]`.
+    pub braking_plans: u32,
     sum_sq: f64,
 }
 
@@ -99,7 +101,13 @@ struct Active {
     trajectory: Trajectory,
     start_ns: u64,
     goal: Goal,
+    /// A braking plan flown because the goal could not be reached from the current state:
+    /// replanned to the goal once it ends.
+    interim: bool,
 }
+
+/// Deceleration of a braking plan `[m/s^2]` (within the 4.2 m/s² the default force band gives).
+const BRAKE_ACCELERATION: f64 = 2.5;
 
 /// Goals to setpoints.
 pub struct Streamer {
@@ -217,7 +225,7 @@ impl Streamer {
                 .sample(now.saturating_sub(act.start_ns) as f64 * 1e-9);
             (a, j, yaw0) = (s.acceleration, s.jerk, s.yaw);
         }
-        let problem = |goal: [f64; 3]| Problem {
+        let problem = |goal: [f64; 3], end_velocity: [f64; 3], a: [f64; 3], j: [f64; 3]| Problem {
             waypoints: vec![
                 Waypoint {
                     position: p,
@@ -236,7 +244,7 @@ impl Streamer {
                 yaw_acceleration: Some(0.0),
             },
             end: Boundary {
-                velocity: Some(g.velocity),
+                velocity: Some(end_velocity),
                 ..Boundary::rest()
             },
             constraints: Constraints::default(),
@@ -259,13 +267,37 @@ impl Streamer {
             result
         };
         let mut goal = g.at(now, self.cfg.altitude);
-        let mut result = solve(problem(goal));
+        let mut result = solve(problem(goal, g.velocity, a, j));
         if g.moving()
             && let Ok(r) = &result
         {
             // Meet the goal where it will be when the plan ends (one fixed-point step).
             goal = g.at(now + (r.total_time * 1e9) as u64, self.cfg.altitude);
-            result = solve(problem(goal));
+            result = solve(problem(goal, g.velocity, a, j));
+        }
+        let mut interim = false;
+        if let Err(e) = &result
+            && !matches!(e, crate::PlanError::DuplicateWaypoint { .. })
+        {
+            // The goal cannot be reached from this state (a fast vehicle and a near goal):
+            // brake to rest first, then replan to it. Without this the fallback position
+            // setpoint let the autopilot overshoot by metres.
+            let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            let k = speed / (2.0 * BRAKE_ACCELERATION);
+            let mut stop = [p[0] + v[0] * k, p[1] + v[1] * k, p[2] + v[2] * k];
+            if let Some([lo, hi]) = self.cfg.altitude {
+                stop[2] = stop[2].clamp(lo, hi);
+            }
+            if dist(stop, p) > 1e-3 {
+                for (a0, j0) in [(a, j), ([0.0; 3], [0.0; 3])] {
+                    if let Ok(r) = solve(problem(stop, [0.0; 3], a0, j0)) {
+                        tracing::debug!("traj: {e}; braking to rest first");
+                        result = Ok(r);
+                        interim = true;
+                        break;
+                    }
+                }
+            }
         }
         match result {
             Ok(r) => {
@@ -277,6 +309,7 @@ impl Streamer {
                     trajectory: r.trajectory,
                     start_ns: now,
                     goal: g,
+                    interim,
                 });
                 self.hold = None;
                 Some(msg)
@@ -327,12 +360,22 @@ impl Streamer {
                 || g.yaw != goal.yaw && (g.moving() || goal.moving())
         };
         let stale = match (&self.plan, &self.hold) {
-            (Some(a), _) => differs(&a.goal),
+            (Some(a), _) => {
+                differs(&a.goal)
+                    || a.interim
+                        && now >= a.start_ns + (a.trajectory.duration() * 1e9) as u64
+            }
             (None, Some(h)) => differs(h),
             (None, None) => true,
         };
         if stale {
             planned = self.replan(now, goal);
+            if planned.is_some()
+                && let Some(a) = &self.plan
+                && a.interim
+            {
+                self.report.braking_plans += 1;
+            }
         }
         let period = (1e9 / self.cfg.setpoint_rate) as u64;
         let due = self.last_setpoint_ns.is_none_or(|t| now >= t + period);
