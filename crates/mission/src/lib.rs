@@ -605,14 +605,23 @@ impl Mission {
             return g;
         };
         let here = [p[0], p[1]];
+        let vel = self.local.map_or([0.0; 2], |l| {
+            [f64::from(l.velocity[0]), f64::from(l.velocity[1])]
+        });
         let c = self.cfg.planner.clearance;
         let z_cruise = self.z_of(self.cfg.cruise_height);
+        // Both move: the obstacle at its velocity for 2 s, the drone at its own for 1 s (then
+        // it can have braked).
         let threat = sit
             .obstacles
             .iter()
             .map(|o| {
                 let d = (0..=4)
-                    .map(|k| hyp(o.at(k as f64 * 0.5), here))
+                    .map(|k| {
+                        let tau = k as f64 * 0.5;
+                        let dt = tau.min(1.0);
+                        hyp(o.at(tau), [here[0] + vel[0] * dt, here[1] + vel[1] * dt])
+                    })
                     .fold(f64::INFINITY, f64::min);
                 (d, o.position)
             })
@@ -635,16 +644,27 @@ impl Mission {
             );
             self.set_phase(Phase::Herd(Herd::Select));
         }
+        // Away from the obstacle to clearance + 0.8 m of it, at the cruise height: a point tied
+        // to the obstacle, not to the drone (one recomputed from the drone's own position
+        // every tick was dragged along with it).
         let away = [here[0] - at[0], here[1] - at[1]];
         let n = away[0].hypot(away[1]).max(1e-6);
-        let push = (c - d).max(0.0) + 0.3;
+        let r = c + 0.8;
         Goal {
             action: action::GOTO,
             target: u32::MAX,
+            // At the height it is at: a climb in the same plan slowed the whole plan down
+            // (the climb is the slow axis), and its horizontal part then carried the drone on
+            // towards the pole. It climbs once clear.
+            // High already (near the cruise height): stay at the cruise height, never lower.
             position: [
-                here[0] + away[0] / n * push,
-                here[1] + away[1] / n * push,
-                z_cruise,
+                at[0] + away[0] / n * r,
+                at[1] + away[1] / n * r,
+                if p[2] >= z_cruise - 0.5 {
+                    z_cruise
+                } else {
+                    p[2].max(self.z_of(self.cfg.hover_height))
+                },
             ],
             velocity: [0.0; 3],
             at_ns: now,
@@ -676,6 +696,19 @@ impl Mission {
             return ([here[0], here[1], z_cruise], [0.0; 3]);
         }
         ([dest[0], dest[1], z_cruise], vel)
+    }
+
+    /// Whether a target of `sit` is (or within `ahead` `[s]` will be) close enough to `at` that
+    /// the drone's box over `at` would meet its side: robot radius + box half side + 0.1 m.
+    fn robot_below(&self, sit: &Situation, at: [f64; 2], _now: u64, ahead: f64) -> bool {
+        let r = self.cfg.planner.contact_distance + 0.1;
+        sit.targets.iter().any(|tg| {
+            hyp(tg.position, at) < r
+                || hyp(
+                    mdp::mean_position(&self.cfg.planner, sit, tg, sit.now + ahead),
+                    at,
+                ) < r
+        })
     }
 
     fn obstacle_near(&self, sit: &Situation, p: [f64; 2], c: f64) -> bool {
@@ -1056,7 +1089,18 @@ impl Mission {
                     return None;
                 }
                 let elapsed = now.saturating_sub(since) as f64 * 1e-9;
-                let why = if elapsed > cfg.touch_timeout {
+                let others = Situation {
+                    targets: sit
+                        .targets
+                        .iter()
+                        .filter(|o| o.id != tg.id)
+                        .cloned()
+                        .collect(),
+                    ..sit.clone()
+                };
+                let why = if self.robot_below(&others, here, now, 0.3) {
+                    Some("another robot near")
+                } else if elapsed > cfg.touch_timeout {
                     Some("timeout")
                 } else if height < cfg.plate_height[0] * 0.5 {
                     Some("reached the floor")
@@ -1119,6 +1163,19 @@ impl Mission {
                 bump_due,
             } => {
                 let landed = self.status.is_some_and(|s| s.landed != 0) || self.height() < 0.03;
+                // A robot under the box while it comes down would be a side contact (a rules
+                // violation) or an accidental top touch: give up unless already standing.
+                if !landed
+                    && let Some(sit) = self.situation(now, Some(target))
+                    && self.robot_below(&sit, land, now, 0.6)
+                {
+                    tracing::debug!(
+                        t = format!("{t:.2}"),
+                        "block: a robot under the landing point"
+                    );
+                    self.report.block_misses += 1;
+                    self.set_phase(Phase::Herd(Herd::BlockTakeoff { land }));
+                }
                 if landed {
                     self.set_phase(Phase::Herd(Herd::BlockWait {
                         target,

@@ -106,6 +106,10 @@ struct Active {
     interim: bool,
 }
 
+/// Within this of a moving goal's position `[m]` and velocity `[m/s]` the goal is followed by
+/// plain setpoints instead of a plan.
+const FOLLOW_DISTANCE: f64 = 0.6;
+
 /// Deceleration of a braking plan `[m/s^2]` (within the 4.2 m/s² the default force band gives).
 const BRAKE_ACCELERATION: f64 = 2.5;
 
@@ -267,13 +271,31 @@ impl Streamer {
             result
         };
         let mut goal = g.at(now, self.cfg.altitude);
+        if g.moving() && dist(goal, p) < FOLLOW_DISTANCE && dist(g.velocity, v) < FOLLOW_DISTANCE {
+            // Already on the moving goal: follow it with position and velocity setpoints (the
+            // autopilot's controller tracks them); a plan would only chase its own end point.
+            self.plan = None;
+            self.hold = Some(g);
+            return None;
+        }
         let mut result = solve(problem(goal, g.velocity, a, j));
-        if g.moving()
-            && let Ok(r) = &result
-        {
-            // Meet the goal where it will be when the plan ends (one fixed-point step).
-            goal = g.at(now + (r.total_time * 1e9) as u64, self.cfg.altitude);
-            result = solve(problem(goal, g.velocity, a, j));
+        if g.moving() {
+            // Meet the goal where it will be when the plan ends: a few fixed-point steps on the
+            // duration, averaged (one step aimed where the goal would be after the first plan's
+            // duration, raced there in a shorter one and overshot).
+            let mut duration = result.as_ref().map_or(0.0, |r| r.total_time);
+            for _ in 0..3 {
+                let Ok(r) = &result else { break };
+                let d = 0.5 * (duration + r.total_time);
+                goal = g.at(now + (d * 1e9) as u64, self.cfg.altitude);
+                duration = d;
+                result = solve(problem(goal, g.velocity, a, j));
+                if let Ok(r2) = &result
+                    && (r2.total_time - d).abs() < 0.05
+                {
+                    break;
+                }
+            }
         }
         let mut interim = false;
         if let Err(e) = &result
@@ -362,8 +384,7 @@ impl Streamer {
         let stale = match (&self.plan, &self.hold) {
             (Some(a), _) => {
                 differs(&a.goal)
-                    || a.interim
-                        && now >= a.start_ns + (a.trajectory.duration() * 1e9) as u64
+                    || a.interim && now >= a.start_ns + (a.trajectory.duration() * 1e9) as u64
             }
             (None, Some(h)) => differs(h),
             (None, None) => true,
