@@ -136,7 +136,15 @@ const INPUTS: [&str; 6] = [
 #[test]
 fn same_seed_same_bytes_and_replay_reruns_the_companion_byte_for_byte() {
     let dir = tempfile::tempdir().unwrap();
-    let args = ["--set", "arena.seed=5", "--set", "mission.duration=6"];
+    // From the centre, where the targets start, so that the cameras see them within 6 s.
+    let args = [
+        "--set",
+        "arena.seed=5",
+        "--set",
+        "mission.duration=6",
+        "--set",
+        "arena.launch_corner=\"centre\"",
+    ];
     let (a, _) = sim(dir.path(), "a", &args);
     let (b, _) = sim(dir.path(), "b", &args);
     let ma = raw_messages(&a);
@@ -178,7 +186,8 @@ fn same_seed_same_bytes_and_replay_reruns_the_companion_byte_for_byte() {
     let twice = dir.path().join("twice.mcap");
     replay(&replayed, &twice, &[]);
     assert!(on(&raw_messages(&twice), &OUTPUTS) == on(&mr, &OUTPUTS));
-    // With another tracker gate the tracks change; the flight, which does not read them, not.
+    // With another tracker gate the tracks change, and the mission, which reads them, decides
+    // on the new ones; the inputs stay the recorded ones.
     let gated = dir.path().join("gated.mcap");
     replay(&a, &gated, &["--set", "mission.tracking.gate=0.6"]);
     let mg = raw_messages(&gated);
@@ -186,7 +195,7 @@ fn same_seed_same_bytes_and_replay_reruns_the_companion_byte_for_byte() {
         on(&mg, &["tracks"]) != on(&ma, &["tracks"]),
         "--set changed nothing"
     );
-    assert!(on(&mg, &["setpoint"]) == on(&ma, &["setpoint"]));
+    assert!(on(&mg, &["targets"]) == on(&ma, &["targets"]));
 }
 
 #[test]
@@ -505,7 +514,14 @@ fn sim_flies_the_pattern_reproducibly() {
         let (log, v) = sim(
             dir.path(),
             name,
-            &["--set", "mission.duration=32", "--set", "arena.seed=4"],
+            &[
+                "--set",
+                "mission.duration=36",
+                "--set",
+                "arena.seed=4",
+                "--set",
+                "mission.flight.mode=\"square\"",
+            ],
         );
         (raw_messages(&log), v)
     };
@@ -515,9 +531,9 @@ fn sim_flies_the_pattern_reproducibly() {
     assert_eq!(a["failsafes"], serde_json::json!([]), "{a}");
     assert_eq!(a["demo_flight"]["completed"], true, "{a}");
     let alt = a["max_altitude_m"].as_f64().unwrap();
-    assert!((alt - 2.0).abs() < 0.1, "max altitude {alt}");
+    assert!((alt - 2.5).abs() < 0.1, "max altitude {alt}");
     let secs = a["flight_seconds"].as_f64().unwrap();
-    assert!((15.0..30.0).contains(&secs), "{secs} s in the air");
+    assert!((15.0..35.0).contains(&secs), "{secs} s in the air");
     // It flew through `traj`: one minimum-time plan per goal (climb, six corners), followed
     // closely by the simulated autopilot.
     let t = &a["traj"];

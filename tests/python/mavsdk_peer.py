@@ -66,8 +66,8 @@ async def main():
         check(True, "action.arm() accepted")
         pv = await first(drone.telemetry.position_velocity_ned(), lambda p: True, 5, "position")
         n0, e0 = pv.position.north_m, pv.position.east_m
-        check(abs(n0 - 10) < 0.1 and abs(e0 - 10) < 0.1,
-              f"position_velocity_ned on the pad: N {n0:.2f} E {e0:.2f} D {pv.position.down_m:.2f}")
+        check(abs(n0 - 0.5) < 0.1 and abs(e0 - 0.5) < 0.1,
+              f"position_velocity_ned on the south-west corner pad: N {n0:.2f} E {e0:.2f} D {pv.position.down_m:.2f}")
         target = PositionNedYaw(n0, e0 + 1.0, -2.0, 90.0)
         await drone.offboard.set_position_ned(target)
         try:
@@ -96,5 +96,11 @@ async def main():
 
 
 if __name__ == "__main__":
-    asyncio.run(main())
-    os._exit(0)  # mavsdk_server's gRPC threads can keep the interpreter alive
+    # mavsdk_server's gRPC threads can keep the interpreter alive: leave with os._exit, on a
+    # failed check too (a SystemExit alone hung the test until its timeout).
+    try:
+        asyncio.run(main())
+    except SystemExit as e:
+        print(e, flush=True)
+        os._exit(1)
+    os._exit(0)

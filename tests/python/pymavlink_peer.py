@@ -109,8 +109,8 @@ def sitl_part():
             rate = counts[t] / 3.0
             check(0.7 * hz <= rate <= 1.3 * hz, f"{t} at {rate:.1f} Hz (PX4-like {hz} Hz)")
         p = last["LOCAL_POSITION_NED"]
-        check(abs(p.x - 10) < 0.05 and abs(p.y - 10) < 0.05 and -0.3 < p.z < 0,
-              f"LOCAL_POSITION_NED on the pad at the arena centre: ({p.x:.3f}, {p.y:.3f}, {p.z:.3f})")
+        check(abs(p.x - 0.5) < 0.05 and abs(p.y - 0.5) < 0.05 and -0.3 < p.z < 0,
+              f"LOCAL_POSITION_NED on the launch pad, the south-west corner square: ({p.x:.3f}, {p.y:.3f}, {p.z:.3f})")
         imu = last["HIGHRES_IMU"]
         check(abs(imu.zacc + 9.81) < 0.6 and abs(imu.xacc) < 0.6 and abs(imu.yacc) < 0.6,
               f"HIGHRES_IMU at rest: specific force ({imu.xacc:.2f}, {imu.yacc:.2f}, {imu.zacc:.2f}) m/s^2 FRD")

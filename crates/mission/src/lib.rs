@@ -63,7 +63,7 @@ pub struct MissionConfig {
     pub bump_acceleration: f64,
     /// Replan period while flying to a target `[s]`.
     pub replan_period: f64,
-    /// Start landing this long before the game's end `[s]`.
+    /// Start landing this long before the game's end `[s]` (at most a tenth of the game).
     pub land_before_end: f64,
     /// Distance from every robot of the final landing point `[m]`.
     pub land_clearance: f64,
@@ -774,7 +774,9 @@ impl Mission {
         let p = local.position.map(f64::from);
         let v = local.velocity.map(f64::from);
         let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        let end_soon = t >= self.field.game_length - self.cfg.land_before_end;
+        // (At most a tenth of the game: a short test game still flies.)
+        let margin = self.cfg.land_before_end.min(0.1 * self.field.game_length);
+        let end_soon = t >= self.field.game_length - margin;
         let mut goal: Option<Goal> = None;
         let hold = |pos: [f64; 3]| Goal {
             action: action::GOTO,

@@ -521,6 +521,48 @@ mod tests {
     }
 
     #[test]
+    fn a_moving_goal_is_met_at_its_velocity_and_then_followed() {
+        // A target 3 m east driving north at 0.33 m/s: the plan ends on it, moving with it.
+        let mut s = streamer([2.0, 12.0]);
+        s.on_local(&local([10.0, 10.0, 1.0], 0));
+        let v = [0.0f32, 0.33, 0.0];
+        s.on_decision(&Decision {
+            action: action::TOUCH,
+            goal_position: [13.0, 10.0, 1.0],
+            goal_velocity: v,
+            goal_yaw: f32::NAN,
+            ..Default::default()
+        });
+        let (_, plan) = s.tick(0);
+        let plan = plan.expect("a plan");
+        let end_ns = (f64::from(plan.duration) * 1e9) as u64;
+        // Where the goal is at the plan's end, and the plan's own end.
+        let (tr, _) = s.active().unwrap();
+        let end = tr.sample(tr.duration());
+        let goal_then = [13.0, 10.0 + 0.33 * tr.duration(), 1.0];
+        assert!(
+            dist(end.position, goal_then) < 0.05,
+            "{:?} vs {goal_then:?}",
+            end.position
+        );
+        assert!(
+            dist(end.velocity, [0.0, 0.33, 0.0]) < 1e-6,
+            "{:?}",
+            end.velocity
+        );
+        // After the plan: on the goal, its velocity as feed-forward.
+        let t = end_ns + 2_000_000_000;
+        let (sp, _) = s.tick(t);
+        let sp = sp.unwrap();
+        let want = 10.0 + 0.33 * t as f64 * 1e-9;
+        assert!(
+            (f64::from(sp.position[1]) - want).abs() < 0.05,
+            "{sp:?} vs y {want}"
+        );
+        assert_eq!(sp.velocity, v);
+    }
+
+    #[test]
     fn a_goal_becomes_a_plan_streamed_at_50_hz_and_held_at_its_end() {
         let mut s = streamer([2.0, 12.0]);
         assert_eq!(s.tick(0), (None, None), "no goal, no stream");

@@ -1,0 +1,199 @@
+//! The planner against closed forms (the firmware's straight drive, its reversal, a touch's
+//! 45°), its unscented outcome against a Monte Carlo of the same motion, and its choices in
+//! situations with an obvious answer.
+
+use mdp::{
+    Action, Contact, Exit, Obstacle, PlannerConfig, RobotState, Situation, Target, decide, outcome,
+    rollout,
+};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+
+fn cfg() -> PlannerConfig {
+    PlannerConfig::default()
+}
+
+fn state(x: f64, y: f64, heading: f64) -> RobotState {
+    RobotState {
+        position: [x, y],
+        heading,
+        spin_remaining: 0.0,
+    }
+}
+
+fn target(id: u32, x: f64, y: f64, heading: f64, sd_heading: f64) -> Target {
+    Target {
+        id,
+        position: [x, y],
+        heading,
+        covariance: [
+            [0.01, 0.0, 0.0],
+            [0.0, 0.01, 0.0],
+            [0.0, 0.0, sd_heading * sd_heading],
+        ],
+        spin_remaining: 0.0,
+        age: 0.0,
+    }
+}
+
+fn situation(targets: Vec<Target>, obstacles: Vec<Obstacle>, timer_phase: f64) -> Situation {
+    Situation {
+        now: 100.0,
+        game_time: 100.0,
+        game_length: 600.0,
+        field_size: 20.0,
+        drone: [10.0, 8.0, 2.5],
+        timer_phase,
+        timer_phase_variance: 0.01,
+        targets,
+        obstacles,
+        current: None,
+    }
+}
+
+#[test]
+fn a_robot_driving_north_leaves_over_the_green_edge_when_the_closed_form_says() {
+    let c = cfg();
+    let (exit, _, _) = rollout(
+        &c,
+        20.0,
+        state(10.0, 19.0, FRAC_PI_2),
+        0.0,
+        30.0,
+        100.0,
+        &[],
+    );
+    let expect = (20.0 + c.robot_radius - 19.0) / c.robot_speed;
+    match exit {
+        Exit::Green(t) => assert!((t - expect).abs() < 1e-9, "{t} vs {expect}"),
+        e => panic!("{e:?}"),
+    }
+    // West: lost over the west edge.
+    let (exit, _, _) = rollout(&c, 20.0, state(1.0, 10.0, PI), 0.0, 30.0, 100.0, &[]);
+    assert!(
+        matches!(exit, Exit::Lost(t) if (t - (1.0 + c.robot_radius) / c.robot_speed).abs() < 1e-9)
+    );
+}
+
+#[test]
+fn the_reversal_stops_it_for_the_spin_and_sends_it_back() {
+    let c = cfg();
+    let (exit, s, _) = rollout(&c, 20.0, state(5.0, 10.0, 0.0), 0.0, 20.0, 10.0, &[]);
+    assert_eq!(exit, Exit::Inside);
+    let x = 5.0 + c.robot_speed * 10.0 - c.robot_speed * (20.0 - 10.0 - c.reversal_spin);
+    assert!((s.position[0] - x).abs() < 1e-9, "{} vs {x}", s.position[0]);
+    assert!((s.heading.rem_euclid(2.0 * PI) - PI).abs() < 1e-9);
+}
+
+#[test]
+fn a_touch_turns_it_45_degrees_clockwise_only_where_the_drone_reaches_it() {
+    let c = cfg();
+    let start = state(10.0, 10.0, FRAC_PI_2);
+    let at = [10.0, 10.0 + c.robot_speed * 2.0];
+    let touch = Contact {
+        t: 2.0,
+        block: false,
+        aim: at,
+        reach: 0.3,
+    };
+    let (_, s, n) = rollout(&c, 20.0, start, 0.0, 4.0, 100.0, &[touch]);
+    assert_eq!(n, 1);
+    assert!((s.heading - FRAC_PI_4).abs() < 1e-9, "{}", s.heading);
+    // The spin (45° at the firmware's rate) and then 45° north-east.
+    let spin = FRAC_PI_4 / (PI / c.reversal_spin);
+    let d = c.robot_speed * (4.0 - 2.0 - spin);
+    assert!((s.position[0] - (10.0 + d * FRAC_PI_4.cos())).abs() < 1e-9);
+    // Aimed a metre off: nothing happens.
+    let miss = Contact {
+        aim: [at[0] + 1.0, at[1]],
+        ..touch
+    };
+    let (_, s, n) = rollout(&c, 20.0, start, 0.0, 4.0, 100.0, &[miss]);
+    assert_eq!(n, 0);
+    assert!((s.heading - FRAC_PI_2).abs() < 1e-12);
+}
+
+#[test]
+fn the_unscented_outcome_matches_a_monte_carlo_of_the_same_motion() {
+    // A target 4 m from the green edge, heading north ± 25°, 15 s to its reversal: some of
+    // its headings reach the edge before the reversal, some do not.
+    let c = cfg();
+    let tg = target(0, 10.0, 16.0, FRAC_PI_2, 25f64.to_radians());
+    let sit = situation(vec![tg.clone()], vec![], 5.0);
+    let horizon = sit.now + 17.0;
+    let ut = outcome(&c, &sit, &tg, horizon, &[]);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
+    let n = 20_000;
+    let sd_h = (tg.covariance[2][2] + c.heading_diffusion * 17.0).sqrt();
+    let (nx, nh, np) = (
+        Normal::new(0.0, 0.1).unwrap(),
+        Normal::new(0.0, sd_h).unwrap(),
+        Normal::new(0.0, 0.1).unwrap(),
+    );
+    let mut green = 0usize;
+    for _ in 0..n {
+        let s = state(
+            10.0 + nx.sample(&mut rng),
+            16.0 + nx.sample(&mut rng),
+            FRAC_PI_2 + nh.sample(&mut rng),
+        );
+        let next_rev = sit.now + (20.0 - (5.0 + np.sample(&mut rng)));
+        if let (Exit::Green(_), _, _) = rollout(&c, 20.0, s, sit.now, horizon, next_rev, &[]) {
+            green += 1;
+        }
+    }
+    let mc = green as f64 / n as f64;
+    assert!(
+        (ut.p_green - mc).abs() < 0.15,
+        "unscented {:.3} vs Monte Carlo {mc:.3}",
+        ut.p_green
+    );
+    assert!(ut.p_lost < 1e-9);
+}
+
+#[test]
+fn a_target_heading_south_is_turned_and_one_heading_for_the_goal_is_left_alone() {
+    let c = cfg();
+    // 18 s to the reversal: turning it north now is worth its whole window.
+    let south = situation(vec![target(3, 10.0, 12.0, -FRAC_PI_2, 0.05)], vec![], 2.0);
+    let ch = decide(&c, &south);
+    assert!(
+        matches!(
+            ch.action,
+            Action::Touch {
+                target: 3,
+                count: 4
+            } | Action::Block { target: 3 }
+        ),
+        "{ch:?}"
+    );
+    assert!(ch.gain > 0.3 && ch.success_probability > 0.5, "{ch:?}");
+    // Heading for the green edge, 2 m away: nothing does better than leaving it.
+    let north = situation(vec![target(4, 10.0, 18.0, FRAC_PI_2, 0.05)], vec![], 2.0);
+    let ch = decide(&c, &north);
+    assert_eq!(ch.action, Action::Wait, "{ch:?}");
+}
+
+#[test]
+fn no_maneuver_is_planned_within_the_clearance_of_an_obstacle() {
+    let c = cfg();
+    let tg = target(3, 10.0, 12.0, -FRAC_PI_2, 0.05);
+    // An obstacle driving along with the target, 0.8 m beside it.
+    let o = Obstacle {
+        position: [10.8, 12.0],
+        velocity: [0.0, -c.robot_speed],
+    };
+    let ch = decide(&c, &situation(vec![tg], vec![o], 2.0));
+    assert_eq!(ch.action, Action::Wait, "{ch:?}");
+}
+
+#[test]
+fn a_robot_heading_off_the_west_edge_is_saved() {
+    let c = cfg();
+    // 4 m from the west edge heading west, 15 s to the reversal: lost in 12.6 s unless turned.
+    let sit = situation(vec![target(5, 4.0, 10.0, PI, 0.05)], vec![], 5.0);
+    let ch = decide(&c, &sit);
+    assert!(!matches!(ch.action, Action::Wait), "{ch:?}");
+    assert!(ch.gain > 0.5, "{ch:?}");
+}

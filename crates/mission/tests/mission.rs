@@ -1,0 +1,247 @@
+//! The mission's state machine driven directly (no simulator): the preflight order PX4 needs,
+//! refusals, link loss, a top touch sensed by the rangefinder, and the landing at the end.
+
+use mission::{Field, Mission, MissionConfig};
+use msgs::{
+    Header, Range, RobotTrack, Tracks, VehicleCommandAck, VehicleLocalPosition, VehicleStatus,
+    action, command_result, flight_mode, link_state, maneuver_kind, robot_kind, robot_mode,
+    vehicle_command,
+};
+
+const MS: u64 = 1_000_000;
+
+fn status(armed: bool, mode: u8, link: u8) -> VehicleStatus {
+    VehicleStatus {
+        armed: armed as u8,
+        mode,
+        link,
+        ..Default::default()
+    }
+}
+
+fn local(t: u64, p: [f32; 3]) -> VehicleLocalPosition {
+    VehicleLocalPosition {
+        header: Header {
+            stamp_ns: t,
+            ..Default::default()
+        },
+        position: p,
+        orientation: [0.0, 0.0, 0.0, 1.0],
+        ..Default::default()
+    }
+}
+
+fn ack(id: u32, command: u16, result: u8) -> VehicleCommandAck {
+    VehicleCommandAck {
+        command,
+        result,
+        request_id: id,
+        ..Default::default()
+    }
+}
+
+fn field() -> Field {
+    Field {
+        size: 20.0,
+        game_length: 600.0,
+    }
+}
+
+/// A mission armed, in OFFBOARD and climbing at t = 2 s; the ARM and OFFBOARD requests.
+fn airborne() -> Mission {
+    let mut m = Mission::new(MissionConfig::default(), field());
+    m.on_status(&status(false, flight_mode::HOLD, link_state::CONNECTED));
+    m.on_local(&local(0, [0.5, 0.5, 0.15]));
+    assert!(
+        m.tick(0).command.is_none(),
+        "no command before the setpoint stream"
+    );
+    let o = m.tick(20 * MS);
+    assert!(o.command.is_none(), "no command before the setpoint stream");
+    assert_eq!(
+        o.decision.unwrap().action,
+        action::GOTO,
+        "the pad streamed as a goal"
+    );
+    let arm = m.tick(600 * MS).command.expect("ARM after 0.5 s of stream");
+    assert_eq!(arm.command, vehicle_command::ARM);
+    let off = m
+        .on_ack(
+            &ack(
+                arm.request_id,
+                vehicle_command::ARM,
+                command_result::ACCEPTED,
+            ),
+            700 * MS,
+        )
+        .expect("OFFBOARD after ARM");
+    assert_eq!(off.command, vehicle_command::SET_MODE_OFFBOARD);
+    assert!(
+        m.on_ack(
+            &ack(off.request_id, off.command, command_result::ACCEPTED),
+            800 * MS
+        )
+        .is_none()
+    );
+    m.on_status(&status(true, flight_mode::OFFBOARD, link_state::CONNECTED));
+    m
+}
+
+#[test]
+fn preflight_streams_then_arms_then_switches_to_offboard_then_climbs() {
+    let mut m = airborne();
+    let d = m.tick(900 * MS).decision.expect("a climb goal");
+    let cruise = 0.15 + MissionConfig::default().cruise_height;
+    assert!(
+        (f64::from(d.goal_position[2]) - cruise).abs() < 1e-5,
+        "{d:?}"
+    );
+    assert_eq!(m.report().phase, "takeoff");
+}
+
+#[test]
+fn a_refused_arm_is_retried_and_five_refusals_stop_the_mission() {
+    let mut m = Mission::new(MissionConfig::default(), field());
+    m.on_status(&status(false, flight_mode::HOLD, link_state::CONNECTED));
+    m.on_local(&local(0, [0.5, 0.5, 0.15]));
+    m.tick(0);
+    let mut cmd = m.tick(600 * MS).command.unwrap();
+    let mut t = 600 * MS;
+    for _ in 0..5 {
+        assert_eq!(cmd.command, vehicle_command::ARM);
+        m.on_ack(&ack(cmd.request_id, cmd.command, command_result::DENIED), t);
+        t += 1_100 * MS;
+        match m.tick(t).command {
+            Some(c) => cmd = c,
+            None => break,
+        }
+    }
+    assert!(
+        m.report()
+            .aborted
+            .as_deref()
+            .unwrap_or("")
+            .contains("ARM failed 5 times"),
+        "{:?}",
+        m.report()
+    );
+    assert!(!m.active());
+}
+
+#[test]
+fn a_lost_link_stops_commanding() {
+    let mut m = airborne();
+    m.tick(900 * MS);
+    m.on_status(&status(true, flight_mode::OFFBOARD, link_state::LOST));
+    let o = m.tick(1_000 * MS);
+    assert!(o.decision.is_none() && o.command.is_none());
+    assert!(m.report().aborted.as_deref().unwrap().contains("link lost"));
+}
+
+fn one_target(t: u64, p: [f32; 2], heading: f32) -> Tracks {
+    let mut tr = Tracks {
+        header: Header {
+            stamp_ns: t,
+            ..Default::default()
+        },
+        count: 1,
+        timer_phase: 2.0,
+        timer_phase_variance: 1e-4,
+        ..Default::default()
+    };
+    let mut probs = [0.0; robot_mode::COUNT];
+    probs[robot_mode::DRIVING as usize] = 1.0;
+    tr.tracks[0] = RobotTrack {
+        id: 7,
+        kind: robot_kind::TARGET,
+        color: msgs::color::RED,
+        components: 1,
+        position: p,
+        heading,
+        speed: 0.33,
+        covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4],
+        mode_probabilities: probs,
+        time_in_mode: 1.0,
+        reserved: 0,
+        last_seen_ns: t,
+    };
+    tr
+}
+
+#[test]
+fn a_short_rangefinder_reading_on_a_plate_is_a_top_touch_reported_once() {
+    // A target heading west (two touches turn it north; a block would send it east) reported
+    // at a fixed place, and a vehicle that teleports where the mission asks, at the goal's
+    // velocity: over it at the hover height, then down onto its plate (0.10 m up), where the
+    // rangefinder reads below its minimum (NaN).
+    let mut m = airborne();
+    let cfg = MissionConfig::default();
+    let home = 0.15f32;
+    let mut t = 900 * MS;
+    let mut pos = [0.5f32, 0.5, home];
+    let mut vel = [0.0f32; 3];
+    let mut touched = None;
+    for _ in 0..3000 {
+        t += 20 * MS;
+        let tr = one_target(t, [10.0, 12.0], std::f32::consts::PI);
+        m.on_tracks(&tr);
+        let mut l = local(t, pos);
+        l.velocity = vel;
+        m.on_local(&l);
+        let on_plate = (pos[2] - home - 0.10).abs() < 0.02 && (pos[0] - 10.0).abs() < 0.2;
+        m.on_range(&Range {
+            header: Header {
+                stamp_ns: t,
+                ..Default::default()
+            },
+            distance: if on_plate { f32::NAN } else { pos[2] - home },
+            ..Default::default()
+        });
+        let o = m.tick(t);
+        if let Some(x) = o.maneuver {
+            assert_eq!(x.kind, maneuver_kind::TOP_TOUCH);
+            assert_eq!(x.target_id, 7);
+            touched = Some(t);
+            break;
+        }
+        if let Some(d) = o.decision {
+            // Go straight to the goal (at its stamp), but not through the plate.
+            pos = d.goal_position;
+            pos[2] = pos[2].max(home + 0.10);
+            vel = if d.goal_velocity[0].is_finite() {
+                [d.goal_velocity[0], d.goal_velocity[1], 0.0]
+            } else {
+                [0.0; 3]
+            };
+        }
+    }
+    assert!(touched.is_some(), "no touch sensed: {:?}", m.report());
+    assert_eq!(m.report().touches, 1);
+    assert!(f64::from(pos[2] - home) <= cfg.plate_height[1] + 1e-6);
+}
+
+#[test]
+fn it_lands_before_the_game_ends() {
+    let mut m = airborne();
+    let mut t = 900 * MS;
+    let mut pos = [0.5f32, 0.5, 0.15];
+    let mut land = None;
+    while t < 600_000 * MS {
+        t += 100 * MS;
+        m.on_local(&local(t, pos));
+        let o = m.tick(t);
+        if let Some(d) = o.decision {
+            pos = d.goal_position;
+        }
+        if let Some(c) = o.command
+            && c.command == vehicle_command::LAND
+        {
+            land = Some(t);
+            break;
+        }
+    }
+    let t = land.expect("LAND commanded") as f64 * 1e-9;
+    let cfg = MissionConfig::default();
+    let margin = cfg.land_before_end.min(60.0);
+    assert!(t >= 600.0 - margin - 1e-6 && t < 600.0, "{t}");
+}
