@@ -76,7 +76,7 @@ pub struct MissionConfig {
 impl Default for MissionConfig {
     fn default() -> Self {
         MissionConfig {
-            cruise_height: 2.4,
+            cruise_height: 2.9,
             hover_height: 0.8,
             descent_speed: 0.6,
             touch_range: 0.06,
@@ -244,6 +244,8 @@ pub struct Output {
 }
 
 const MAX_ATTEMPTS: u32 = 5;
+/// Longest transit flown at the hover height `[m]`.
+const LOW_TRANSIT_MAX: f64 = 4.0;
 const RETRY_DELAY_NS: u64 = 1_000_000_000;
 const PRESTREAM_NS: u64 = 500_000_000;
 
@@ -610,16 +612,17 @@ impl Mission {
         });
         let c = self.cfg.planner.clearance;
         let z_cruise = self.z_of(self.cfg.cruise_height);
-        // Both move: the obstacle at its velocity for 2 s, the drone at its own for 1 s (then
-        // it can have braked).
+        // Both move: the obstacle at its velocity for 2 s, the drone at its own until it can
+        // have stopped (2.5 m/s², at most 2 s).
+        let stop = (vel[0].hypot(vel[1]) / 2.5).min(2.0);
         let threat = sit
             .obstacles
             .iter()
             .map(|o| {
-                let d = (0..=4)
+                let d = (0..=8)
                     .map(|k| {
-                        let tau = k as f64 * 0.5;
-                        let dt = tau.min(1.0);
+                        let tau = k as f64 * 0.25;
+                        let dt = tau.min(stop);
                         hyp(o.at(tau), [here[0] + vel[0] * dt, here[1] + vel[1] * dt])
                     })
                     .fold(f64::INFINITY, f64::min);
@@ -689,7 +692,10 @@ impl Mission {
             self.z_of(self.cfg.hover_height),
             self.z_of(self.cfg.cruise_height),
         );
-        if hyp(here, dest) < 1.0 || self.low_path_clear(sit, dest) {
+        // Low only for short hops: a long low transit reached 4.5 m/s, and an obstacle that
+        // moved into its path was met before the drone could climb or stop.
+        let d = hyp(here, dest);
+        if d < 1.0 || d <= LOW_TRANSIT_MAX && self.low_path_clear(sit, dest) {
             return ([dest[0], dest[1], z_hover], vel);
         }
         if p[2] < z_cruise - 0.2 {
