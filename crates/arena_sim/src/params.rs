@@ -93,7 +93,9 @@ impl AutopilotParams {
             takeoff_altitude: 2.5,
             land_speed: 0.7,
             max_arm_tilt_deg: 20.0,
-            disarm_after_land: 2.0,
+            // PX4's default is 2 s; the mission stands on the floor for up to about 3 s in a
+            // block (vehicle.toml says the same).
+            disarm_after_land: 4.0,
             disarm_preflight: 10.0,
             battery_cells: 6,
             battery_capacity: 10.0,
