@@ -249,30 +249,6 @@ const LOW_TRANSIT_MAX: f64 = 4.0;
 const RETRY_DELAY_NS: u64 = 1_000_000_000;
 const PRESTREAM_NS: u64 = 500_000_000;
 
-fn name_of(c: u16) -> &'static str {
-    match c {
-        vehicle_command::ARM => "ARM",
-        vehicle_command::DISARM => "DISARM",
-        vehicle_command::SET_MODE_OFFBOARD => "SET_MODE_OFFBOARD",
-        vehicle_command::LAND => "LAND",
-        _ => "?",
-    }
-}
-
-fn result_name(r: u8) -> &'static str {
-    match r {
-        command_result::ACCEPTED => "ACCEPTED",
-        command_result::TEMPORARILY_REJECTED => "TEMPORARILY_REJECTED",
-        command_result::DENIED => "DENIED",
-        command_result::UNSUPPORTED => "UNSUPPORTED",
-        command_result::FAILED => "FAILED",
-        command_result::TIMEOUT => "TIMEOUT",
-        command_result::LINK_LOST => "LINK_LOST",
-        command_result::NO_SETPOINT_STREAM => "NO_SETPOINT_STREAM",
-        _ => "OTHER",
-    }
-}
-
 /// A goal: where, how it moves, what for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Goal {
@@ -383,18 +359,20 @@ impl Mission {
             return None;
         }
         self.waiting_for = None;
-        self.report
-            .commands
-            .push(format!("{}: {}", name_of(cmd), result_name(a.result)));
+        self.report.commands.push(format!(
+            "{}: {}",
+            vehicle_command::name(cmd),
+            command_result::name(a.result)
+        ));
         if a.result != command_result::ACCEPTED {
             if self.attempts >= MAX_ATTEMPTS {
                 self.stop(
                     now,
                     format!(
                         "{} failed {} times (last: {})",
-                        name_of(cmd),
+                        vehicle_command::name(cmd),
                         self.attempts,
-                        result_name(a.result)
+                        command_result::name(a.result)
                     ),
                 );
                 return None;

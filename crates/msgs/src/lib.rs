@@ -609,6 +609,19 @@ pub mod vehicle_command {
     pub const SET_MODE_HOLD: u16 = 5;
     /// Land where the vehicle is (PX4 `AUTO.LAND`).
     pub const LAND: u16 = 6;
+
+    /// The command's name (`ARM`, ...; `?` for an unknown one), for reports and logs.
+    pub fn name(c: u16) -> &'static str {
+        match c {
+            ARM => "ARM",
+            DISARM => "DISARM",
+            FORCE_DISARM => "FORCE_DISARM",
+            SET_MODE_OFFBOARD => "SET_MODE_OFFBOARD",
+            SET_MODE_HOLD => "SET_MODE_HOLD",
+            LAND => "LAND",
+            _ => "?",
+        }
+    }
 }
 
 /// Results of a command ([`VehicleCommandAck::result`]): MAVLink's `MAV_RESULT` values, plus
@@ -630,6 +643,21 @@ pub mod command_result {
     pub const LINK_LOST: u8 = 101;
     /// OFFBOARD not requested: no setpoint stream to the autopilot.
     pub const NO_SETPOINT_STREAM: u8 = 102;
+
+    /// The result's name (`ACCEPTED`, ...), for reports and logs.
+    pub fn name(r: u8) -> &'static str {
+        match r {
+            ACCEPTED => "ACCEPTED",
+            TEMPORARILY_REJECTED => "TEMPORARILY_REJECTED",
+            DENIED => "DENIED",
+            UNSUPPORTED => "UNSUPPORTED",
+            FAILED => "FAILED",
+            TIMEOUT => "TIMEOUT",
+            LINK_LOST => "LINK_LOST",
+            NO_SETPOINT_STREAM => "NO_SETPOINT_STREAM",
+            _ => "IN_PROGRESS/OTHER",
+        }
+    }
 }
 
 /// Link states ([`VehicleStatus::link`]).

@@ -84,32 +84,6 @@ pub struct DemoFlight {
     report: DemoReport,
 }
 
-fn name_of(c: u16) -> &'static str {
-    match c {
-        vehicle_command::ARM => "ARM",
-        vehicle_command::DISARM => "DISARM",
-        vehicle_command::FORCE_DISARM => "FORCE_DISARM",
-        vehicle_command::SET_MODE_OFFBOARD => "SET_MODE_OFFBOARD",
-        vehicle_command::SET_MODE_HOLD => "SET_MODE_HOLD",
-        vehicle_command::LAND => "LAND",
-        _ => "?",
-    }
-}
-
-fn result_name(r: u8) -> &'static str {
-    match r {
-        command_result::ACCEPTED => "ACCEPTED",
-        command_result::TEMPORARILY_REJECTED => "TEMPORARILY_REJECTED",
-        command_result::DENIED => "DENIED",
-        command_result::UNSUPPORTED => "UNSUPPORTED",
-        command_result::FAILED => "FAILED",
-        command_result::TIMEOUT => "TIMEOUT",
-        command_result::LINK_LOST => "LINK_LOST",
-        command_result::NO_SETPOINT_STREAM => "NO_SETPOINT_STREAM",
-        _ => "IN_PROGRESS/OTHER",
-    }
-}
-
 fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
@@ -177,18 +151,20 @@ impl DemoFlight {
             return None;
         }
         self.waiting_for = None;
-        self.report
-            .commands
-            .push(format!("{}: {}", name_of(cmd), result_name(a.result)));
+        self.report.commands.push(format!(
+            "{}: {}",
+            vehicle_command::name(cmd),
+            command_result::name(a.result)
+        ));
         if a.result != command_result::ACCEPTED {
             if self.attempts >= MAX_ATTEMPTS {
                 self.stop(
                     now,
                     format!(
                         "{} failed {} times (last: {})",
-                        name_of(cmd),
+                        vehicle_command::name(cmd),
                         self.attempts,
-                        result_name(a.result)
+                        command_result::name(a.result)
                     ),
                 );
                 return None;
