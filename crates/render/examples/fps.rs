@@ -1,7 +1,7 @@
 //! Frames per second of the rig on this machine's adapter (quick check; the criterion bench
 //! is `cargo bench --bench render`).
 //!
-//! `cargo run -p m7-render --release --example fps -- [frames]`
+//! `cargo run -p m7-render --release --example fps -- [frames] [down|rig|all]`
 use render::{Request, scenes};
 use std::time::Instant;
 
@@ -11,12 +11,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|s| s.parse())
         .transpose()?
         .unwrap_or(50);
+    let which = std::env::args().nth(2).unwrap_or_else(|| "all".into());
     let (mut r, cams) = scenes::asset_renderer(1)?;
     eprintln!("adapter: {}", r.adapter());
     let scene = scenes::arena_scene(1, 3.0);
     let reqs = scenes::rig_requests(&cams, [10.5, 8.5, 2.5], std::f64::consts::FRAC_PI_2);
     let mut sum = 0u64;
     for (name, set) in [("down", &reqs[..1]), ("rig", &reqs[..])] {
+        if which != "all" && which != name {
+            continue;
+        }
         r.render(&scene, set, false, |_| {})?;
         let mut times = Vec::new();
         for k in 0..n {

@@ -1,13 +1,30 @@
 // m7 camera renderer: one compute invocation shades four horizontally adjacent pixels by ray
 // casting the Mission 7 arena (a floor plane with procedural, footprint-filtered grid lines,
-// robots and poles as vertical cylinders) and applies the sensor model. Rays come from a
-// per-camera lookup table of undistorted normalised coordinates of the pixel centres, built on
-// the CPU from the radial-tangential model (`camera::Intrinsics::undistort`), so the lens
-// distortion in the picture is exactly the one the frame header publishes; sub-pixel rays
-// (motion blur, anti-aliasing) step along the table's local differences.
+// robots and poles as vertical cylinders) and applies the sensor model; one workgroup is one
+// 16 × 16 pixel tile. Each pixel's ray inverts the radial-tangential model of the frame header
+// (a fitted polynomial guess and two Newton steps, `lens.rs`, which checks the result against
+// `camera::Intrinsics::undistort` at every pixel), so the lens distortion in the picture is
+// exactly the one the header publishes; sub-pixel rays (motion blur, anti-aliasing) step along
+// the inverse's Jacobian.
+//
+// Written for CPU drivers as much as for GPUs: on lavapipe every storage-buffer read is a
+// scalar loop over the SIMD lanes and both sides of every branch run, so the shader reads
+// only uniforms (camera, culled robots, tile masks), computes what a table would hold, and
+// keeps branches short.
 //
 // Frames: world ENU (z up, floor at z = 0), camera optical (x right, y down, z forward).
 // Pixel centres are at integer coordinates (OpenCV).
+
+struct Robot {
+    // centre x, y [m] world ENU, body radius [m], body height (top plate) [m]
+    body: vec4<f32>,
+    // plate colour (linear RGB), plate radius [m] (0: no plate)
+    plate: vec4<f32>,
+    // pole radius [m], pole top height [m] (0: no pole), kind (1 target, 2 obstacle), robot id
+    pole: vec4<f32>,
+    // body colour (linear RGB), unused
+    color: vec4<f32>,
+};
 
 struct Params {
     // Camera pose at the start and end of the exposure: columns of R (optical → world) and
@@ -33,30 +50,32 @@ struct Params {
     arena2: vec4<f32>,
     // read-noise seed of this frame, tile-mask offset [u32 words], unused ×2
     seeds: vec4<u32>,
+    // fx, fy, cx, cy [px]
+    intrinsics: vec4<f32>,
+    // k1, k2, p1, p2 [-]
+    distortion: vec4<f32>,
+    // k3 [-], vignetting strength [-], unused ×2
+    distortion2: vec4<f32>,
+    // the inverse's first guess: ru / rd = 1 + a1 rd² + a2 rd⁴ + a3 rd⁶ + a4 rd⁸ [-]
+    inverse: vec4<f32>,
     // per culled robot: its pixel bounding box (x0, y0, x1, y1), inclusive
     boxes: array<vec4<u32>, 16>,
+    // the culled robots
+    robots: array<Robot, 16>,
 };
 
-struct Robot {
-    // centre x, y [m] world ENU, body radius [m], body height (top plate) [m]
-    body: vec4<f32>,
-    // plate colour (linear RGB), plate radius [m] (0: no plate)
-    plate: vec4<f32>,
-    // pole radius [m], pole top height [m] (0: no pole), kind (1 target, 2 obstacle), robot id
-    pole: vec4<f32>,
-    // body colour (linear RGB), unused
-    color: vec4<f32>,
+// Per 16 × 16 pixel tile of this camera, row-major: bit i where culled robot i's screen box
+// meets the tile.
+struct Tiles {
+    masks: array<vec4<u32>, 2048>,
 };
+
 
 @group(0) @binding(0) var<uniform> P: Params;
-@group(0) @binding(1) var<storage, read> robots: array<Robot>;
-// Per pixel centre: undistorted normalised (x, y), angular size of the pixel [rad], vignetting.
-@group(0) @binding(2) var<storage, read> lut: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read_write> pixels: array<u32>;
-@group(0) @binding(4) var<storage, read_write> depth_out: array<f32>;
-@group(0) @binding(5) var<storage, read_write> id_out: array<u32>;
-// Per 16 × 16 pixel tile of each camera: which culled robots' screen boxes meet it.
-@group(0) @binding(6) var<storage, read> tiles: array<u32>;
+@group(0) @binding(1) var<uniform> T: Tiles;
+@group(0) @binding(2) var<storage, read_write> pixels: array<u32>;
+@group(0) @binding(3) var<storage, read_write> depth_out: array<f32>;
+@group(0) @binding(4) var<storage, read_write> id_out: array<u32>;
 
 // Pipeline specialisations (the CPU picks them): several rays per pixel (motion blur,
 // anti-aliasing), writing the truth buffers, colour output. Compiled out when false: an unused path still
@@ -148,18 +167,17 @@ fn on_pad(p: vec2<f32>) -> bool {
 }
 
 // Floor albedo at p, box-filtered over the pixel's footprint (extent e along x and y) [m].
+// Branch-free (selects): a CPU driver runs both sides of every branch, and a variable
+// assigned under a condition costs it far more than a select.
 fn floor_albedo(p: vec2<f32>, e: vec2<f32>) -> vec3<f32> {
     let size = P.arena.x;
     let s = P.arena.y;
     let hw = P.arena.z;
-    if (on_pad(p)) {
-        return PAD_ALBEDO;
-    }
     // Mild texture: fine grain (2 cm, faded out as the footprint grows) and broad blotches.
     let fine = (cell_hash(floor(p / 0.02), 17u) - 0.5) * clamp(1.0 - max(e.x, e.y) / 0.02, 0.0, 1.0);
     let broad = value_noise(p / 0.6, 91u) - 0.5;
     let amp = P.arena2.y;
-    var col = FLOOR_ALBEDO * (1.0 + amp * (fine + 1.5 * broad));
+    let base = FLOOR_ALBEDO * (1.0 + amp * (fine + 1.5 * broad));
     let ex = max(e.x, 1.0e-5);
     let ey = max(e.y, 1.0e-5);
     let x0 = p.x - 0.5 * ex;
@@ -168,25 +186,14 @@ fn floor_albedo(p: vec2<f32>, e: vec2<f32>) -> vec3<f32> {
     let y1 = p.y + 0.5 * ey;
     let in_x = p.x >= -hw && p.x <= size + hw;
     let in_y = p.y >= -hw && p.y <= size + hw;
-    var cx = 0.0;
-    var cy = 0.0;
-    var cr = 0.0;
-    var cg = 0.0;
-    if (in_y) {
-        cx = grid_coverage(x0, x1, s, hw, 0.0, size);
-    }
-    if (in_x) {
-        cy = grid_coverage(y0, y1, s, hw, 0.0, size);
-        cr = single_coverage(y0, y1, 0.0, hw);
-        cg = single_coverage(y0, y1, size, hw);
-    }
-    if (cy > 0.0) {
-        let white = max(cy - cr - cg, 0.0);
-        let line = (LINE_WHITE * white + LINE_RED * cr + LINE_GREEN * cg) / max(cy, 1.0e-6);
-        col = mix(col, line, clamp(cy, 0.0, 1.0));
-    }
-    col = mix(col, LINE_WHITE, clamp(cx, 0.0, 1.0));
-    return col;
+    let cx = select(0.0, grid_coverage(x0, x1, s, hw, 0.0, size), in_y);
+    let cy = select(0.0, grid_coverage(y0, y1, s, hw, 0.0, size), in_x);
+    let cr = select(0.0, single_coverage(y0, y1, 0.0, hw), in_x);
+    let cg = select(0.0, single_coverage(y0, y1, size, hw), in_x);
+    let white = max(cy - cr - cg, 0.0);
+    let line = (LINE_WHITE * white + LINE_RED * cr + LINE_GREEN * cg) / max(cy, 1.0e-6);
+    let col = select(base, mix(base, line, clamp(cy, 0.0, 1.0)), cy > 0.0);
+    return select(mix(col, LINE_WHITE, clamp(cx, 0.0, 1.0)), PAD_ALBEDO, on_pad(p));
 }
 
 fn floor_id(p: vec2<f32>) -> u32 {
@@ -235,127 +242,160 @@ fn glare(p: vec3<f32>, dir: vec3<f32>) -> f32 {
 }
 
 // Vertical cylinder x² + y² = r² (relative to its axis), z in [z0, z1]: side and top cap.
-// Returns (t, kind): kind 0 none, 1 side, 2 top.
+// Returns (t, kind): kind 0 none, 1 side, 2 top; t_max when none. Branch-free.
 fn cylinder(o: vec3<f32>, d: vec3<f32>, c: vec2<f32>, r: f32, z0: f32, z1: f32, t_max: f32) -> vec2<f32> {
     let oc = o.xy - c;
     let a = dot(d.xy, d.xy);
     let b = dot(oc, d.xy);
     let cc = dot(oc, oc) - r * r;
-    var best = vec2<f32>(t_max, 0.0);
-    if (a > 1.0e-12) {
-        let disc = b * b - a * cc;
-        if (disc >= 0.0) {
-            let t = (-b - sqrt(disc)) / a;
-            if (t > 0.0 && t < best.x) {
-                let z = o.z + t * d.z;
-                if (z >= z0 && z <= z1) {
-                    best = vec2<f32>(t, 1.0);
-                }
-            }
-        }
-    }
-    if (d.z < 0.0 && o.z > z1) {
-        let t = (z1 - o.z) / d.z;
-        if (t > 0.0 && t < best.x) {
-            let q = oc + t * d.xy;
-            if (dot(q, q) <= r * r) {
-                best = vec2<f32>(t, 2.0);
-            }
-        }
-    }
-    return best;
+    let disc = b * b - a * cc;
+    let ts = (-b - sqrt(max(disc, 0.0))) / a;
+    let zs = o.z + ts * d.z;
+    let side = a > 1.0e-12 && disc >= 0.0 && ts > 0.0 && ts < t_max && zs >= z0 && zs <= z1;
+    let best = select(vec2<f32>(t_max, 0.0), vec2<f32>(ts, 1.0), side);
+    let tt = (z1 - o.z) / d.z;
+    let q = oc + tt * d.xy;
+    let top = d.z < 0.0 && o.z > z1 && tt > 0.0 && tt < best.x && dot(q, q) <= r * r;
+    return select(best, vec2<f32>(tt, 2.0), top);
 }
 
 // Casts one ray; `alpha` is the pixel's angular size (for the floor footprint), `px` the pixel
-// (for the robots' screen boxes).
+// (for the robots' screen boxes). Laid out for CPU drivers, which run every branch: selects
+// instead of conditional assignments, the robot hit shaded right after the robot loop (so that
+// the robot does not stay live through the floor's code), one exit.
 fn trace(o: vec3<f32>, d: vec3<f32>, alpha: f32, truth: bool, px: vec2<u32>, tile_mask: u32) -> Hit {
-    var hit: Hit;
-    hit.t = FAR;
-    hit.radiance = WALLS;
-    hit.id = ID_BACKGROUND << 24u;
     let ambient = P.light.x;
     let side = P.light.y;
-    var floor_t = FAR;
-    if (d.z < -1.0e-7 && o.z > 0.0) {
-        floor_t = -o.z / d.z;
-    }
-    hit.t = floor_t;
-    var what = 0u; // 0 floor or background, else robot slot + 1
-    var part = 0.0;
+    let floor_t = select(FAR, -o.z / d.z, d.z < -1.0e-7 && o.z > 0.0);
+    var t = floor_t;
+    var part = 0.0; // 0 floor or background; robot: 1 body side, 2 body top, 3 pole side, 4 pole top
+    var rb: Robot;
     // Only the robots whose screen box meets this pixel's 16 × 16 tile (bit i: culled robot i).
     var mask = tile_mask;
     while (mask != 0u) {
         let i = firstTrailingBit(mask);
         mask &= mask - 1u;
         let bb = P.boxes[i];
-        if (any(px < bb.xy) || any(px > bb.zw)) {
-            continue;
-        }
-        let idx = P.cull[i / 4u][i % 4u];
-        let rb = robots[idx];
-        let body = cylinder(o, d, rb.body.xy, rb.body.z, 0.0, rb.body.w, hit.t);
-        if (body.y > 0.0) {
-            hit.t = body.x;
-            what = idx + 1u;
-            part = body.y;
-        }
-        if (rb.pole.y > 0.0) {
-            let pole = cylinder(o, d, rb.body.xy, rb.pole.x, rb.body.w, rb.pole.y, hit.t);
-            if (pole.y > 0.0) {
-                hit.t = pole.x;
-                what = idx + 1u;
-                part = pole.y + 2.0;
-            }
-        }
+        let inside = all(px >= bb.xy) && all(px <= bb.zw);
+        let r = P.robots[i];
+        let body = cylinder(o, d, r.body.xy, r.body.z, 0.0, r.body.w, t);
+        let on_body = inside && body.y > 0.0;
+        t = select(t, body.x, on_body);
+        part = select(part, body.y, on_body);
+        let pole = cylinder(o, d, r.body.xy, r.pole.x, r.body.w, r.pole.y, t);
+        let on_pole = inside && r.pole.y > 0.0 && pole.y > 0.0;
+        t = select(t, pole.x, on_pole);
+        part = select(part, pole.y + 2.0, on_pole);
+        let took = on_body || on_pole;
+        rb.body = select(rb.body, r.body, took);
+        rb.plate = select(rb.plate, r.plate, took);
+        rb.pole = select(rb.pole, r.pole, took);
+        rb.color = select(rb.color, r.color, took);
     }
-    if (what == 0u) {
-        if (floor_t < FAR) {
-            let p = o + floor_t * d;
-            // The pixel's footprint on the floor: alpha·t across the view, alpha·t / cos(incidence)
-            // along it; its extents along x and y.
-            let across = alpha * floor_t;
-            let along = across / max(-d.z, 0.02);
-            let hl = length(d.xy);
-            var hd = vec2<f32>(1.0, 0.0);
-            if (hl > 1.0e-6) { hd = d.xy / hl; }
-            var e = sqrt(vec2<f32>(across * across * hd.y * hd.y + along * along * hd.x * hd.x,
-                across * across * hd.x * hd.x + along * along * hd.y * hd.y));
-            e = min(e, vec2<f32>(4.0 * P.arena.y));
-            hit.radiance = floor_albedo(p.xy, e) * ambient + vec3<f32>(glare(p, d));
-            if (truth) { hit.id = floor_id(p.xy); }
-        }
-        return hit;
-    }
-    let rb = robots[what - 1u];
-    let p = o + hit.t * d;
-    let kind = u32(rb.pole.z);
+    // A robot: body side lit less by the ceiling and darker toward the floor; the top its plate
+    // or the body colour; the pole's side or its top.
+    let pr = o + t * d;
     let rid = u32(rb.pole.w);
-    if (part >= 3.0) {
-        // Pole: side (3) or its top (4).
-        var e = ambient;
-        if (part < 3.5) { e = ambient * side; }
-        hit.radiance = POLE_ALBEDO * e;
-        hit.id = (ID_POLE << 24u) | rid;
-        return hit;
-    }
-    var body_id = ID_TARGET;
-    if (kind == 2u) { body_id = ID_OBSTACLE; }
-    if (part < 1.5) {
-        // Body side: lit less by the ceiling, darker toward the floor.
-        let shade = 0.75 + 0.25 * clamp(p.z / max(rb.body.w, 1.0e-3), 0.0, 1.0);
-        hit.radiance = rb.color.xyz * ambient * side * shade;
-        hit.id = (body_id << 24u) | rid;
-        return hit;
-    }
-    let q = p.xy - rb.body.xy;
-    if (rb.plate.w > 0.0 && dot(q, q) <= rb.plate.w * rb.plate.w) {
-        hit.radiance = rb.plate.xyz * ambient;
-        hit.id = (ID_PLATE << 24u) | rid;
-    } else {
-        hit.radiance = rb.color.xyz * ambient;
-        hit.id = (body_id << 24u) | rid;
+    let body_id = select(ID_TARGET, ID_OBSTACLE, rb.pole.z > 1.5);
+    let qr = pr.xy - rb.body.xy;
+    let on_plate = rb.plate.w > 0.0 && dot(qr, qr) <= rb.plate.w * rb.plate.w;
+    let shade = 0.75 + 0.25 * clamp(pr.z / max(rb.body.w, 1.0e-3), 0.0, 1.0);
+    let side_rad = rb.color.xyz * (ambient * side * shade);
+    let top_rad = select(rb.color.xyz, rb.plate.xyz, on_plate) * ambient;
+    let pole_rad = POLE_ALBEDO * select(ambient * side, ambient, part > 3.5);
+    let robot_rad = select(select(side_rad, top_rad, part > 1.5), pole_rad, part > 2.5);
+    let robot_class = select(select(body_id, select(body_id, ID_PLATE, on_plate), part > 1.5), ID_POLE, part > 2.5);
+    // The floor: the pixel's footprint is alpha·t across the view, alpha·t / cos(incidence)
+    // along it; its extents along x and y.
+    let p = o + floor_t * d;
+    let across = alpha * floor_t;
+    let along = across / max(-d.z, 0.02);
+    let hl = length(d.xy);
+    let hd = select(vec2<f32>(1.0, 0.0), d.xy / hl, hl > 1.0e-6);
+    let e = min(sqrt(vec2<f32>(across * across * hd.y * hd.y + along * along * hd.x * hd.x,
+        across * across * hd.x * hd.x + along * along * hd.y * hd.y)), vec2<f32>(4.0 * P.arena.y));
+    let floor_rad = floor_albedo(p.xy, e) * ambient + vec3<f32>(glare(p, d));
+    let on_floor = floor_t < FAR;
+    let robot = part > 0.5;
+    var hit: Hit;
+    hit.t = t;
+    hit.radiance = select(select(WALLS, floor_rad, on_floor), robot_rad, robot);
+    hit.id = ID_BACKGROUND << 24u;
+    if (truth) {
+        hit.id = select(select(ID_BACKGROUND << 24u, floor_id(p.xy), on_floor), (robot_class << 24u) | rid, robot);
     }
     return hit;
+}
+
+// The ray of pixel (x, y): the radial-tangential model inverted by a fitted polynomial guess
+// and two Newton steps, as `lens::Lens::ray` on the CPU (which checks it against the
+// f64 model at every pixel). Returns the undistorted normalised coordinates, their change per
+// pixel along u and v, the pixel's angular size [rad] and the vignetting factor.
+struct NewtonStep {
+    // the improved guess
+    q: vec2<f32>,
+    // the Jacobian of the model at the guess before it: (a, b, d) of [[a, b], [b, d]]
+    j: vec3<f32>,
+};
+
+// One Newton step on the radial-tangential model toward the distorted point td.
+fn newton_step(q: vec2<f32>, td: vec2<f32>) -> NewtonStep {
+    let k1 = P.distortion.x;
+    let k2 = P.distortion.y;
+    let p1 = P.distortion.z;
+    let p2 = P.distortion.w;
+    let k3 = P.distortion2.x;
+    let x = q.x;
+    let y = q.y;
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    let dr = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3);
+    let ex = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - td.x;
+    let ey = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - td.y;
+    let ja = radial + 2.0 * x * x * dr + 2.0 * p1 * y + 6.0 * p2 * x;
+    let jb = 2.0 * x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y;
+    let jd = radial + 2.0 * y * y * dr + 6.0 * p1 * y + 2.0 * p2 * x;
+    let det = ja * jd - jb * jb;
+    var out: NewtonStep;
+    out.q = q - vec2<f32>(jd * ex - jb * ey, ja * ey - jb * ex) / det;
+    out.j = vec3<f32>(ja, jb, jd);
+    return out;
+}
+
+struct LensRay {
+    n: vec2<f32>,
+    du: vec2<f32>,
+    dv: vec2<f32>,
+    alpha: f32,
+    vig: f32,
+};
+
+fn lens_ray(px: u32, py: u32) -> LensRay {
+    let f = P.intrinsics;
+    let a = P.inverse;
+    let td = vec2<f32>((f32(px) - f.z) / f.x, (f32(py) - f.w) / f.y);
+    let d2 = dot(td, td);
+    let q0 = td * (1.0 + d2 * (a.x + d2 * (a.y + d2 * (a.z + d2 * a.w))));
+    let s1 = newton_step(q0, td);
+    let s2 = newton_step(s1.q, td);
+    let q = s2.q;
+    let ja = s2.j.x;
+    let jb = s2.j.y;
+    let jd = s2.j.z;
+    var out: LensRay;
+    out.n = q;
+    let det = ja * jd - jb * jb;
+    out.du = vec2<f32>(jd, -jb) / (det * f.x);
+    out.dv = vec2<f32>(-jb, ja) / (det * f.y);
+    let m = dot(q, q) + 1.0;
+    let du_dot = dot(q, out.du);
+    let dv_dot = dot(q, out.dv);
+    let ru = max(dot(out.du, out.du) - du_dot * du_dot / m, 0.0);
+    let rv = max(dot(out.dv, out.dv) - dv_dot * dv_dot / m, 0.0);
+    // sqrt(sqrt(ru) / sqrt(m) · sqrt(rv) / sqrt(m))
+    out.alpha = sqrt(sqrt(ru * rv) / m);
+    out.vig = 1.0 + P.distortion2.y * (1.0 / (m * m) - 1.0);
+    return out;
 }
 
 fn world_dir(rx: vec3<f32>, ry: vec3<f32>, rz: vec3<f32>, n: vec2<f32>) -> vec3<f32> {
@@ -371,7 +411,8 @@ struct Shaded {
 fn shade(x: u32, y: u32, truth: bool, tile_mask: u32) -> Shaded {
     let w = P.size.x;
     let h = P.size.y;
-    let c = lut[P.offsets.x + y * w + x];
+    let lr = lens_ray(x, y);
+    let c = vec4<f32>(lr.n, lr.alpha, lr.vig);
     let samples = max(P.size.w, 1u);
     var acc = vec3<f32>(0.0);
     var out: Shaded;
@@ -381,14 +422,14 @@ fn shade(x: u32, y: u32, truth: bool, tile_mask: u32) -> Shaded {
         let d = world_dir(P.r0x.xyz, P.r0y.xyz, P.r0z.xyz, c.xy);
         let hit = trace(P.p0.xyz, d, c.z, truth, vec2<u32>(x, y), tile_mask);
         acc = hit.radiance;
-        if (hit.t < FAR) { out.depth = hit.t / length(vec3<f32>(c.xy, 1.0)); }
-        out.id = hit.id;
+        if (truth) {
+            out.depth = select(out.depth, hit.t / length(vec3<f32>(c.xy, 1.0)), hit.t < FAR);
+            out.id = hit.id;
+        }
     } else {
-        // Sub-pixel offsets from the neighbouring centres (the LUT's local Jacobian).
-        var du = vec2<f32>(0.0);
-        var dv = vec2<f32>(0.0);
-        if (x + 1u < w) { du = lut[P.offsets.x + y * w + x + 1u].xy - c.xy; } else { du = c.xy - lut[P.offsets.x + y * w + x - 1u].xy; }
-        if (y + 1u < h) { dv = lut[P.offsets.x + (y + 1u) * w + x].xy - c.xy; } else { dv = c.xy - lut[P.offsets.x + (y - 1u) * w + x].xy; }
+        // Sub-pixel offsets along the inverse's Jacobian.
+        let du = lr.du;
+        let dv = lr.dv;
         for (var s = 0u; s < samples; s++) {
             // R2 low-discrepancy sub-pixel positions; stratified times inside the exposure.
             let fs = f32(s);
@@ -432,19 +473,21 @@ fn mono(s: Shaded, i: u32) -> u32 {
     return encode(dot(s.value, vec3<f32>(0.299, 0.587, 0.114)), i);
 }
 
-@compute @workgroup_size(8, 8, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+// One workgroup is one 16 × 16 pixel tile, its 64 invocations 4 across and 16 down. The size
+// is flat because lavapipe vectorises along x only (x = 4 would leave half of its 8 lanes idle).
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(local_invocation_index) li: u32, @builtin(workgroup_id) wg: vec3<u32>) {
     let w = P.size.x;
     let h = P.size.y;
-    let x0 = gid.x * 4u;
-    let y = gid.y;
+    let x0 = wg.x * 16u + (li % 4u) * 4u;
+    let y = wg.y * 16u + li / 4u;
     if (x0 >= w || y >= h) {
         return;
     }
     let truth = TRUTH;
     let rgb = RGB;
-    // The four pixels share one 16 × 16 tile (x0 is a multiple of 4).
-    let tile_mask = tiles[P.seeds.y + (y / 16u) * ((w + 15u) / 16u) + x0 / 16u];
+    let tile = wg.y * P.seeds.y + wg.x;
+    let tile_mask = T.masks[tile / 4u][tile % 4u];
     let px0 = y * w + x0;
     // Packed bytes of the four pixels (no private array: those are slow on CPU drivers).
     var w0 = 0u;

@@ -9,8 +9,8 @@
 //! ([`Scene::from_truth`]): one source of truth for physics and pictures.
 //!
 //! The sensor model ([`Effects`]): radial-tangential lens distortion exactly as published in
-//! the frame header (rays come from a per-camera table of undistorted pixel rays built with
-//! [`camera::Intrinsics::undistort`]), vignetting, per-frame exposure variation, Gaussian read
+//! the frame header (the shader inverts the model per pixel, checked against
+//! [`camera::Intrinsics::undistort`] at every pixel when the renderer starts: [`lens`]), vignetting, per-frame exposure variation, Gaussian read
 //! noise after a gamma-1/2 response, and optional motion blur (samples spread over the
 //! exposure, the camera moving from its start to its end pose).
 //!
@@ -23,6 +23,7 @@
 //! shutter (every camera of the rig is global shutter), Bayer demosaicing.
 #![warn(missing_docs)]
 
+pub mod lens;
 pub mod scenes;
 pub mod truth;
 
@@ -371,7 +372,12 @@ struct Params {
     arena: [f32; 4],
     arena2: [f32; 4],
     seeds: [u32; 4],
+    intrinsics: [f32; 4],
+    distortion: [f32; 4],
+    distortion2: [f32; 4],
+    inverse: [f32; 4],
     boxes: [[u32; 4]; 16],
+    robots: [GpuRobot; MAX_CULL],
 }
 
 #[repr(C)]
@@ -383,7 +389,9 @@ struct GpuRobot {
     color: [f32; 4],
 }
 
-const PARAMS_STRIDE: u64 = 1024;
+const PARAMS_STRIDE: u64 = 2048;
+/// Bytes of tile masks per camera (one `u32` per 16 × 16 pixel tile; a uniform binding).
+const TILE_STRIDE: u64 = 32768;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -396,7 +404,7 @@ const NO_TRUTH: u32 = u32::MAX;
 
 struct CameraSlot {
     cam: RenderCamera,
-    lut_offset: u32,
+    lens: lens::Lens,
     out_offset: u64,
     truth_offset: u64,
     tile_offset: u32,
@@ -414,8 +422,6 @@ pub struct Renderer {
     pipelines: [wgpu::ComputePipeline; 4],
     layout: wgpu::BindGroupLayout,
     params: wgpu::Buffer,
-    robots: wgpu::Buffer,
-    lut: wgpu::Buffer,
     out: wgpu::Buffer,
     tiles: wgpu::Buffer,
     tile_masks: Vec<u32>,
@@ -494,9 +500,8 @@ impl Renderer {
         let name = format!("{} ({:?}, {})", info.name, info.device_type, info.driver);
         let software = info.device_type == wgpu::DeviceType::Cpu;
         let mut slots = Vec::new();
-        let (mut lut_len, mut out_len, mut px_len) = (0u64, 0u64, 0u64);
+        let (mut out_len, mut px_len) = (0u64, 0u64);
         let mut tile_len = 0u32;
-        let mut luts: Vec<[f32; 4]> = Vec::new();
         for cam in cameras {
             let k = Self::effective_intrinsics(&cam, &effects);
             let name = cam.model.name.clone();
@@ -518,39 +523,56 @@ impl Renderer {
                 camera: name.clone(),
                 why: e.to_string(),
             })?;
-            let start = luts.len();
-            let half_angle =
-                Self::build_lut(&k, effects.vignetting as f64, &mut luts).ok_or_else(|| {
-                    RenderError::Camera {
-                        camera: name.clone(),
-                        why: "the distortion cannot be inverted inside the image".into(),
-                    }
+            let (lens, half_angle) =
+                lens::Lens::fit(&k, effects.vignetting).map_err(|e| RenderError::Camera {
+                    camera: name.clone(),
+                    why: e.to_string(),
                 })?;
+            let tiles = k.width.div_ceil(16) * k.height.div_ceil(16);
+            if tiles as u64 * 4 > TILE_STRIDE {
+                return Err(RenderError::Camera {
+                    camera: name,
+                    why: format!(
+                        "{} x {} px is {tiles} tiles of 16 x 16, the renderer holds {}",
+                        k.width,
+                        k.height,
+                        TILE_STRIDE / 4
+                    ),
+                });
+            }
             let bytes = cam.frame_bytes() as u64;
             let px = k.width as u64 * k.height as u64;
             slots.push(CameraSlot {
                 cam,
-                lut_offset: start as u32,
+                lens,
                 out_offset: out_len,
                 truth_offset: px_len,
                 tile_offset: tile_len,
                 half_angle,
             });
-            lut_len = luts.len() as u64;
             out_len += bytes;
             px_len += px;
-            tile_len += k.width.div_ceil(16) * k.height.div_ceil(16);
+            tile_len += (TILE_STRIDE / 4) as u32;
         }
         if slots.is_empty() {
             return Err(RenderError::Request("no cameras to render".into()));
         }
         let limits = adapter.limits();
-        if limits.max_storage_buffers_per_shader_stage < 6 {
+        if limits.max_storage_buffers_per_shader_stage < 3 {
             return Err(RenderError::Device {
                 adapter: name,
                 reason: format!(
-                    "it allows {} storage buffers per compute shader, the renderer needs 6",
+                    "it allows {} storage buffers per compute shader, the renderer needs 3",
                     limits.max_storage_buffers_per_shader_stage
+                ),
+            });
+        }
+        if (limits.max_uniform_buffer_binding_size as u64) < TILE_STRIDE {
+            return Err(RenderError::Device {
+                adapter: name,
+                reason: format!(
+                    "it allows uniform bindings of {} bytes, the renderer needs {TILE_STRIDE}",
+                    limits.max_uniform_buffer_binding_size
                 ),
             });
         }
@@ -601,12 +623,19 @@ impl Renderer {
                     },
                     count: None,
                 },
-                storage(1, true),
-                storage(2, true),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: true,
+                        min_binding_size: wgpu::BufferSize::new(TILE_STRIDE),
+                    },
+                    count: None,
+                },
+                storage(2, false),
                 storage(3, false),
                 storage(4, false),
-                storage(5, false),
-                storage(6, true),
             ],
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -647,22 +676,13 @@ impl Renderer {
             PARAMS_STRIDE * slots.len() as u64,
             U::UNIFORM | U::COPY_DST,
         );
-        let robots = buffer(
-            "robots",
-            (msgs::MAX_ROBOTS * std::mem::size_of::<GpuRobot>()) as u64,
-            U::STORAGE | U::COPY_DST,
-        );
-        let lut = buffer("lut", lut_len * 16, U::STORAGE | U::COPY_DST);
-        queue.write_buffer(&lut, 0, bytemuck::cast_slice(&luts));
 
         let out = buffer("pixels", out_len, U::STORAGE | U::COPY_SRC);
-        let tiles = buffer("tiles", tile_len as u64 * 4, U::STORAGE | U::COPY_DST);
+        let tiles = buffer("tiles", tile_len as u64 * 4, U::UNIFORM | U::COPY_DST);
         let readback = buffer("readback", out_len, U::MAP_READ | U::COPY_DST);
         // Depth and ids are bound to a stub until truth is first asked for.
         let stub = buffer("no truth", 16, U::STORAGE);
-        let bind = Self::bind_group(
-            &device, &layout, &params, &robots, &lut, &out, &stub, &stub, &tiles,
-        );
+        let bind = Self::bind_group(&device, &layout, &params, &tiles, &out, &stub, &stub);
         check(&errors)?;
         Ok(Renderer {
             bind,
@@ -673,8 +693,6 @@ impl Renderer {
             pipelines,
             layout,
             params,
-            robots,
-            lut,
             out,
             tiles,
             tile_masks: vec![0; tile_len as usize],
@@ -689,65 +707,14 @@ impl Renderer {
         })
     }
 
-    /// Appends camera `k`'s per-pixel table: undistorted normalised `(x, y)` of each pixel
-    /// centre, the pixel's angular size `[rad]` (from its neighbours) and its vignetting
-    /// factor. Returns the half-angle of the cone holding every ray `[rad]`.
-    fn build_lut(k: &camera::Intrinsics, vignetting: f64, out: &mut Vec<[f32; 4]>) -> Option<f64> {
-        let (w, h) = (k.width as usize, k.height as usize);
-        let mut rays = Vec::with_capacity(w * h);
-        for j in 0..h {
-            for i in 0..w {
-                rays.push(k.pixel_ray(i as f64, j as f64)?);
-            }
-        }
-        let mut half_angle: f64 = 0.0;
-        for (corner_u, corner_v) in [
-            (-0.5, -0.5),
-            (w as f64 - 0.5, -0.5),
-            (-0.5, h as f64 - 0.5),
-            (w as f64 - 0.5, h as f64 - 0.5),
-        ] {
-            let r = k.pixel_ray(corner_u, corner_v)?;
-            half_angle = half_angle.max((r.x * r.x + r.y * r.y).sqrt().atan());
-        }
-        let angle = |a: &Vector3<f64>, b: &Vector3<f64>| {
-            a.normalize().dot(&b.normalize()).clamp(-1.0, 1.0).acos()
-        };
-        for j in 0..h {
-            for i in 0..w {
-                let r = &rays[j * w + i];
-                let (l, rr) = (
-                    rays[j * w + i.saturating_sub(1)],
-                    rays[j * w + (i + 1).min(w - 1)],
-                );
-                let (u, d) = (
-                    rays[j.saturating_sub(1) * w + i],
-                    rays[(j + 1).min(h - 1) * w + i],
-                );
-                let span_u = ((i + 1).min(w - 1) - i.saturating_sub(1)) as f64;
-                let span_v = ((j + 1).min(h - 1) - j.saturating_sub(1)) as f64;
-                let au = angle(&l, &rr) / span_u;
-                let av = angle(&u, &d) / span_v;
-                let cos_t = 1.0 / r.norm();
-                let vig = 1.0 + vignetting * (cos_t.powi(4) - 1.0);
-                half_angle = half_angle.max((r.x * r.x + r.y * r.y).sqrt().atan());
-                out.push([r.x as f32, r.y as f32, (au * av).sqrt() as f32, vig as f32]);
-            }
-        }
-        Some(half_angle)
-    }
-
-    #[allow(clippy::too_many_arguments)]
     fn bind_group(
         device: &wgpu::Device,
         layout: &wgpu::BindGroupLayout,
         params: &wgpu::Buffer,
-        robots: &wgpu::Buffer,
-        lut: &wgpu::Buffer,
+        tiles: &wgpu::Buffer,
         out: &wgpu::Buffer,
         depth: &wgpu::Buffer,
         ids: &wgpu::Buffer,
-        tiles: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
         fn entry(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
             wgpu::BindGroupEntry {
@@ -767,12 +734,17 @@ impl Renderer {
                         size: wgpu::BufferSize::new(std::mem::size_of::<Params>() as u64),
                     }),
                 },
-                entry(1, robots),
-                entry(2, lut),
-                entry(3, out),
-                entry(4, depth),
-                entry(5, ids),
-                entry(6, tiles),
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: tiles,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(TILE_STRIDE),
+                    }),
+                },
+                entry(2, out),
+                entry(3, depth),
+                entry(4, ids),
             ],
         })
     }
@@ -922,12 +894,10 @@ impl Renderer {
             &self.device,
             &self.layout,
             &self.params,
-            &self.robots,
-            &self.lut,
+            &self.tiles,
             &self.out,
             &depth,
             &ids,
-            &self.tiles,
         );
         self.truth = Some(TruthBuffers {
             bind,
@@ -1039,10 +1009,6 @@ impl Renderer {
                 }
             })
             .collect();
-        if !gpu.is_empty() {
-            self.queue
-                .write_buffer(&self.robots, 0, bytemuck::cast_slice(&gpu));
-        }
         // Per-request parameters.
         let mut params = vec![0u8; PARAMS_STRIDE as usize * requests.len()];
         let mut tiles = std::mem::take(&mut self.tile_masks);
@@ -1067,8 +1033,10 @@ impl Renderer {
             }
             let mut cl = [[0u32; 4]; 4];
             let mut boxes = [[0u32; 4]; 16];
+            let mut robots = [GpuRobot::zeroed(); MAX_CULL];
             for (i, c) in cull.iter().enumerate() {
                 cl[i / 4][i % 4] = *c;
+                robots[i] = gpu[*c as usize];
                 boxes[i] = Self::pixel_box(k, [&r.start, &r.end], &scene.robots[*c as usize]);
             }
             // Tile masks: bit i where culled robot i's box meets the tile.
@@ -1113,7 +1081,7 @@ impl Renderer {
                 p1: v4(end_p, 0.0),
                 size: [k.width, k.height, slot.cam.pixel_format, samples],
                 offsets: [
-                    slot.lut_offset,
+                    0,
                     (slot.out_offset / 4) as u32,
                     if truth {
                         slot.truth_offset as u32
@@ -1133,8 +1101,18 @@ impl Renderer {
                     a.pad_half_size as f32,
                 ],
                 arena2: [a.node_radius as f32, a.floor_noise as f32, 0.0, 0.0],
-                seeds: [noise_seed, slot.tile_offset, 0, 0],
+                seeds: [noise_seed, tw, 0, 0],
+                intrinsics: slot.lens.intrinsics,
+                distortion: [
+                    slot.lens.distortion[0],
+                    slot.lens.distortion[1],
+                    slot.lens.distortion[2],
+                    slot.lens.distortion[3],
+                ],
+                distortion2: [slot.lens.distortion[4], slot.lens.vignetting, 0.0, 0.0],
+                inverse: slot.lens.inverse,
                 boxes,
+                robots,
             };
             let at = n * PARAMS_STRIDE as usize;
             params[at..at + std::mem::size_of::<Params>()].copy_from_slice(bytemuck::bytes_of(&p));
@@ -1167,8 +1145,16 @@ impl Renderer {
                 let rgb = slot.cam.pixel_format == msgs::pixel_format::RGB8;
                 pass.set_pipeline(&self.pipelines[usize::from(truth) + 2 * usize::from(rgb)]);
                 let k = &slot.cam.model.intrinsics;
-                pass.set_bind_group(0, bind, &[(n as u64 * PARAMS_STRIDE) as u32]);
-                pass.dispatch_workgroups((k.width / 4).div_ceil(8), k.height.div_ceil(8), 1);
+                pass.set_bind_group(
+                    0,
+                    bind,
+                    &[
+                        (n as u64 * PARAMS_STRIDE) as u32,
+                        (slot.tile_offset as u64 * 4) as u32,
+                    ],
+                );
+                // One workgroup per 16 × 16 tile (4 × 16 invocations of 4 pixels).
+                pass.dispatch_workgroups(k.width.div_ceil(16), k.height.div_ceil(16), 1);
             }
         }
         for r in requests.iter().filter(|_| phase != Phase::Shade) {

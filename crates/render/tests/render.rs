@@ -473,6 +473,11 @@ fn golden_images_match_within_tolerance() {
                 .collect();
             let mean = diffs.iter().sum::<u32>() as f64 / diffs.len() as f64;
             let big = diffs.iter().filter(|d| **d > 12).count() as f64 / diffs.len() as f64;
+            eprintln!(
+                "golden {}: mean |diff| {mean:.3} DN, {:.3} % of pixels off by > 12 DN",
+                cam.model.name,
+                100.0 * big
+            );
             assert!(
                 mean < 1.5 && big < 0.005,
                 "{}: mean |diff| {mean:.2} DN, {:.2} % of pixels off by > 12 DN",
