@@ -148,7 +148,7 @@ impl Lens {
                 }
                 let (xd, yd) = k.distort(x, y);
                 let e = (k.fx * xd + k.cx - u as f64).hypot(k.fy * yd + k.cy - v as f64);
-                if !(e <= MAX_REPROJECTION_PX) {
+                if e.is_nan() || e > MAX_REPROJECTION_PX {
                     return Err(LensError::Inaccurate { u, v, error_px: e });
                 }
                 half_angle = half_angle.max((x * x + y * y).sqrt().atan());
