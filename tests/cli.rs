@@ -660,16 +660,24 @@ fn bad_mavlink_endpoints_say_what_to_do() {
 
 #[test]
 fn sim_renders_every_camera_into_the_bus_and_the_log() {
-    // One simulated second with the cameras on (lavapipe in CI): every camera at its rate,
-    // frames on the bus with their intrinsics, thumbnails in the default-profile log.
+    // One simulated second with the cameras on (lavapipe in CI), the replay profile: the log
+    // takes every raw frame, so every camera renders at its rate, each frame stamped with its
+    // own time k / rate (not the tick's), with its intrinsics, plus thumbnails.
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("render.mcap");
     let summary = dir.path().join("render.json");
     run_ok(
-        m7().args(["sim", "--duration", "1", "--log"])
-            .arg(&log)
-            .arg("--summary-json")
-            .arg(&summary),
+        m7().args([
+            "sim",
+            "--duration",
+            "1",
+            "--set",
+            "mission.log_profile=replay",
+            "--log",
+        ])
+        .arg(&log)
+        .arg("--summary-json")
+        .arg(&summary),
     );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
@@ -682,16 +690,67 @@ fn sim_renders_every_camera_into_the_bus_and_the_log() {
     }
     let r = log::LogReader::open(&log).unwrap();
     let mut thumbs = std::collections::BTreeMap::<String, usize>::new();
+    let mut stamps = std::collections::BTreeMap::<String, Vec<u64>>::new();
     for m in r.messages() {
         let m = m.unwrap();
         if m.topic.starts_with("/viz/camera/") {
             *thumbs.entry(m.topic.clone()).or_default() += 1;
             let j: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
             assert!(j["width"].as_u64().unwrap() >= 160, "{}", m.topic);
+        } else if m.topic.starts_with("camera/")
+            && let Ok((h, _)) = m.image()
+        {
+            stamps
+                .entry(m.topic.clone())
+                .or_default()
+                .push(h.header.stamp_ns);
         }
     }
     assert_eq!(thumbs.len(), 7, "{thumbs:?}");
     assert!(thumbs.values().all(|n| *n >= 2), "{thumbs:?}");
+    assert_eq!(stamps.len(), 7, "{:?}", stamps.keys());
+    for (topic, s) in &stamps {
+        let rate = if topic == "camera/down" { 150.0 } else { 30.0 };
+        let want: Vec<u64> = (0..s.len())
+            .map(|k| (k as f64 * 1e9 / rate).round() as u64)
+            .collect();
+        assert_eq!(s, &want, "{topic}");
+    }
+}
+
+#[test]
+fn sim_renders_only_what_is_taken() {
+    // The default profile keeps 2 Hz thumbnails and no companion stage reads a camera yet:
+    // each camera renders the frames the thumbnails keep (0, 0.5 and 1 s), not its full rate;
+    // `rates = "configured"` renders every frame anyway.
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let summary = dir.path().join(format!("{name}.json"));
+        run_ok(
+            m7().args(["sim", "--log"])
+                .arg(dir.path().join(format!("{name}.mcap")))
+                .arg("--summary-json")
+                .arg(&summary)
+                .args(extra),
+        );
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap()
+    };
+    let v = run("thumbs", &["--duration", "1"]);
+    assert_eq!(v["rendered"], true, "{v}");
+    for cam in camera::CAMERA_NAMES {
+        assert_eq!(v["camera_frames"][format!("camera/{cam}")], 3, "{cam}: {v}");
+    }
+    let v = run(
+        "configured",
+        &[
+            "--duration",
+            "0.2",
+            "--set",
+            "cameras.render.rates=configured",
+        ],
+    );
+    assert_eq!(v["camera_frames"]["camera/down"], 31, "{v}");
+    assert_eq!(v["camera_frames"]["camera/front"], 7, "{v}");
 }
 
 #[test]

@@ -11,7 +11,7 @@ use log::Profile;
 use mavlink_link::{Endpoint, Transport};
 use msgs::topics::*;
 use serde_json::{Value, json};
-use stack::cameras::SimCameras;
+use stack::cameras::{Demand, SimCameras};
 use stack::config::Config;
 use stack::sim::{AutopilotLinks, SimWorld, udp_link};
 use stack::{AutopilotLink, companion};
@@ -88,8 +88,35 @@ fn world(
     // (rendered unless --no-render or [render] enabled = false; `m7 sitl` never renders):
     // before the log and the bus, so a missing adapter leaves nothing behind.
     let links = links(&cfg)?;
+    let stages = if sitl {
+        Vec::new()
+    } else {
+        companion(&cfg, AutopilotLink::Bus)?
+    };
     let cameras = if !sitl && cfg.render.enabled && !args.no_render {
-        Some(SimCameras::new(&cfg)?)
+        // A camera renders at its rate when a companion stage or the log's raw channel takes
+        // its frames, at the thumbnail rate when only the log's thumbnails do.
+        let consumed: Vec<&'static str> = stages
+            .iter()
+            .flat_map(|s| s.inputs())
+            .map(|t| t.name)
+            .collect();
+        let thumbnails = log::RecorderConfig::new(&log_path, profile).thumbnail_period_ns;
+        let rates: std::collections::BTreeMap<&str, f64> = cfg
+            .rig
+            .cameras
+            .iter()
+            .map(|c| (c.model.name.as_str(), c.rate))
+            .collect();
+        Some(SimCameras::new(&cfg, |name, topic| {
+            let taken = consumed.contains(&topic.name) || profile.records(topic);
+            let thumbs = profile.subscriptions().iter().any(|t| t.name == topic.name);
+            Demand::of(
+                rates.get(name).copied().unwrap_or(1.0),
+                taken,
+                thumbs.then_some(thumbnails),
+            )
+        })?)
     } else {
         None
     };
@@ -108,9 +135,7 @@ fn world(
             ("config", cfg.to_toml()?),
         ],
     )?;
-    if !sitl {
-        run.spawn_all(companion(&cfg, AutopilotLink::Bus)?)?;
-    }
+    run.spawn_all(stages)?;
     let mut source = run
         .graph
         .source("arena_sim", &world.outputs(), &world.inputs())?;

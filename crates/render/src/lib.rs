@@ -299,6 +299,12 @@ pub struct Scene {
 impl Scene {
     /// The robots of a truth message (removed ones left out), with the simulator's dimensions.
     pub fn from_truth(t: &msgs::Truth) -> Scene {
+        Scene::from_truth_at(t, 0.0)
+    }
+
+    /// As [`Scene::from_truth`], each robot carried `dt` `[s]` along its velocity (negative:
+    /// back in time), for a frame whose time falls between two ticks.
+    pub fn from_truth_at(t: &msgs::Truth, dt: f64) -> Scene {
         let n = (t.robot_count as usize).min(t.robots.len());
         let robots = t.robots[..n]
             .iter()
@@ -309,7 +315,10 @@ impl Scene {
                     id: r.id,
                     kind: r.kind,
                     color: r.color,
-                    position: [r.position[0] as f64, r.position[1] as f64],
+                    position: [
+                        r.position[0] as f64 + r.velocity[0] as f64 * dt,
+                        r.position[1] as f64 + r.velocity[1] as f64 * dt,
+                    ],
                     radius: arena_sim::world::ROBOT_RADIUS as f64,
                     height: arena_sim::world::ROBOT_TOP as f64,
                     plate_radius: if target { PLATE_RADIUS } else { 0.0 },

@@ -1,6 +1,18 @@
-//! The simulated cameras of `m7 sim`: which frames are due at a tick, the vehicle's pose over
-//! each exposure, one batched render call, and the frames written straight into loaned
-//! shared-memory slices on the camera topics.
+//! The simulated cameras of `m7 sim`: which frames are due at a tick, the world at each
+//! frame's own time, one batched render call per frame time, and the frames written straight
+//! into loaned shared-memory slices on the camera topics.
+//!
+//! Frame `k` of a camera at `rate` is the exposure centred on `k / rate` exactly (its stamp);
+//! it is rendered at the first tick at or after that time, from the tick's truth carried back
+//! to the frame's time (the drone at constant velocity and body rate, the robots at constant
+//! velocity: over at most one tick, 5 ms at 200 Hz, that is within 0.1 mm for the drone at
+//! 10 m/s² and 2 mm for a robot). A 150 Hz camera on a 200 Hz tick gets frames 6.67 ms apart,
+//! not 5 or 10.
+//!
+//! Which frames are rendered ([`Demand`]): a camera whose frames something takes (a companion
+//! stage, or the log's raw channel) renders at its configured rate; one that only the log's
+//! thumbnails take renders only the frames the thumbnails keep; one that nothing takes is not
+//! rendered. `cameras.toml [render] rates = "configured"` renders every camera at its rate.
 
 use crate::config::Config;
 use anyhow::{Context, Result};
@@ -11,13 +23,56 @@ use msgs::{FrameHeader, Header, ImageTopic};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use render::{ArenaLook, RenderCamera, Renderer, Request, Scene};
 
+/// Which frames of a camera are rendered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Demand {
+    /// Every frame at the configured rate.
+    Full,
+    /// Only every n-th frame (the log's thumbnails take one frame per period).
+    Every(u64),
+    /// None: nothing takes the frames.
+    Off,
+}
+
+impl Demand {
+    /// The demand for a camera at `rate` `[Hz]`: `taken` when a companion stage subscribes to
+    /// its topic or the log records its raw frames; `thumbnail_ns` the log's thumbnail period
+    /// when the log keeps thumbnails of it `[ns]`.
+    pub fn of(rate: f64, taken: bool, thumbnail_ns: Option<u64>) -> Demand {
+        match (taken, thumbnail_ns) {
+            (true, _) => Demand::Full,
+            (false, Some(p)) => {
+                // Frames k·n are p or a little more apart; 1e-6 absorbs the rounding of
+                // periods that divide p exactly.
+                let n = (p as f64 * rate / 1e9 - 1e-6).ceil().max(1.0) as u64;
+                if n == 1 {
+                    Demand::Full
+                } else {
+                    Demand::Every(n)
+                }
+            }
+            (false, None) => Demand::Off,
+        }
+    }
+
+    fn stride(self) -> Option<u64> {
+        match self {
+            Demand::Full => Some(1),
+            Demand::Every(n) => Some(n),
+            Demand::Off => None,
+        }
+    }
+}
+
 /// The rig in simulation.
 pub struct SimCameras {
     renderer: Renderer,
     topics: Vec<ImageTopic>,
     /// Frame period per camera `[ns]`.
     period_ns: Vec<f64>,
-    /// Index of the next frame per camera.
+    /// Which of its frames each camera renders.
+    demand: Vec<Demand>,
+    /// Index of the next frame to render per camera.
     next: Vec<u64>,
     headers: Vec<FrameHeader>,
     /// Mount and exposure time `[s]` per camera.
@@ -27,8 +82,13 @@ pub struct SimCameras {
 }
 
 impl SimCameras {
-    /// Opens the renderer for the configured rig (a clear error when there is no adapter).
-    pub fn new(cfg: &Config) -> Result<SimCameras> {
+    /// Opens the renderer for the configured rig (a clear error when there is no adapter);
+    /// `demand` gives each camera's [`Demand`] from its name and topic (ignored when
+    /// `[render] rates = "configured"`).
+    pub fn new(
+        cfg: &Config,
+        demand: impl Fn(&str, &'static msgs::TopicInfo) -> Demand,
+    ) -> Result<SimCameras> {
         let cams: Vec<RenderCamera> = cfg
             .rig
             .cameras
@@ -93,9 +153,24 @@ impl SimCameras {
             });
         }
         let n = cams.len();
+        let demand: Vec<Demand> = cams
+            .iter()
+            .zip(&topics)
+            .map(|(c, t)| {
+                if cfg.render.rates == "configured" {
+                    Demand::Full
+                } else {
+                    demand(&c.model.name, t.info)
+                }
+            })
+            .collect();
+        for (c, d) in cams.iter().zip(&demand) {
+            tracing::info!(camera = %c.model.name, ?d, "camera frames rendered");
+        }
         Ok(SimCameras {
             renderer,
             topics,
+            demand,
             period_ns: cfg.rig.cameras.iter().map(|c| 1e9 / c.rate).collect(),
             next: vec![0; n],
             headers,
@@ -114,12 +189,22 @@ impl SimCameras {
         self.renderer.adapter()
     }
 
+    /// Which of the rig's frames are rendered (per camera).
+    pub fn demand(&self) -> &[Demand] {
+        &self.demand
+    }
+
+    /// The time of frame `k` of camera `i`: the middle of its exposure `[ns]`.
+    fn frame_ns(&self, i: usize, k: u64) -> u64 {
+        (k as f64 * self.period_ns[i]).round() as u64
+    }
+
     /// Renders the frames due at tick time `t` `[ns]` (frame k of a camera is due at the first
-    /// tick at or after k / rate; it is stamped with the tick, the middle of its exposure) and
-    /// publishes them. Does nothing without a drone.
+    /// tick at or after its time k / rate, is rendered as the world was at that time and is
+    /// stamped with it) and publishes them. Does nothing without a drone.
     pub fn tick(&mut self, t: u64, arena: &Arena, outbox: &mut Outbox) -> Result<()> {
         let due: Vec<usize> = (0..self.topics.len())
-            .filter(|&i| t as f64 >= self.next[i] as f64 * self.period_ns[i])
+            .filter(|&i| self.demand[i] != Demand::Off && t >= self.frame_ns(i, self.next[i]))
             .collect();
         if due.is_empty() {
             return Ok(());
@@ -127,7 +212,7 @@ impl SimCameras {
         let Some(d) = arena.drone_truth() else {
             return Ok(());
         };
-        let scene = Scene::from_truth(&arena.truth());
+        let truth = arena.truth();
         let p = Vector3::new(
             d.position[0] as f64,
             d.position[1] as f64,
@@ -150,31 +235,66 @@ impl SimCameras {
             d.angular_velocity[1] as f64,
             d.angular_velocity[2] as f64,
         );
-        // The body over the exposure (constant velocity and body rate), ±half of it.
+        // The body `dt` from the tick (constant velocity and body rate) `[s]`.
         let pose_at = |mount: &camera::Mount, dt: f64| -> CameraPose {
             let qd = q * UnitQuaternion::from_scaled_axis(w * dt);
             world_from_camera(p + v * dt, qd, mount)
         };
-        let reqs: Vec<Request> = due
+        // One render call per distinct frame time (the 30 Hz frames fall on 150 Hz ones).
+        let mut times: Vec<u64> = due
             .iter()
-            .map(|&i| {
-                let (mount, exposure) = &self.mounts[i];
-                Request {
-                    camera: i,
-                    start: pose_at(mount, -0.5 * exposure),
-                    end: pose_at(mount, 0.5 * exposure),
-                    frame: self.next[i],
-                }
-            })
+            .map(|&i| self.frame_ns(i, self.next[i]))
             .collect();
+        times.sort_unstable();
+        times.dedup();
+        for &stamp in &times {
+            let dt = -((t - stamp) as f64) * 1e-9;
+            let scene = Scene::from_truth_at(&truth, dt);
+            let group: Vec<usize> = due
+                .iter()
+                .copied()
+                .filter(|&i| self.frame_ns(i, self.next[i]) == stamp)
+                .collect();
+            let reqs: Vec<Request> = group
+                .iter()
+                .map(|&i| {
+                    let (mount, exposure) = &self.mounts[i];
+                    Request {
+                        camera: i,
+                        start: pose_at(mount, dt - 0.5 * exposure),
+                        end: pose_at(mount, dt + 0.5 * exposure),
+                        frame: self.next[i],
+                    }
+                })
+                .collect();
+            self.render_group(stamp, &scene, &reqs, outbox)?;
+        }
+        for &i in &due {
+            self.frames[i] += 1;
+            let stride = self.demand[i].stride().unwrap_or(1);
+            // Skip frames a long tick stepped over (rate above the tick rate).
+            while t >= self.frame_ns(i, self.next[i]) {
+                self.next[i] += stride;
+            }
+        }
+        Ok(())
+    }
+
+    fn render_group(
+        &mut self,
+        stamp: u64,
+        scene: &Scene,
+        reqs: &[Request],
+        outbox: &mut Outbox,
+    ) -> Result<()> {
         let mut failed = None;
         let (topics, headers) = (&self.topics, &self.headers);
-        self.renderer.render(&scene, &reqs, false, |f| {
+        self.renderer.render(scene, reqs, false, |f| {
             if failed.is_some() {
                 return;
             }
             let mut h = headers[f.camera];
-            h.header.stamp_ns = t;
+            h.header.stamp_ns = stamp;
             if let Err(e) =
                 outbox.publish_image(topics[f.camera], &h, |buf| buf.copy_from_slice(f.pixels))
             {
@@ -183,13 +303,6 @@ impl SimCameras {
         })?;
         if let Some(e) = failed {
             return Err(e.into());
-        }
-        for &i in &due {
-            self.frames[i] += 1;
-            // Skip frames a long tick stepped over (rate above the tick rate).
-            while t as f64 >= self.next[i] as f64 * self.period_ns[i] {
-                self.next[i] += 1;
-            }
         }
         Ok(())
     }

@@ -52,6 +52,10 @@ pub use camera::config::MountFile as CameraMount;
 #[serde(deny_unknown_fields)]
 pub struct Render {
     pub enabled: bool,
+    /// `consumers`: each camera at its configured rate when a companion stage or the log's
+    /// raw channel takes its frames, at the log's thumbnail rate when only the thumbnails do;
+    /// `configured`: every camera at its configured rate regardless.
+    pub rates: String,
     pub distortion: bool,
     pub read_noise: f64,
     pub exposure_variation: f64,
@@ -521,6 +525,12 @@ impl Config {
             0.1,
             m.tick_rate,
             "Hz",
+        );
+        c.one_of(
+            "cameras",
+            "render.rates",
+            &self.render.rates,
+            &["consumers", "configured"],
         );
         c.one_of(
             "mission",
