@@ -1,4 +1,4 @@
-//! MCAP recorder throughput for camera-sized messages, lz4 and uncompressed.
+//! MCAP recorder throughput for camera-sized messages: zstd (the default), lz4 and uncompressed.
 //! `cargo bench --bench recorder`; criterion reports MB/s.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -29,15 +29,15 @@ fn throughput(c: &mut Criterion) {
     let mut g = c.benchmark_group("recorder");
     g.throughput(Throughput::Bytes(pixels.len() as u64));
     g.sample_size(20);
-    for compress in [false, true] {
-        let name = if compress {
-            "640x480x3 frame, lz4"
-        } else {
-            "640x480x3 frame, uncompressed"
-        };
-        g.bench_function(name, |b| {
+    for compression in [
+        log::Compression::None,
+        log::Compression::Lz4,
+        log::Compression::Zstd,
+    ] {
+        let name = format!("640x480x3 frame, {}", compression.name());
+        g.bench_function(&name, |b| {
             let mut cfg = RecorderConfig::new("bench.mcap", Profile::Replay);
-            cfg.compress = compress;
+            cfg.compression = compression;
             cfg.thumbnail_period_ns = u64::MAX; // raw channel only
             let mut rec =
                 McapRecorder::new(Cursor::new(Vec::with_capacity(256 << 20)), cfg).unwrap();
@@ -57,7 +57,7 @@ fn throughput(c: &mut Criterion) {
                 if n.is_multiple_of(200) {
                     // Keep memory bounded: start a fresh in-memory file.
                     let mut cfg = RecorderConfig::new("bench.mcap", Profile::Replay);
-                    cfg.compress = compress;
+                    cfg.compression = compression;
                     cfg.thumbnail_period_ns = u64::MAX;
                     let old = std::mem::replace(
                         &mut rec,

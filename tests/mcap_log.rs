@@ -12,11 +12,11 @@ use std::collections::BTreeMap;
 fn write_log(
     dir: &std::path::Path,
     n: u8,
-    compress: bool,
+    compression: log::Compression,
 ) -> (std::path::PathBuf, BTreeMap<String, Vec<Vec<u8>>>) {
     let path = dir.join("all.mcap");
     let mut cfg = RecorderConfig::new(&path, Profile::Replay);
-    cfg.compress = compress;
+    cfg.compression = compression;
     let mut rec = McapRecorder::create(cfg).unwrap();
     struct W<'a> {
         rec: &'a mut McapRecorder<std::io::BufWriter<std::fs::File>>,
@@ -76,9 +76,13 @@ fn read_back(reader: &LogReader) -> BTreeMap<String, Vec<Vec<u8>>> {
 
 #[test]
 fn every_payload_type_round_trips_compressed_and_not() {
-    for compress in [true, false] {
+    for compression in [
+        log::Compression::Zstd,
+        log::Compression::Lz4,
+        log::Compression::None,
+    ] {
         let dir = tempfile::tempdir().unwrap();
-        let (path, expected) = write_log(dir.path(), 3, compress);
+        let (path, expected) = write_log(dir.path(), 3, compression);
         let reader = LogReader::open(&path).unwrap();
         assert!(reader.info().complete);
         assert_eq!(reader.info().profile(), Some("replay"));
@@ -153,7 +157,7 @@ fn camera_frames_round_trip_with_their_header() {
 fn truncated_file_opens_up_to_its_last_complete_chunk() {
     let dir = tempfile::tempdir().unwrap();
     // Enough data for several chunks.
-    let (path, expected) = write_log(dir.path(), 200, true);
+    let (path, expected) = write_log(dir.path(), 200, log::Compression::Zstd);
     let full = std::fs::read(&path).unwrap();
     let total: usize = expected.values().map(|v| v.len()).sum();
     let reader = LogReader::open(&path).unwrap();

@@ -100,7 +100,7 @@ impl Run {
         clock: Arc<dyn bus::Clock>,
         log_path: PathBuf,
         profile: Profile,
-        compress: bool,
+        compression: log::Compression,
         metadata: Vec<(&str, String)>,
     ) -> Result<Run> {
         let instance = args
@@ -109,7 +109,7 @@ impl Run {
             .unwrap_or_else(|| format!("m7-{}", std::process::id()));
         let mut graph = Graph::new(&instance, mode, clock)?;
         let mut rcfg = RecorderConfig::new(&log_path, profile);
-        rcfg.compress = compress;
+        rcfg.compression = compression;
         rcfg.metadata.insert("instance".into(), instance.clone());
         for (k, v) in metadata {
             rcfg.metadata.insert(k.into(), v);
@@ -341,7 +341,7 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
         clock.clone(),
         log_path,
         profile,
-        true,
+        log::Compression::Zstd,
         vec![
             ("command", "replay".into()),
             ("seed", cfg.arena.seed.to_string()),

@@ -128,7 +128,7 @@ fn world(
         clock.clone(),
         log_path,
         profile,
-        cfg.mission.log_compress,
+        log::Compression::parse(&cfg.mission.log_compression).context("mission.log_compression")?,
         vec![
             ("command", what.into()),
             ("seed", cfg.arena.seed.to_string()),
@@ -244,7 +244,7 @@ pub fn fly(url: Option<String>, args: RunArgs) -> Result<()> {
         clock.clone(),
         log_path,
         profile,
-        cfg.mission.log_compress,
+        log::Compression::parse(&cfg.mission.log_compression).context("mission.log_compression")?,
         vec![
             ("command", "fly".into()),
             ("mavlink", endpoint.to_string()),

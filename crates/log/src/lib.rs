@@ -28,6 +28,42 @@ pub const RUN_METADATA: &str = "m7.run";
 /// source's outcome), written when the run ends.
 pub const SUMMARY_METADATA: &str = "m7.summary";
 
+/// How a log's chunks are compressed (readers handle all three).
+///
+/// Rendered camera frames barely compress with lz4 (their read noise breaks its matches: 1.02
+/// on the frames of a rendered game) and compress 1.40× with zstd at level 1, which still
+/// writes 567 MiB/s on one core of the development machine, 3.3× what the rig's 330 frames/s
+/// need (`python/bench_frame_codecs.py`), so zstd is the default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Compression {
+    /// zstd at level 1.
+    Zstd,
+    /// lz4.
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+impl Compression {
+    /// `zstd`, `lz4` or `none`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Compression::Zstd => "zstd",
+            Compression::Lz4 => "lz4",
+            Compression::None => "none",
+        }
+    }
+    /// Parses `zstd` / `lz4` / `none`.
+    pub fn parse(s: &str) -> Option<Compression> {
+        match s {
+            "zstd" => Some(Compression::Zstd),
+            "lz4" => Some(Compression::Lz4),
+            "none" => Some(Compression::None),
+            _ => None,
+        }
+    }
+}
+
 /// What a log records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {

@@ -17,8 +17,8 @@ pub struct RecorderConfig {
     pub path: PathBuf,
     /// What to record.
     pub profile: Profile,
-    /// lz4-compress chunks.
-    pub compress: bool,
+    /// Chunk compression.
+    pub compression: crate::Compression,
     /// Written as the `m7.run` metadata record (seed, instance, config, ...).
     pub metadata: BTreeMap<String, String>,
     /// Minimum spacing of camera thumbnails per camera `[ns]`.
@@ -33,12 +33,12 @@ pub struct RecorderConfig {
 }
 
 impl RecorderConfig {
-    /// Defaults for `path` and `profile`: lz4, thumbnails 2 Hz at 1/4 size, scenes 10 Hz.
+    /// Defaults for `path` and `profile`: zstd, thumbnails 2 Hz at 1/4 size, scenes 10 Hz.
     pub fn new(path: impl Into<PathBuf>, profile: Profile) -> Self {
         RecorderConfig {
             path: path.into(),
             profile,
-            compress: true,
+            compression: crate::Compression::Zstd,
             metadata: BTreeMap::new(),
             thumbnail_period_ns: 500_000_000,
             thumbnail_factor: 4,
@@ -119,7 +119,11 @@ impl<W: Write + Seek> McapRecorder<W> {
         let path = cfg.path.clone();
         let e = mcap_err(&path);
         let mut writer = mcap::WriteOptions::new()
-            .compression(cfg.compress.then_some(mcap::Compression::Lz4))
+            .compression(match cfg.compression {
+                crate::Compression::Zstd => Some(mcap::Compression::Zstd),
+                crate::Compression::Lz4 => Some(mcap::Compression::Lz4),
+                crate::Compression::None => None,
+            })
             .profile("")
             .library(concat!("m7 ", env!("CARGO_PKG_VERSION")))
             .create(w)

@@ -107,7 +107,8 @@ pub struct Mission {
     pub tick_rate: f64,
     pub status_rate: f64,
     pub log_profile: String,
-    pub log_compress: bool,
+    /// Chunk compression of the log: `zstd`, `lz4` or `none`.
+    pub log_compression: String,
     pub flight: Flight,
     pub traj: TrajSettings,
     pub tracking: TrackingSettings,
@@ -531,6 +532,12 @@ impl Config {
             "render.rates",
             &self.render.rates,
             &["consumers", "configured"],
+        );
+        c.one_of(
+            "mission",
+            "log_compression",
+            &m.log_compression,
+            &["zstd", "lz4", "none"],
         );
         c.one_of(
             "mission",
