@@ -124,6 +124,13 @@ impl<W: Write + Seek> McapRecorder<W> {
                 crate::Compression::Lz4 => Some(mcap::Compression::Lz4),
                 crate::Compression::None => None,
             })
+            // zstd at level 1 (the default, 3, writes rendered frames at a fifth of the speed),
+            // on the recorder's own thread (the renderer needs the other cores).
+            .compression_level(match cfg.compression {
+                crate::Compression::Zstd => 1,
+                _ => 0,
+            })
+            .compression_threads(0)
             .profile("")
             .library(concat!("m7 ", env!("CARGO_PKG_VERSION")))
             .create(w)
