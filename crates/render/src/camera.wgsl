@@ -3,14 +3,15 @@
 // robots and poles as vertical cylinders) and applies the sensor model; one workgroup is one
 // 16 × 16 pixel tile. Each pixel's ray inverts the radial-tangential model of the frame header
 // (a fitted polynomial guess and two Newton steps, `lens.rs`, which checks the result against
-// `camera::Intrinsics::undistort` at every pixel), so the lens distortion in the picture is
-// exactly the one the header publishes; sub-pixel rays (motion blur, anti-aliasing) step along
-// the inverse's Jacobian.
+// `camera::Intrinsics::undistort` at every pixel): read from a texture of the rays `lens.rs`
+// computes on the CPU, and computed here by `lens_ray` for sub-pixel rays (motion blur,
+// anti-aliasing), which step along the inverse's Jacobian. So the lens distortion in the
+// picture is exactly the one the header publishes.
 //
 // Written for CPU drivers as much as for GPUs: on lavapipe every storage-buffer read is a
 // scalar loop over the SIMD lanes and both sides of every branch run, so the shader reads
-// only uniforms (camera, culled robots, tile masks), computes what a table would hold, and
-// keeps branches short.
+// uniforms (camera, culled robots, tile masks) and one texel per pixel, and uses selects
+// rather than branches.
 //
 // Frames: world ENU (z up, floor at z = 0), camera optical (x right, y down, z forward).
 // Pixel centres are at integer coordinates (OpenCV).
@@ -76,6 +77,9 @@ struct Tiles {
 @group(0) @binding(2) var<storage, read_write> pixels: array<u32>;
 @group(0) @binding(3) var<storage, read_write> depth_out: array<f32>;
 @group(0) @binding(4) var<storage, read_write> id_out: array<u32>;
+// Per pixel centre of every camera (this one's rows from P.offsets.x): undistorted normalised
+// (x, y), angular size of the pixel [rad], vignetting; `lens_ray`, computed on the CPU.
+@group(0) @binding(5) var rays: texture_2d<f32>;
 
 // Pipeline specialisations (the CPU picks them): several rays per pixel (motion blur,
 // anti-aliasing), writing the truth buffers, colour output. Compiled out when false: an unused path still
@@ -411,8 +415,7 @@ struct Shaded {
 fn shade(x: u32, y: u32, truth: bool, tile_mask: u32) -> Shaded {
     let w = P.size.x;
     let h = P.size.y;
-    let lr = lens_ray(x, y);
-    let c = vec4<f32>(lr.n, lr.alpha, lr.vig);
+    let c = textureLoad(rays, vec2<i32>(i32(x), i32(y + P.offsets.x)), 0);
     let samples = max(P.size.w, 1u);
     var acc = vec3<f32>(0.0);
     var out: Shaded;
@@ -428,6 +431,7 @@ fn shade(x: u32, y: u32, truth: bool, tile_mask: u32) -> Shaded {
         }
     } else {
         // Sub-pixel offsets along the inverse's Jacobian.
+        let lr = lens_ray(x, y);
         let du = lr.du;
         let dv = lr.dv;
         for (var s = 0u; s < samples; s++) {

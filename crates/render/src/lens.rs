@@ -1,13 +1,14 @@
-//! The renderer's per-pixel rays, computed in the shader instead of read from a table.
+//! The renderer's per-pixel rays.
 //!
-//! On a CPU driver (lavapipe) every storage-buffer read is a scalar loop over the SIMD lanes:
-//! the per-pixel ray table that `camera.wgsl` used to read cost 4.5 ms of a 21 ms `down`
-//! frame here. The shader now inverts the lens model itself, exactly as
-//! [`camera::Intrinsics::undistort`] does but in `f32` and with a fixed number of steps: a
-//! radial polynomial fitted per camera on the CPU ([`Lens::fit`]) gives the first guess and
-//! [`NEWTON_STEPS`] Newton steps on the full radial-tangential model finish it. [`Lens::ray`]
-//! is the same arithmetic on the CPU; [`Lens::fit`] runs it for every pixel of the camera
-//! against the `f64` model and refuses a camera where it is off by more than
+//! The lens model is inverted as [`camera::Intrinsics::undistort`] does but in `f32` and with a
+//! fixed number of steps: a radial polynomial fitted per camera ([`Lens::fit`]) gives the first
+//! guess and [`NEWTON_STEPS`] Newton steps on the full radial-tangential model finish it.
+//! [`Lens::ray`] does it on the CPU: its rays fill the texture the shader reads per pixel (on
+//! lavapipe a texel fetch is a gather, cheaper than computing the ray there, while a
+//! storage-buffer read is a loop over the lanes through the stack: the storage table the
+//! shader read before cost 4.5 ms of a 21 ms `down` frame). The shader's `lens_ray` is the same
+//! arithmetic, for sub-pixel rays (motion blur). [`Lens::fit`] checks [`Lens::ray`] at every
+//! pixel against the `f64` model and refuses a camera where it is off by more than
 //! [`MAX_REPROJECTION_PX`], so a lens the two steps cannot invert is an error at start-up,
 //! never a silently wrong picture.
 

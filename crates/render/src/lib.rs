@@ -414,6 +414,8 @@ const NO_TRUTH: u32 = u32::MAX;
 struct CameraSlot {
     cam: RenderCamera,
     lens: lens::Lens,
+    /// First row of this camera in the ray table.
+    lut_row: u32,
     out_offset: u64,
     truth_offset: u64,
     tile_offset: u32,
@@ -432,6 +434,7 @@ pub struct Renderer {
     layout: wgpu::BindGroupLayout,
     params: wgpu::Buffer,
     out: wgpu::Buffer,
+    lut_view: wgpu::TextureView,
     tiles: wgpu::Buffer,
     tile_masks: Vec<u32>,
     readback: wgpu::Buffer,
@@ -511,6 +514,7 @@ impl Renderer {
         let mut slots = Vec::new();
         let (mut out_len, mut px_len) = (0u64, 0u64);
         let mut tile_len = 0u32;
+        let (mut lut_rows, mut lut_width) = (0u32, 0u32);
         for cam in cameras {
             let k = Self::effective_intrinsics(&cam, &effects);
             let name = cam.model.name.clone();
@@ -554,6 +558,7 @@ impl Renderer {
             slots.push(CameraSlot {
                 cam,
                 lens,
+                lut_row: lut_rows,
                 out_offset: out_len,
                 truth_offset: px_len,
                 tile_offset: tile_len,
@@ -561,6 +566,8 @@ impl Renderer {
             });
             out_len += bytes;
             px_len += px;
+            lut_rows += k.height;
+            lut_width = lut_width.max(k.width);
             tile_len += (TILE_STRIDE / 4) as u32;
         }
         if slots.is_empty() {
@@ -588,7 +595,7 @@ impl Renderer {
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("m7 render"),
             required_features: wgpu::Features::empty(),
-            required_limits: limits,
+            required_limits: limits.clone(),
             ..Default::default()
         }))
         .map_err(|e| RenderError::Device {
@@ -645,6 +652,16 @@ impl Renderer {
                 storage(2, false),
                 storage(3, false),
                 storage(4, false),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 5,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
             ],
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -688,10 +705,73 @@ impl Renderer {
 
         let out = buffer("pixels", out_len, U::STORAGE | U::COPY_SRC);
         let tiles = buffer("tiles", tile_len as u64 * 4, U::UNIFORM | U::COPY_DST);
+        // The per-pixel rays (x, y, angular size, vignetting) of every camera, one row block per
+        // camera: a texture, because on a CPU driver texel fetches are gathers while
+        // storage-buffer reads are a loop over the lanes.
+        if lut_rows > limits.max_texture_dimension_2d || lut_width > limits.max_texture_dimension_2d
+        {
+            return Err(RenderError::Device {
+                adapter: name,
+                reason: format!(
+                    "the rig's ray table is {lut_width} x {lut_rows} texels, textures may have {} a side",
+                    limits.max_texture_dimension_2d
+                ),
+            });
+        }
+        let lut_tex = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("rays"),
+            size: wgpu::Extent3d {
+                width: lut_width,
+                height: lut_rows,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        for slot in &slots {
+            let k = &slot.cam.model.intrinsics;
+            let mut rows = vec![[0f32; 4]; (k.width * k.height) as usize];
+            for v in 0..k.height {
+                for u in 0..k.width {
+                    let r = slot.lens.ray(u, v);
+                    rows[(v * k.width + u) as usize] = [r.n[0], r.n[1], r.alpha, r.vignetting];
+                }
+            }
+            queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &lut_tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d {
+                        x: 0,
+                        y: slot.lut_row,
+                        z: 0,
+                    },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                bytemuck::cast_slice(&rows),
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(k.width * 16),
+                    rows_per_image: Some(k.height),
+                },
+                wgpu::Extent3d {
+                    width: k.width,
+                    height: k.height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+        let lut_view = lut_tex.create_view(&wgpu::TextureViewDescriptor::default());
         let readback = buffer("readback", out_len, U::MAP_READ | U::COPY_DST);
         // Depth and ids are bound to a stub until truth is first asked for.
         let stub = buffer("no truth", 16, U::STORAGE);
-        let bind = Self::bind_group(&device, &layout, &params, &tiles, &out, &stub, &stub);
+        let bind = Self::bind_group(
+            &device, &layout, &params, &tiles, &out, &stub, &stub, &lut_view,
+        );
         check(&errors)?;
         Ok(Renderer {
             bind,
@@ -703,6 +783,7 @@ impl Renderer {
             layout,
             params,
             out,
+            lut_view,
             tiles,
             tile_masks: vec![0; tile_len as usize],
             readback,
@@ -724,6 +805,7 @@ impl Renderer {
         out: &wgpu::Buffer,
         depth: &wgpu::Buffer,
         ids: &wgpu::Buffer,
+        lut: &wgpu::TextureView,
     ) -> wgpu::BindGroup {
         fn entry(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
             wgpu::BindGroupEntry {
@@ -754,6 +836,10 @@ impl Renderer {
                 entry(2, out),
                 entry(3, depth),
                 entry(4, ids),
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: wgpu::BindingResource::TextureView(lut),
+                },
             ],
         })
     }
@@ -907,6 +993,7 @@ impl Renderer {
             &self.out,
             &depth,
             &ids,
+            &self.lut_view,
         );
         self.truth = Some(TruthBuffers {
             bind,
@@ -1090,7 +1177,7 @@ impl Renderer {
                 p1: v4(end_p, 0.0),
                 size: [k.width, k.height, slot.cam.pixel_format, samples],
                 offsets: [
-                    0,
+                    slot.lut_row,
                     (slot.out_offset / 4) as u32,
                     if truth {
                         slot.truth_offset as u32
