@@ -34,7 +34,7 @@ struct Params {
     r1x: vec4<f32>, r1y: vec4<f32>, r1z: vec4<f32>, p1: vec4<f32>,
     // width [px], height [px], pixel format (1 mono8, 2 rgb8), samples per pixel
     size: vec4<u32>,
-    // LUT offset [entries], output offset [u32 words], truth offset [px] (0xffffffff: none),
+    // first row in the ray texture, output offset [u32 words], truth offset [px] (0xffffffff: none),
     // number of culled robots
     offsets: vec4<u32>,
     // robot indices to test (the CPU's frustum cull), 16 at most

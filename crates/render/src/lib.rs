@@ -797,6 +797,7 @@ impl Renderer {
         })
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn bind_group(
         device: &wgpu::Device,
         layout: &wgpu::BindGroupLayout,
