@@ -447,7 +447,7 @@ fn python_mcap_reads_the_log_and_lists_foxglove_schemas() {
         "foxglove.FrameTransform",
         "foxglove.PoseInFrame",
         "foxglove.SceneUpdate",
-        "foxglove.RawImage",
+        "foxglove.CompressedImage",
         "foxglove.Log",
         "m7_msgs/Truth",
     ] {
@@ -696,7 +696,8 @@ fn sim_renders_every_camera_into_the_bus_and_the_log() {
         if m.topic.starts_with("/viz/camera/") {
             *thumbs.entry(m.topic.clone()).or_default() += 1;
             let j: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            assert!(j["width"].as_u64().unwrap() >= 160, "{}", m.topic);
+            assert_eq!(j["format"], "jpeg", "{}", m.topic);
+            assert!(j["data"].as_str().unwrap().len() > 500, "{}", m.topic);
         } else if m.topic.starts_with("camera/")
             && let Ok((h, _)) = m.image()
         {

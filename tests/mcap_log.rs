@@ -148,7 +148,7 @@ fn camera_frames_round_trip_with_their_header() {
             .channels
             .iter()
             .any(|c| c.topic == "/viz/camera/down"
-                && c.schema_name == "foxglove.RawImage"
+                && c.schema_name == "foxglove.CompressedImage"
                 && c.messages == 1)
     );
 }

@@ -3,7 +3,7 @@
 //! (`foxglove.SceneUpdate`, ...) and message encoding `json`.
 
 use base64::Engine as _;
-use msgs::{FrameHeader, Truth, pixel_format, robot_kind, robot_mode};
+use msgs::{FrameHeader, Truth, robot_kind, robot_mode};
 use serde_json::{Value, json};
 
 fn num() -> Value {
@@ -92,15 +92,17 @@ pub fn pose_in_frame_schema() -> Value {
     )
 }
 
-/// JSON Schema of `foxglove.RawImage`.
-pub fn raw_image_schema() -> Value {
+/// JSON Schema of `foxglove.CompressedImage`.
+pub fn compressed_image_schema() -> Value {
     obj(
-        "foxglove.RawImage",
-        json!({"timestamp": time(), "frame_id": string(), "width": int(), "height": int(),
-               "encoding": string(), "step": int(),
+        "foxglove.CompressedImage",
+        json!({"timestamp": time(), "frame_id": string(), "format": string(),
                "data": {"type": "string", "contentEncoding": "base64"}}),
     )
 }
+
+/// JPEG quality of the thumbnails `[-]` (1–100).
+pub const THUMBNAIL_QUALITY: u8 = 85;
 
 /// JSON Schema of `foxglove.SceneUpdate` (the primitives m7 uses, plus the empty lists).
 pub fn scene_update_schema() -> Value {
@@ -440,9 +442,34 @@ pub fn arena_scene(ns: u64, size: f32) -> Value {
     json!({"deletions": [], "entities": [entity(ns, "arena".into(), vec![], vec![], vec![grid, green, red])]})
 }
 
-/// A camera frame downscaled by an integer `factor` (box filter) as `foxglove.RawImage`.
-/// Returns `None` for an unknown pixel format or a buffer shorter than the header says.
+/// A camera frame downscaled by an integer `factor` (box filter) and JPEG-encoded at
+/// [`THUMBNAIL_QUALITY`], as `foxglove.CompressedImage`: a 160 × 120 rgb thumbnail of a
+/// rendered frame is about 2.9 KB instead of the 77 KB of base64 raw pixels. `None` for an
+/// unknown pixel format, a buffer shorter than the header says, a frame smaller than the
+/// factor, or one the encoder refuses.
 pub fn thumbnail(h: &FrameHeader, pixels: &[u8], factor: u32, frame_id: &str) -> Option<Value> {
+    let (w, ht, bpp, out) = downscale(h, pixels, factor)?;
+    let color = if bpp == 3 {
+        jpeg_encoder::ColorType::Rgb
+    } else {
+        jpeg_encoder::ColorType::Luma
+    };
+    let mut jpeg = Vec::with_capacity(out.len() / 8);
+    jpeg_encoder::Encoder::new(&mut jpeg, THUMBNAIL_QUALITY)
+        .encode(&out, u16::try_from(w).ok()?, u16::try_from(ht).ok()?, color)
+        .ok()?;
+    Some(
+        json!({"timestamp": stamp(h.header.stamp_ns), "frame_id": frame_id, "format": "jpeg",
+        "data": base64::engine::general_purpose::STANDARD.encode(&jpeg)}),
+    )
+}
+
+/// The frame box-filtered by `factor`: (width, height, bytes per pixel, pixels).
+fn downscale(
+    h: &FrameHeader,
+    pixels: &[u8],
+    factor: u32,
+) -> Option<(usize, usize, usize, Vec<u8>)> {
     let bpp = h.bytes_per_pixel()? as usize;
     if pixels.len() < h.buffer_len() || factor == 0 {
         return None;
@@ -465,21 +492,16 @@ pub fn thumbnail(h: &FrameHeader, pixels: &[u8], factor: u32, frame_id: &str) ->
             }
         }
     }
-    let encoding = if h.pixel_format == pixel_format::RGB8 {
-        "rgb8"
-    } else {
-        "mono8"
-    };
-    Some(
-        json!({"timestamp": stamp(h.header.stamp_ns), "frame_id": frame_id, "width": w, "height": ht,
-        "encoding": encoding, "step": w * bpp,
-        "data": base64::engine::general_purpose::STANDARD.encode(&out)}),
-    )
+    if w == 0 || ht == 0 {
+        return None;
+    }
+    Some((w, ht, bpp, out))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use msgs::pixel_format;
 
     #[test]
     fn thumbnail_averages_blocks() {
@@ -491,13 +513,34 @@ mod tests {
             ..Default::default()
         };
         let px = [0u8, 2, 10, 20, 4, 6, 30, 40];
-        let t = thumbnail(&h, &px, 2, "cam").unwrap();
-        assert_eq!(t["width"], 2);
-        assert_eq!(t["height"], 1);
+        let (w, ht, bpp, data) = downscale(&h, &px, 2).unwrap();
+        assert_eq!((w, ht, bpp), (2, 1, 1));
+        assert_eq!(data, vec![3, 25]);
+    }
+
+    #[test]
+    fn thumbnail_is_a_jpeg_of_the_downscaled_frame() {
+        let (w, ht) = (64u32, 48u32);
+        let h = FrameHeader {
+            width: w,
+            height: ht,
+            stride: w * 3,
+            pixel_format: pixel_format::RGB8,
+            ..Default::default()
+        };
+        let px: Vec<u8> = (0..w * ht * 3)
+            .map(|i| ((i / 3) % w * 3 + (i % 3) * 20) as u8)
+            .collect();
+        let t = thumbnail(&h, &px, 4, "cam").unwrap();
+        assert_eq!(t["format"], "jpeg");
         let data = base64::engine::general_purpose::STANDARD
             .decode(t["data"].as_str().unwrap())
             .unwrap();
-        assert_eq!(data, vec![3, 25]);
+        // A JPEG: SOI first, EOI last.
+        assert_eq!(&data[..2], &[0xFF, 0xD8]);
+        assert_eq!(&data[data.len() - 2..], &[0xFF, 0xD9]);
+        // A buffer shorter than the header says has no thumbnail.
+        assert!(thumbnail(&h, &px[..8], 4, "cam").is_none());
     }
 
     #[test]

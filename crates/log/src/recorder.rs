@@ -224,8 +224,8 @@ impl<W: Write + Seek> McapRecorder<W> {
                         json_channel(
                             &mut writer,
                             &topic,
-                            "foxglove.RawImage",
-                            foxglove::raw_image_schema(),
+                            "foxglove.CompressedImage",
+                            foxglove::compressed_image_schema(),
                         )?,
                     );
                 }
