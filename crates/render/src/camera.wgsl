@@ -37,8 +37,6 @@ struct Params {
     // first row in the ray texture, output offset [u32 words], truth offset [px] (0xffffffff: none),
     // number of culled robots
     offsets: vec4<u32>,
-    // robot indices to test (the CPU's frustum cull), 16 at most
-    cull: array<vec4<u32>, 4>,
     // exposure gain [-], vignetting strength [-], read noise sigma [DN], unused
     effects: vec4<f32>,
     // ambient irradiance [-], side-face factor [-], environment reflection [-], light intensity [-]

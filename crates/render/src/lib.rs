@@ -374,7 +374,6 @@ struct Params {
     p1: [f32; 4],
     size: [u32; 4],
     offsets: [u32; 4],
-    cull: [[u32; 4]; 4],
     effects: [f32; 4],
     light: [f32; 4],
     lamps: [f32; 4],
@@ -1128,11 +1127,9 @@ impl Renderer {
                 });
                 cull.truncate(MAX_CULL);
             }
-            let mut cl = [[0u32; 4]; 4];
             let mut boxes = [[0u32; 4]; 16];
             let mut robots = [GpuRobot::zeroed(); MAX_CULL];
             for (i, c) in cull.iter().enumerate() {
-                cl[i / 4][i % 4] = *c;
                 robots[i] = gpu[*c as usize];
                 boxes[i] = Self::pixel_box(k, [&r.start, &r.end], &scene.robots[*c as usize]);
             }
@@ -1187,7 +1184,6 @@ impl Renderer {
                     },
                     cull.len() as u32,
                 ],
-                cull: cl,
                 effects: [gain, e.vignetting, e.read_noise, 0.0],
                 light: [l.ambient, l.side, l.reflection, l.lamp_intensity],
                 lamps: [l.lamp_spacing, l.lamp_height, l.lamp_exponent, l.fresnel_f0],
