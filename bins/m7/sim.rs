@@ -101,7 +101,7 @@ fn world(
             .flat_map(|s| s.inputs())
             .map(|t| t.name)
             .collect();
-        let thumbnails = log::RecorderConfig::new(&log_path, profile).thumbnail_period_ns;
+        let thumbnails = log::THUMBNAIL_PERIOD_NS;
         let rates: std::collections::BTreeMap<&str, f64> = cfg
             .rig
             .cameras

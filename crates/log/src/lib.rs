@@ -16,7 +16,10 @@ mod reader;
 mod recorder;
 
 pub use reader::{ChannelSummary, LogInfo, LogReader, LoggedMessage};
-pub use recorder::{McapRecorder, RecorderConfig, RecorderStage, RecordingSummary, SummaryHandle};
+pub use recorder::{
+    McapRecorder, RecorderConfig, RecorderStage, RecordingSummary, SummaryHandle,
+    THUMBNAIL_PERIOD_NS,
+};
 
 use std::path::PathBuf;
 

@@ -40,13 +40,16 @@ impl RecorderConfig {
             profile,
             compression: crate::Compression::Zstd,
             metadata: BTreeMap::new(),
-            thumbnail_period_ns: 500_000_000,
+            thumbnail_period_ns: THUMBNAIL_PERIOD_NS,
             thumbnail_factor: 4,
             scene_period_ns: 100_000_000,
             arena_size: 20.0,
         }
     }
 }
+
+/// Default spacing of a camera's thumbnails `[ns]` (2 Hz).
+pub const THUMBNAIL_PERIOD_NS: u64 = 500_000_000;
 
 /// What a recording contained when it was finished.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]

@@ -189,11 +189,6 @@ impl SimCameras {
         self.renderer.adapter()
     }
 
-    /// Which of the rig's frames are rendered (per camera).
-    pub fn demand(&self) -> &[Demand] {
-        &self.demand
-    }
-
     /// The time of frame `k` of camera `i`: the middle of its exposure `[ns]`.
     fn frame_ns(&self, i: usize, k: u64) -> u64 {
         (k as f64 * self.period_ns[i]).round() as u64
