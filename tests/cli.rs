@@ -721,8 +721,10 @@ fn sim_renders_every_camera_into_the_bus_and_the_log() {
 
 #[test]
 fn sim_renders_only_what_is_taken() {
-    // The default profile keeps 2 Hz thumbnails and no companion stage reads a camera yet:
-    // each camera renders the frames the thumbnails keep (0, 0.5 and 1 s), not its full rate;
+    // The default profile keeps 2 Hz thumbnails; vision takes the four obliques and the stereo
+    // pair at `vision.rate` (10 Hz), nothing takes `down`: the obliques and the pair render
+    // 11 frames in a second (0, 0.1, ..., 1 s), `down` the thumbnails' 3 (0, 0.5 and 1 s).
+    // With the stand-in detector every camera renders only the thumbnails' frames, and
     // `rates = "configured"` renders every frame anyway.
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, extra: &[&str]| -> serde_json::Value {
@@ -736,8 +738,30 @@ fn sim_renders_only_what_is_taken() {
         );
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap()
     };
-    let v = run("thumbs", &["--duration", "1"]);
+    let v = run("vision", &["--duration", "1"]);
     assert_eq!(v["rendered"], true, "{v}");
+    for cam in camera::CAMERA_NAMES {
+        let want = if cam == "down" { 3 } else { 11 };
+        assert_eq!(
+            v["camera_frames"][format!("camera/{cam}")],
+            want,
+            "{cam}: {v}"
+        );
+    }
+    let vision = v["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "vision")
+        .expect("a vision stage");
+    // The frames at 0 s come before the first pose estimate: skipped, counted.
+    assert_eq!(vision["detail"]["colour_frames"], 40, "{vision}");
+    assert_eq!(vision["detail"]["stereo_pairs"], 10, "{vision}");
+    assert_eq!(vision["detail"]["skipped"]["no_pose"], 5, "{vision}");
+    let v = run(
+        "thumbs",
+        &["--duration", "1", "--set", "vision.detections=model"],
+    );
     for cam in camera::CAMERA_NAMES {
         assert_eq!(v["camera_frames"][format!("camera/{cam}")], 3, "{cam}: {v}");
     }

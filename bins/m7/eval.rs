@@ -1,4 +1,5 @@
-//! `m7 eval tracking`: the tracker on simulated games, scored against the truth (issue 6).
+//! `m7 eval tracking`: the tracker on simulated games, scored against the truth (issue 6);
+//! `m7 eval vision` is in `vision_eval`.
 //! The simulator runs headless (no drone body, no renderer); detections come from the
 //! documented detection model of `ukf::eval` along a fixed sweep.
 
@@ -13,6 +14,8 @@ use std::path::PathBuf;
 pub enum EvalCmd {
     /// Track every robot from simulated detections and score the tracks against the truth.
     Tracking(TrackingArgs),
+    /// Run vision on rendered frames along a camera path and score it against the truth.
+    Vision(crate::vision_eval::VisionArgs),
 }
 
 #[derive(Args, Debug)]
@@ -37,6 +40,7 @@ pub struct TrackingArgs {
 pub fn run(cmd: EvalCmd) -> Result<()> {
     match cmd {
         EvalCmd::Tracking(a) => tracking(a),
+        EvalCmd::Vision(a) => crate::vision_eval::vision(a),
     }
 }
 
@@ -56,7 +60,12 @@ fn tracking(a: TrackingArgs) -> Result<()> {
     } else {
         a.seed.clone()
     };
-    let cameras = crate::tracking::detection_cameras(&cfg.rig);
+    // The detection model of issue 6 (documented in `ukf::eval`): the down camera and the four
+    // obliques; `m7 sim`'s stand-in detector uses vision's own footprints instead.
+    let cameras: Vec<camera::CameraModel> = ["down", "front", "left", "right", "back"]
+        .iter()
+        .filter_map(|n| cfg.rig.get(n).map(|c| c.model.clone()))
+        .collect();
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let mut csv = match &a.csv {
         Some(p) => {

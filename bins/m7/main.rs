@@ -9,8 +9,9 @@ mod run;
 mod sim;
 mod tools;
 mod traj_cmd;
+mod vision_eval;
 
-use stack::{config, tracking, traj_stage};
+use stack::{config, traj_stage};
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};

@@ -305,7 +305,26 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
             "--seed and --duration do not apply to a replay: the log fixes both (use --set for the companion's settings)"
         );
     }
-    let cfg = Config::from_run_toml(recorded, log_file, &args.config.overrides)?;
+    let mut cfg = Config::from_run_toml(recorded, log_file, &args.config.overrides)?;
+    // Vision re-runs only on recorded frames (the replay profile); a log without them replays
+    // the detections vision published then.
+    if cfg.vision.runs() {
+        use bus::Stage as _;
+        let frames: Vec<&str> = stack::vision_stage::VisionStage::new(&cfg)?
+            .inputs()
+            .into_iter()
+            .filter(|t| t.name.starts_with("camera/"))
+            .map(|t| t.name)
+            .collect();
+        let has = |n: &str| info.channels.iter().any(|c| c.topic == n);
+        if !frames.iter().all(|n| has(n)) {
+            tracing::info!(
+                "{} has no camera frames for vision (record with --set mission.log_profile=replay to re-run it): its recorded `targets` and `obstacles` are replayed instead",
+                log_file.display()
+            );
+            cfg.vision.detections = "model".into();
+        }
+    }
     let stop = stop_flag()?;
     let profile = info
         .profile()

@@ -72,12 +72,17 @@ pub fn sitl(mut args: RunArgs) -> Result<()> {
 
 fn world(
     args: RunArgs,
-    cfg: Config,
+    mut cfg: Config,
     what: &str,
     links: impl FnOnce(&Config) -> Result<AutopilotLinks>,
 ) -> Result<()> {
     let stop = stop_flag()?;
     let sitl = what == "sitl";
+    // Vision needs frames: without rendering the stand-in detector makes the detections (the
+    // recorded configuration says so, and `m7 replay` rebuilds the same graph).
+    if (sitl || !cfg.render.enabled || args.no_render) && cfg.vision.runs() {
+        cfg.vision.detections = "model".into();
+    }
     let (profile, log_path) = log_identity(&args, &cfg, what)?;
     let mode = if args.realtime {
         Mode::Realtime
@@ -96,10 +101,13 @@ fn world(
     let cameras = if !sitl && cfg.render.enabled && !args.no_render {
         // A camera renders at its rate when a companion stage or the log's raw channel takes
         // its frames, at the thumbnail rate when only the log's thumbnails do.
-        let consumed: Vec<&'static str> = stages
+        // Vision takes every n-th frame of its cameras (vision.rate), other stages all.
+        let consumed: Vec<(&'static str, bool)> = stages
             .iter()
-            .flat_map(|s| s.inputs())
-            .map(|t| t.name)
+            .flat_map(|s| {
+                let vision = s.name() == "vision";
+                s.inputs().into_iter().map(move |t| (t.name, vision))
+            })
             .collect();
         let thumbnails = log::THUMBNAIL_PERIOD_NS;
         let rates: std::collections::BTreeMap<&str, f64> = cfg
@@ -109,13 +117,15 @@ fn world(
             .map(|c| (c.model.name.as_str(), c.rate))
             .collect();
         Some(SimCameras::new(&cfg, |name, topic| {
-            let taken = consumed.contains(&topic.name) || profile.records(topic);
+            let rate = rates.get(name).copied().unwrap_or(1.0);
+            let taken = consumed
+                .iter()
+                .filter(|(t, _)| *t == topic.name)
+                .map(|(_, vision)| if *vision { cfg.vision.every(rate) } else { 1 })
+                .chain(profile.records(topic).then_some(1))
+                .min();
             let thumbs = profile.subscriptions().iter().any(|t| t.name == topic.name);
-            Demand::of(
-                rates.get(name).copied().unwrap_or(1.0),
-                taken,
-                thumbs.then_some(thumbnails),
-            )
+            Demand::of(rate, taken, thumbs.then_some(thumbnails))
         })?)
     } else {
         None

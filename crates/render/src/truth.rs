@@ -211,3 +211,134 @@ pub fn disc_image_centroid(
     }
     (sw > 0.0).then(|| [su / sw, sv / sw])
 }
+
+/// How much of a target's plate a frame shows, from the frame's id buffer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlateVisibility {
+    /// Robot id.
+    pub robot: u32,
+    /// `msgs::color`.
+    pub color: u32,
+    /// Plate centre, world ENU `[m]`.
+    pub world: [f64; 3],
+    /// Pixels of the plate in the id buffer `[px]`.
+    pub pixels: u32,
+    /// `pixels` over the image area of the whole disc at its place (perspective and
+    /// distortion included, as if the image had no border and nothing hid it) `[-]`.
+    pub visible: f64,
+    /// Distance from the camera's centre to the plate's centre `[m]`.
+    pub range: f64,
+}
+
+/// The image area of a horizontal disc (centre `c`, radius `r`, world ENU `[m]`) `[px²]`,
+/// integrated over the disc with the local Jacobian (no image border, no occlusion); `None`
+/// when part of it is behind the camera.
+pub fn disc_image_area(k: &Intrinsics, pose: &CameraPose, c: [f64; 3], r: f64) -> Option<f64> {
+    let n = 48;
+    let h = 2.0 * r / n as f64;
+    let mut area = 0.0;
+    for j in 0..n {
+        for i in 0..n {
+            let x = -r + (i as f64 + 0.5) * h;
+            let y = -r + (j as f64 + 0.5) * h;
+            if x * x + y * y > r * r {
+                continue;
+            }
+            let proj = |dx: f64, dy: f64| {
+                k.project(pose.to_camera(Point3::new(c[0] + x + dx, c[1] + y + dy, c[2])))
+            };
+            let (p, px, py) = (proj(0.0, 0.0)?, proj(1e-5, 0.0)?, proj(0.0, 1e-5)?);
+            let (a, b) = ((px[0] - p[0]) / 1e-5, (px[1] - p[1]) / 1e-5);
+            let (cc, d) = ((py[0] - p[0]) / 1e-5, (py[1] - p[1]) / 1e-5);
+            area += (a * d - b * cc).abs() * h * h;
+        }
+    }
+    Some(area)
+}
+
+/// Every target plate with at least one pixel in a frame's id buffer (`ids`, row-major, the
+/// camera's size), with its visible fraction: the truth a plate detector is scored against.
+pub fn plate_visibility(
+    ids: &[u32],
+    k: &Intrinsics,
+    pose: &CameraPose,
+    scene: &Scene,
+) -> Vec<PlateVisibility> {
+    let mut counts: Vec<(u32, u32)> = Vec::new();
+    for &v in ids {
+        let (class, index) = crate::id::split(v);
+        if class != crate::id::PLATE {
+            continue;
+        }
+        match counts.iter_mut().find(|(r, _)| *r == index) {
+            Some(c) => c.1 += 1,
+            None => counts.push((index, 1)),
+        }
+    }
+    let mut out = Vec::new();
+    for (robot, pixels) in counts {
+        let Some(r) = scene.robots.iter().find(|r| r.id == robot) else {
+            continue;
+        };
+        let world = [r.position[0], r.position[1], r.height];
+        let Some(area) = disc_image_area(k, pose, world, r.plate_radius) else {
+            continue;
+        };
+        let range = (Vector3::from(world) - pose.position).norm();
+        out.push(PlateVisibility {
+            robot,
+            color: r.color,
+            world,
+            pixels,
+            visible: pixels as f64 / area.max(1e-9),
+            range,
+        });
+    }
+    out.sort_by_key(|p| p.robot);
+    out
+}
+
+/// An obstacle's pole as a frame shows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoleVisibility {
+    /// Robot id.
+    pub robot: u32,
+    /// The pole's axis at floor level, world ENU `[m]`.
+    pub world: [f64; 3],
+    /// Pole height `[m]`.
+    pub height: f64,
+    /// Pixels of the pole in the id buffer `[px]`.
+    pub pixels: u32,
+    /// Horizontal distance from the camera's centre to the pole's axis `[m]`.
+    pub range: f64,
+}
+
+/// Every obstacle pole with at least one pixel in a frame's id buffer.
+pub fn pole_visibility(ids: &[u32], pose: &CameraPose, scene: &Scene) -> Vec<PoleVisibility> {
+    let mut counts: Vec<(u32, u32)> = Vec::new();
+    for &v in ids {
+        let (class, index) = crate::id::split(v);
+        if class != crate::id::POLE {
+            continue;
+        }
+        match counts.iter_mut().find(|(r, _)| *r == index) {
+            Some(c) => c.1 += 1,
+            None => counts.push((index, 1)),
+        }
+    }
+    let mut out: Vec<PoleVisibility> = counts
+        .into_iter()
+        .filter_map(|(robot, pixels)| {
+            let r = scene.robots.iter().find(|r| r.id == robot)?;
+            Some(PoleVisibility {
+                robot,
+                world: [r.position[0], r.position[1], 0.0],
+                height: r.pole_height,
+                pixels,
+                range: (r.position[0] - pose.position.x).hypot(r.position[1] - pose.position.y),
+            })
+        })
+        .collect();
+    out.sort_by_key(|p| p.robot);
+    out
+}

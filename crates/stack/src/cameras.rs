@@ -35,23 +35,31 @@ pub enum Demand {
 }
 
 impl Demand {
-    /// The demand for a camera at `rate` `[Hz]`: `taken` when a companion stage subscribes to
-    /// its topic or the log records its raw frames; `thumbnail_ns` the log's thumbnail period
-    /// when the log keeps thumbnails of it `[ns]`.
-    pub fn of(rate: f64, taken: bool, thumbnail_ns: Option<u64>) -> Demand {
-        match (taken, thumbnail_ns) {
-            (true, _) => Demand::Full,
-            (false, Some(p)) => {
-                // Frames k·n are p or a little more apart; 1e-6 absorbs the rounding of
-                // periods that divide p exactly.
-                let n = (p as f64 * rate / 1e9 - 1e-6).ceil().max(1.0) as u64;
-                if n == 1 {
-                    Demand::Full
-                } else {
-                    Demand::Every(n)
-                }
+    /// The demand for a camera at `rate` `[Hz]`: `taken` every how many frames a companion
+    /// stage or the log's raw channel takes (`Some(1)`: all; vision at a lower rate takes
+    /// every n-th); `thumbnail_ns` the log's thumbnail period when the log keeps thumbnails of
+    /// it `[ns]`. Both together: the frames either takes (the greatest common stride).
+    pub fn of(rate: f64, taken: Option<u64>, thumbnail_ns: Option<u64>) -> Demand {
+        let thumbs = thumbnail_ns.map(|p| {
+            // Frames k·n are p or a little more apart; 1e-6 absorbs the rounding of periods
+            // that divide p exactly.
+            (p as f64 * rate / 1e9 - 1e-6).ceil().max(1.0) as u64
+        });
+        let gcd = |mut a: u64, mut b: u64| {
+            while b != 0 {
+                (a, b) = (b, a % b);
             }
-            (false, None) => Demand::Off,
+            a
+        };
+        let n = match (taken.map(|n| n.max(1)), thumbs) {
+            (Some(a), Some(b)) => gcd(a, b),
+            (Some(a), None) | (None, Some(a)) => a,
+            (None, None) => return Demand::Off,
+        };
+        if n == 1 {
+            Demand::Full
+        } else {
+            Demand::Every(n)
         }
     }
 
@@ -62,6 +70,36 @@ impl Demand {
             Demand::Off => None,
         }
     }
+}
+
+/// The renderer of `cfg`'s rig, arena and effects, seeded from the arena's seed, and its
+/// cameras (in the rig's order).
+pub fn renderer(cfg: &Config) -> Result<(Renderer, Vec<RenderCamera>)> {
+    let cams: Vec<RenderCamera> = cfg
+        .rig
+        .cameras
+        .iter()
+        .map(|c| RenderCamera {
+            model: c.model.clone(),
+            pixel_format: c.pixel_format,
+            exposure: c.exposure,
+        })
+        .collect();
+    let mut look = ArenaLook::new(
+        cfg.arena.size,
+        cfg.arena.grid_spacing,
+        cfg.arena.grid_line_width,
+    );
+    look.pad_half_size = 0.4;
+    let renderer = Renderer::new(
+        cams.clone(),
+        look,
+        cfg.render.effects(),
+        cfg.render.lighting(),
+        cfg.arena.seed,
+    )
+    .context("cannot start the camera renderer")?;
+    Ok((renderer, cams))
 }
 
 /// The rig in simulation.
@@ -89,31 +127,7 @@ impl SimCameras {
         cfg: &Config,
         demand: impl Fn(&str, &'static msgs::TopicInfo) -> Demand,
     ) -> Result<SimCameras> {
-        let cams: Vec<RenderCamera> = cfg
-            .rig
-            .cameras
-            .iter()
-            .map(|c| RenderCamera {
-                model: c.model.clone(),
-                pixel_format: c.pixel_format,
-                exposure: c.exposure,
-            })
-            .collect();
-        let mut look = ArenaLook::new(
-            cfg.arena.size,
-            cfg.arena.grid_spacing,
-            cfg.arena.grid_line_width,
-        );
-        look.pad_half_size = 0.4;
-        let effects = cfg.render.effects();
-        let renderer = Renderer::new(
-            cams.clone(),
-            look,
-            effects,
-            cfg.render.lighting(),
-            cfg.arena.seed,
-        )
-        .context("cannot start the camera renderer")?;
+        let (renderer, cams) = renderer(cfg)?;
         tracing::info!(
             adapter = renderer.adapter(),
             "rendering {} cameras",

@@ -8,6 +8,7 @@
 //! | `mission` | `vehicle_status`, `vehicle_local_position`, `vehicle_command_ack`, `tracks`, `range`, `imu` | `decision`, `vehicle_command`, `maneuver` |
 //! | `demo_flight` (`flight.mode = "square"`, instead of `mission`) | `vehicle_status`, `vehicle_local_position`, `vehicle_command_ack` | `decision`, `vehicle_command` |
 //! | `traj` | `decision`, `vehicle_local_position` | `trajectory`, `setpoint` |
+//! | `vision` (`vision.detections = "vision"`, not with `tracking.perfect_info`) | `vehicle_local_position`, `camera/front`, `camera/left`, `camera/right`, `camera/back`, `camera/stereo_left`, `camera/stereo_right` (as `vision.toml` names them) | `targets`, `obstacles` |
 //! | `ukf` (not with `tracking.perfect_info`: the simulator publishes `tracks`) | `targets`, `obstacles`, `vehicle_local_position`, `maneuver` | `tracks` |
 //!
 //! No companion stage reads the simulator's `truth` or `events` (a test checks it). The
@@ -19,6 +20,7 @@ use crate::demo::{DemoConfig, DemoStage};
 use crate::mission_stage::MissionStage;
 use crate::tracking::UkfStage;
 use crate::traj_stage::TrajStage;
+use crate::vision_stage::VisionStage;
 use anyhow::Result;
 use bus::Stage;
 use mavlink_link::{LinkConfig, LinkStage, Transport};
@@ -92,6 +94,9 @@ pub fn companion(cfg: &Config, link: AutopilotLink) -> Result<Vec<Box<dyn Stage>
         _ => tracing::warn!("mission.flight.mode = \"off\": the drone does not fly"),
     }
     if !cfg.mission.tracking.perfect_info {
+        if cfg.vision.runs() {
+            stages.push(Box::new(VisionStage::new(cfg)?));
+        }
         stages.push(Box::new(UkfStage::new(cfg)));
     }
     Ok(stages)
@@ -151,8 +156,41 @@ mod tests {
     }
 
     #[test]
-    fn the_boundary_is_the_sensors_the_detections_and_the_autopilot() {
+    fn the_boundary_is_the_sensors_the_cameras_and_the_autopilot() {
         let stages = companion(&cfg(), AutopilotLink::Bus).unwrap();
+        let b: Vec<_> = boundary_inputs(&stages).iter().map(|t| t.name).collect();
+        assert_eq!(
+            b,
+            [
+                "imu",
+                "range",
+                "odometry",
+                "mavlink/from_autopilot",
+                "camera/front",
+                "camera/left",
+                "camera/right",
+                "camera/back",
+                "camera/stereo_left",
+                "camera/stereo_right",
+            ]
+        );
+        let o: Vec<_> = outputs(&stages).iter().map(|t| t.name).collect();
+        for t in [
+            "targets",
+            "obstacles",
+            "tracks",
+            "decision",
+            "trajectory",
+            "setpoint",
+            "vehicle_status",
+            "mavlink/to_autopilot",
+        ] {
+            assert!(o.contains(&t), "{t} not among {o:?}");
+        }
+        // With the stand-in detector (no rendering), the detections are the boundary.
+        let mut c = cfg();
+        c.vision.detections = "model".into();
+        let stages = companion(&c, AutopilotLink::Bus).unwrap();
         let b: Vec<_> = boundary_inputs(&stages).iter().map(|t| t.name).collect();
         assert_eq!(
             b,
@@ -165,17 +203,6 @@ mod tests {
                 "mavlink/from_autopilot"
             ]
         );
-        let o: Vec<_> = outputs(&stages).iter().map(|t| t.name).collect();
-        for t in [
-            "tracks",
-            "decision",
-            "trajectory",
-            "setpoint",
-            "vehicle_status",
-            "mavlink/to_autopilot",
-        ] {
-            assert!(o.contains(&t), "{t} not among {o:?}");
-        }
     }
 
     #[test]

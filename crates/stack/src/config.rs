@@ -146,6 +146,89 @@ impl TrackingSettings {
     }
 }
 
+/// Vision (`vision.toml`): where `targets` and `obstacles` come from, which cameras, and the
+/// pipeline's settings (validated by the `vision` crate).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionSettings {
+    /// `vision`: the vision stage on the rendered frames (m7 sim falls back to `model`
+    /// without rendering); `model`: the simulator's stand-in detector on truth.
+    pub detections: String,
+    /// The colour cameras vision reads (names of `cameras.toml`, rgb8).
+    pub cameras: Vec<String>,
+    /// Obstacles from the stereo pair.
+    pub obstacles: bool,
+    /// Frames per second vision takes of each camera `[Hz]` (0: every frame); `m7 sim`
+    /// renders only those when nothing else takes the camera.
+    pub rate: f64,
+    /// Assumed pose σ per axis: position `[m]`.
+    pub pose_sigma_position: f64,
+    /// … attitude `[deg]`.
+    pub pose_sigma_attitude: f64,
+    /// Largest pose age at a frame's stamp `[s]`.
+    pub max_pose_age: f64,
+    /// Merge radius of one plate seen by two cameras `[m]`.
+    pub merge_radius: f64,
+    /// `[plates]`.
+    pub plates: vision::plates::PlateConfig,
+    /// `[stereo]`: the stereo matcher.
+    pub stereo: vision::stereo::StereoConfig,
+    /// `[cluster]`: poles from the point cloud.
+    pub cluster: vision::cluster::ClusterConfig,
+    /// `[model]`: the stand-in detector of runs without rendering.
+    pub model: DetectorModel,
+}
+
+/// The stand-in detector's parameters (`vision.toml [model]`), calibrated to vision.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorModel {
+    /// Probability a plate inside the colour cameras' footprint is detected in a frame `[-]`.
+    pub plate_probability: f64,
+    /// Plate position noise σ per axis `[m]`.
+    pub plate_sigma: f64,
+    /// Mean false plates per frame `[-]`.
+    pub plate_false_alarms: f64,
+    /// Range cut of the plate footprint `[m]`.
+    pub plate_max_range: f64,
+    /// Probability an obstacle inside the stereo footprint is detected in a pair `[-]`.
+    pub obstacle_probability: f64,
+    /// Obstacle position noise σ per axis `[m]`.
+    pub obstacle_sigma: f64,
+    /// Mean false obstacles per pair `[-]`.
+    pub obstacle_false_alarms: f64,
+}
+
+impl VisionSettings {
+    /// The pipeline's settings.
+    pub fn pipeline(&self) -> vision::pipeline::VisionConfig {
+        vision::pipeline::VisionConfig {
+            plates: self.plates,
+            stereo: self.stereo,
+            cluster: self.cluster,
+            pose_sigma_position: self.pose_sigma_position,
+            pose_sigma_attitude: self.pose_sigma_attitude.to_radians(),
+            max_pose_age: self.max_pose_age,
+            merge_radius: self.merge_radius,
+            rate: self.rate,
+        }
+    }
+
+    /// Every how many frames of a camera at `camera_rate` `[Hz]` vision takes one.
+    pub fn every(&self, camera_rate: f64) -> u64 {
+        if self.rate > 0.0 {
+            (camera_rate / self.rate).round().max(1.0) as u64
+        } else {
+            1
+        }
+    }
+
+    /// Whether the vision stage runs (rather than the stand-in detector).
+    pub fn runs(&self) -> bool {
+        self.detections == "vision"
+    }
+}
+
 /// The trajectory stage (`[traj]` in `mission.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -207,11 +290,14 @@ pub struct Config {
     pub rig: camera::Rig,
     pub mission: Mission,
     pub mavlink: Mavlink,
+    pub vision: VisionSettings,
     #[serde(skip)]
     pub dir: PathBuf,
 }
 
-const FILES: [&str; 5] = ["arena", "vehicle", "cameras", "mission", "mavlink"];
+const FILES: [&str; 6] = [
+    "arena", "vehicle", "cameras", "mission", "mavlink", "vision",
+];
 
 /// The folder holding the TOML files: `--config-dir`, else `./assets`, else the source tree's.
 pub fn default_dir() -> PathBuf {
@@ -347,6 +433,15 @@ impl Config {
                 Some(toml::Value::Table(t)) => {
                     tables.insert(f, t);
                 }
+                // Logs from before vision.toml existed: today's defaults.
+                None if f == "vision" => {
+                    let p = default_dir().join("vision.toml");
+                    let text = std::fs::read_to_string(&p)
+                        .with_context(|| format!("cannot read {}", p.display()))?;
+                    let t: toml::Table =
+                        toml::from_str(&text).map_err(|e| anyhow!("{}: {e}", p.display()))?;
+                    tables.insert(f, t);
+                }
                 _ => bail!(
                     "{}: the recorded configuration has no [{f}] table",
                     origin.display()
@@ -415,6 +510,7 @@ impl Config {
             rig,
             mission: typed(dir, "mission", &tables["mission"])?,
             mavlink: typed(dir, "mavlink", &tables["mavlink"])?,
+            vision: typed(dir, "vision", &tables["vision"])?,
             dir: dir.to_path_buf(),
         };
         cfg.validate()?;
@@ -712,6 +808,56 @@ impl Config {
                 ));
             }
         }
+        let v = &self.vision;
+        c.one_of("vision", "detections", &v.detections, &["vision", "model"]);
+        c.range("vision", "rate", v.rate, 0.0, 1000.0, "Hz");
+        let m = &v.model;
+        for (k, x, lo, hi, u) in [
+            ("model.plate_probability", m.plate_probability, 0.0, 1.0, ""),
+            ("model.plate_sigma", m.plate_sigma, 0.0, 2.0, "m"),
+            (
+                "model.plate_false_alarms",
+                m.plate_false_alarms,
+                0.0,
+                10.0,
+                "",
+            ),
+            ("model.plate_max_range", m.plate_max_range, 0.5, 30.0, "m"),
+            (
+                "model.obstacle_probability",
+                m.obstacle_probability,
+                0.0,
+                1.0,
+                "",
+            ),
+            ("model.obstacle_sigma", m.obstacle_sigma, 0.0, 2.0, "m"),
+            (
+                "model.obstacle_false_alarms",
+                m.obstacle_false_alarms,
+                0.0,
+                10.0,
+                "",
+            ),
+        ] {
+            c.range("vision", k, x, lo, hi, u);
+        }
+        for name in &v.cameras {
+            match self.rig.get(name) {
+                Some(cam) if cam.pixel_format == msgs::pixel_format::RGB8 => {}
+                Some(_) => c.errors.push(format!(
+                    "{}: `cameras`: \"{name}\" is not a colour (rgb8) camera",
+                    self.dir.join("vision.toml").display()
+                )),
+                None => c.errors.push(format!(
+                    "{}: `cameras`: no camera \"{name}\" in cameras.toml",
+                    self.dir.join("vision.toml").display()
+                )),
+            }
+        }
+        if let Err(e) = v.pipeline().validate() {
+            c.errors
+                .push(format!("{}: {e}", self.dir.join("vision.toml").display()));
+        }
         if let Err(e) = l.fly_url.parse::<mavlink_link::Endpoint>() {
             c.errors.push(format!(
                 "{}: `fly_url`: {e}",
@@ -745,6 +891,7 @@ impl Config {
         all.insert("cameras".into(), toml::Value::Table(cameras));
         all.insert("mission".into(), toml::Value::try_from(&self.mission)?);
         all.insert("mavlink".into(), toml::Value::try_from(&self.mavlink)?);
+        all.insert("vision".into(), toml::Value::try_from(&self.vision)?);
         Ok(toml::to_string_pretty(&all)?)
     }
 }

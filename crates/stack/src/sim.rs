@@ -88,14 +88,18 @@ pub enum AutopilotLinks {
     },
 }
 
-/// The stand-in detector of `m7 sim`: the documented detection model of `ukf::eval` applied to
-/// the simulator's truth on the first truth message (50 Hz) at or after each 30 Hz frame time
-/// (so frames come 20 or 40 ms apart, 25 per second): robots inside the floor footprint of the
-/// `down` camera and the four obliques at the drone's true pose, detected with probability 0.9
-/// at σ 0.10 m, plus 0.1 false alarms per frame.
+/// The stand-in detector of `m7 sim` without rendering (`vision.detections = "model"`): the
+/// documented detection model of `ukf::eval` applied to the simulator's truth on the first
+/// truth message (50 Hz) at or after each 30 Hz frame time (so frames come 20 or 40 ms apart,
+/// 25 per second), with the footprints vision has: plates inside the floor footprint of
+/// `vision.toml`'s colour cameras, obstacles inside the stereo pair's (`tracking`'s
+/// obstacle footprint), at the drone's true pose; each class with the probability, noise and
+/// false alarms of `vision.toml [model]` (calibrated to vision's measured figures).
 pub struct SimDetector {
-    model: DetectionModel,
+    plates: DetectionModel,
+    obstacles: DetectionModel,
     footprint: FootprintModel,
+    obstacle_footprint: FootprintModel,
     rng: rand_pcg::Pcg64Mcg,
     next_ns: u64,
     frame: u64,
@@ -103,11 +107,30 @@ pub struct SimDetector {
 
 impl SimDetector {
     /// Detections seeded from the run's seed.
-    pub fn new(rig: &camera::Rig, seed: u64) -> Self {
+    pub fn new(cfg: &Config) -> Self {
+        let m = &cfg.vision.model;
+        let base = DetectionModel::default();
+        // The model draws a false alarm's class uniformly from three: a third are obstacles.
+        let plates = DetectionModel {
+            probability: m.plate_probability,
+            sigma: m.plate_sigma,
+            false_alarms: m.plate_false_alarms * 1.5,
+            max_range: m.plate_max_range,
+            ..base.clone()
+        };
+        let obstacles = DetectionModel {
+            probability: m.obstacle_probability,
+            sigma: m.obstacle_sigma,
+            false_alarms: m.obstacle_false_alarms * 3.0,
+            max_range: crate::tracking::OBSTACLE_FOOTPRINT_RANGE,
+            ..base
+        };
         SimDetector {
-            model: DetectionModel::default(),
-            footprint: DetectionModel::default().footprint_model(&detection_cameras(rig)),
-            rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x7669_7369_6f6e),
+            footprint: plates.footprint_model(&detection_cameras(cfg)),
+            obstacle_footprint: crate::tracking::obstacle_footprint_model(cfg),
+            plates,
+            obstacles,
+            rng: rand_pcg::Pcg64Mcg::seed_from_u64(cfg.arena.seed ^ 0x7669_7369_6f6e),
             next_ns: 0,
             frame: 0,
         }
@@ -120,14 +143,18 @@ impl SimDetector {
             return None;
         }
         self.frame += 1;
-        self.next_ns = (self.frame as f64 * 1e9 / self.model.rate).round() as u64;
+        self.next_ns = (self.frame as f64 * 1e9 / self.plates.rate).round() as u64;
         Some(self.detect(truth))
     }
 
     fn detect(&mut self, truth: &Truth) -> (Targets, Obstacles) {
         let d = &truth.drone;
         let fp = footprint(&self.footprint, d.position, d.orientation);
-        let (dets, _) = self.model.detect(truth, &fp, &mut self.rng);
+        let fo = footprint(&self.obstacle_footprint, d.position, d.orientation);
+        let (mut dets, _) = self.plates.detect(truth, &fp, &mut self.rng);
+        dets.retain(|d| d.class != Class::Obstacle);
+        let (obs, _) = self.obstacles.detect(truth, &fo, &mut self.rng);
+        dets.extend(obs.into_iter().filter(|d| d.class == Class::Obstacle));
         let header = Header {
             stamp_ns: truth.header.stamp_ns,
             ..Default::default()
@@ -161,7 +188,7 @@ impl SimDetector {
                     let n = targets.count as usize;
                     if n < targets.detections.len() {
                         targets.detections[n] = TargetDetection {
-                            position: [x, y, self.model.plate_height as f32],
+                            position: [x, y, self.plates.plate_height as f32],
                             heading: f32::NAN,
                             position_covariance: cov,
                             pixel: [f32::NAN; 2],
@@ -278,8 +305,8 @@ impl SimWorld {
             links,
             bus_link,
             cameras,
-            detector: (bus_link && !cfg.mission.tracking.perfect_info)
-                .then(|| SimDetector::new(&cfg.rig, cfg.arena.seed)),
+            detector: (bus_link && !cfg.mission.tracking.perfect_info && !cfg.vision.runs())
+                .then(|| SimDetector::new(cfg)),
             sensors: Sensors::default(),
             system_id: ap_id,
             tick: 0,
@@ -299,7 +326,10 @@ impl SimWorld {
         if self.perfect_info {
             v.extend([MAVLINK_FROM_AUTOPILOT.info, TRACKS.info]);
         } else if self.bus_link {
-            v.extend([MAVLINK_FROM_AUTOPILOT.info, TARGETS.info, OBSTACLES.info]);
+            v.push(MAVLINK_FROM_AUTOPILOT.info);
+            if self.detector.is_some() {
+                v.extend([TARGETS.info, OBSTACLES.info]);
+            }
         }
         if let Some(c) = &self.cameras {
             v.extend(c.topics());

@@ -21,18 +21,44 @@ use ukf::eval::DetectionModel;
 use ukf::footprint::{Footprint, FootprintModel};
 use ukf::tracker::{Class, Detection, DroneEvent, Frame, Tracker};
 
-/// The cameras whose footprint counts for detection (`vision`'s colour cameras).
-pub const DETECTION_CAMERAS: [&str; 5] = ["down", "front", "left", "right", "back"];
+/// The cameras whose footprint counts for target detection: `vision.toml`'s colour cameras
+/// (the down camera is mono: it sees no plates).
+pub fn detection_cameras(cfg: &Config) -> Vec<CameraModel> {
+    cfg.vision
+        .cameras
+        .iter()
+        .filter_map(|n| cfg.rig.get(n).map(|c| c.model.clone()))
+        .collect()
+}
+
+/// The cameras whose footprint counts for obstacles: the stereo pair's left eye (vision's
+/// poles come from the pair), none with `vision.obstacles = false`.
+pub fn obstacle_cameras(cfg: &Config) -> Vec<CameraModel> {
+    if !cfg.vision.obstacles {
+        return Vec::new();
+    }
+    cfg.rig
+        .get("stereo_left")
+        .map(|c| vec![c.model.clone()])
+        .unwrap_or_default()
+}
 
 /// The classes of a `targets` message.
 const TARGET_CLASSES: [Class; 2] = [Class::Red, Class::Green];
 
-/// The rig's detection cameras.
-pub fn detection_cameras(rig: &camera::Rig) -> Vec<CameraModel> {
-    DETECTION_CAMERAS
-        .iter()
-        .filter_map(|n| rig.get(n).map(|c| c.model.clone()))
-        .collect()
+/// The plane an obstacle's footprint lies on: half a metre up its pole `[m]`.
+pub const OBSTACLE_FOOTPRINT_HEIGHT: f64 = 0.5;
+/// The range cut of the obstacle footprint (vision's recall range) `[m]`.
+pub const OBSTACLE_FOOTPRINT_RANGE: f64 = 6.0;
+
+/// The obstacle footprint model of `cfg`.
+pub fn obstacle_footprint_model(cfg: &Config) -> FootprintModel {
+    FootprintModel::new(
+        &obstacle_cameras(cfg),
+        OBSTACLE_FOOTPRINT_HEIGHT,
+        OBSTACLE_FOOTPRINT_RANGE,
+        12,
+    )
 }
 
 /// The floor footprint of `model` for a body at `p` (world ENU `[m]`) with attitude `q`
@@ -55,8 +81,9 @@ const CONTACT_FRESH_S: f64 = 0.5;
 pub struct UkfStage {
     tracker: Tracker,
     footprint: FootprintModel,
-    /// The footprint at the newest pose (targets and obstacles of a frame share it).
-    footprint_at: Option<(([f32; 3], [f32; 4]), Footprint)>,
+    obstacle_footprint: FootprintModel,
+    /// The target and obstacle footprints at the newest pose.
+    footprint_at: Option<(([f32; 3], [f32; 4]), Footprint, Footprint)>,
     contact: ContactMonitor,
     pose: Option<([f32; 3], [f32; 4])>,
     started: bool,
@@ -75,7 +102,8 @@ impl UkfStage {
         let [hx, _, hz] = arena_sim::world::DRONE_HALF_EXTENTS;
         UkfStage {
             tracker: Tracker::new(cfg.mission.tracking.tracker(a), 0.0),
-            footprint: DetectionModel::default().footprint_model(&detection_cameras(&cfg.rig)),
+            footprint: DetectionModel::default().footprint_model(&detection_cameras(cfg)),
+            obstacle_footprint: obstacle_footprint_model(cfg),
             footprint_at: None,
             contact: ContactMonitor::new(ContactConfig::mission7(hx as f64, hz as f64)),
             pose: None,
@@ -110,11 +138,19 @@ impl UkfStage {
         let empty = Footprint::empty();
         let fp = match self.pose {
             Some(pose) => {
-                if self.footprint_at.as_ref().is_none_or(|(at, _)| *at != pose) {
+                if self
+                    .footprint_at
+                    .as_ref()
+                    .is_none_or(|(at, _, _)| *at != pose)
+                {
                     let fp = footprint(&self.footprint, pose.0, pose.1);
-                    self.footprint_at = Some((pose, fp));
+                    let fo = footprint(&self.obstacle_footprint, pose.0, pose.1);
+                    self.footprint_at = Some((pose, fp, fo));
                 }
-                self.footprint_at.as_ref().map_or(&empty, |(_, fp)| fp)
+                let obstacles = classes == [Class::Obstacle];
+                self.footprint_at
+                    .as_ref()
+                    .map_or(&empty, |(_, fp, fo)| if obstacles { fo } else { fp })
             }
             None => &empty,
         };

@@ -1,0 +1,393 @@
+//! `m7 eval vision`: vision on rendered frames, scored against the renderer's per-pixel ids
+//! and the simulator's positions (issue 19).
+//!
+//! The flight is a fixed camera path (the simulated drone stays on its pad, as in
+//! `m7 eval tracking`): `ukf::eval::Sweep`'s lawnmower through the field, its altitude
+//! swinging between 0.8 and 3.2 m (23 s period), rolling ±6° (7 s) and pitching ±5° (5.3 s),
+//! its yaw along the path plus ±30° (11 s). At each frame time of `vision.rate` (30 Hz when
+//! 0) the colour cameras of `vision.toml` and the stereo pair are rendered with their ids,
+//! from the truth at that instant; the pipeline (`vision::pipeline::Vision`, what the stage
+//! runs) gets the true pose, and `vision::eval::Scorer` scores its output.
+
+use crate::ConfigArgs;
+use crate::config::{self, Config};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use nalgebra::{UnitQuaternion, Vector3};
+use render::{Request, Scene};
+use serde_json::{Value, json};
+use std::io::Write;
+use std::path::PathBuf;
+use vision::eval::{RANGE_BINS, Scored, Scorer, TruthPlate};
+use vision::pipeline::{BodyPose, Output, Vision};
+
+#[derive(Args, Debug)]
+pub struct VisionArgs {
+    /// Seeds to play, e.g. `--seed 1` or `--seed 1,2,3` [default: arena.seed].
+    #[arg(long, value_delimiter = ',')]
+    pub seed: Vec<u64>,
+    /// Flight length in seconds [default: 20].
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Write the scores as JSON here (all seeds pooled at the top level, each under `games`).
+    #[arg(long, value_name = "PATH")]
+    pub summary_json: Option<PathBuf>,
+    /// Write one row per truth object and frame (and per false alarm) as CSV here.
+    #[arg(long, value_name = "PATH")]
+    pub csv: Option<PathBuf>,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// The camera path's body pose at `t` `[s]`: position world ENU `[m]` and attitude.
+fn flight(t: f64) -> (Vector3<f64>, UnitQuaternion<f64>) {
+    use std::f64::consts::TAU;
+    let (p, yaw) = ukf::eval::Sweep::default().pose_at(t);
+    let z = 2.0 + 1.2 * (TAU * t / 23.0).sin();
+    let roll = 6f64.to_radians() * (TAU * t / 7.0).sin();
+    let pitch = 5f64.to_radians() * (TAU * t / 5.3 + 1.0).sin();
+    let yaw = yaw + 30f64.to_radians() * (TAU * t / 11.0).sin();
+    (
+        Vector3::new(p.x, p.y, z),
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+    )
+}
+
+fn figures_json(s: &Scorer) -> Value {
+    let p = s.figures("plate", None, None);
+    let o = s.figures("pole", None, None);
+    let mut cams = serde_json::Map::new();
+    let mut names: Vec<&str> = s.plate_frames.iter().map(|(c, _)| c.as_str()).collect();
+    names.sort();
+    for c in names {
+        let f = s.figures("plate", Some(c), None);
+        cams.insert(
+            c.to_string(),
+            json!({"frames": f.frames, "precision": f.precision, "recall": f.recall,
+                   "recall_count": f.recall_count, "error_median_m": f.error_median,
+                   "error_p95_m": f.error_p95, "false_alarms_per_frame": f.false_alarms_per_frame}),
+        );
+    }
+    let mut bins = Vec::new();
+    let mut lo = 0.0;
+    for hi in RANGE_BINS {
+        let f = s.figures("plate", None, Some((lo, hi)));
+        let g = s.figures("pole", None, Some((lo, hi)));
+        bins.push(
+            json!({"from_m": lo, "to_m": if hi.is_finite() { json!(hi) } else { json!(null) },
+            "plate_recall": f.recall, "plate_recall_count": f.recall_count,
+            "plate_error_median_m": f.error_median, "plate_error_p95_m": f.error_p95,
+            "obstacle_recall": g.recall, "obstacle_recall_count": g.recall_count,
+            "obstacle_error_median_m": g.error_median}),
+        );
+        lo = hi;
+    }
+    let nan = |v: f64| if v.is_finite() { json!(v) } else { json!(null) };
+    json!({
+        "plate_precision": nan(p.precision),
+        "plate_recall": nan(p.recall),
+        "plate_recall_count": p.recall_count,
+        "plate_detections": p.detections,
+        "plate_position_error_median_m": nan(p.error_median),
+        "plate_position_error_p95_m": nan(p.error_p95),
+        "false_alarms_per_frame": nan(p.false_alarms_per_frame),
+        "colour_frames": p.frames,
+        "obstacle_precision": nan(o.precision),
+        "obstacle_recall": nan(o.recall),
+        "obstacle_recall_count": o.recall_count,
+        "obstacle_detections": o.detections,
+        "obstacle_missed_inside_3m": o.missed_inside_3m,
+        "obstacle_position_error_median_m": nan(o.error_median),
+        "obstacle_position_error_p95_m": nan(o.error_p95),
+        "obstacle_false_alarms_per_pair": nan(o.false_alarms_per_frame),
+        "stereo_pairs": o.frames,
+        "per_camera": cams,
+        "per_distance": bins,
+    })
+}
+
+pub fn vision(a: VisionArgs) -> Result<()> {
+    let dir = a
+        .config
+        .config_dir
+        .clone()
+        .unwrap_or_else(config::default_dir);
+    let cfg = Config::load(&dir, &a.config.overrides)?;
+    let duration = a.duration.unwrap_or(20.0);
+    if !(duration.is_finite() && duration > 0.0) {
+        bail!("--duration must be a positive number of seconds, got {duration}");
+    }
+    let seeds = if a.seed.is_empty() {
+        vec![cfg.arena.seed]
+    } else {
+        a.seed.clone()
+    };
+    let mut csv = match &a.csv {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("cannot create the CSV file {}", p.display()))?;
+            let mut w = std::io::BufWriter::new(f);
+            writeln!(
+                w,
+                "seed,t,camera,kind,robot,range_m,visible,in_recall,detected,error_m,det_x,det_y"
+            )?;
+            Some(w)
+        }
+        None => None,
+    };
+    let (mut renderer, cams) = stack::cameras::renderer(&cfg)?;
+    let index = |name: &str| cams.iter().position(|c| c.model.name == name);
+    let colour: Vec<usize> = cfg.vision.cameras.iter().filter_map(|n| index(n)).collect();
+    let stereo = if cfg.vision.obstacles {
+        Some((
+            index("stereo_left").context("no stereo_left camera")?,
+            index("stereo_right").context("no stereo_right camera")?,
+        ))
+    } else {
+        None
+    };
+    // The pipeline sees the renderer's intrinsics (what frame headers carry).
+    let model = |i: usize| -> Result<camera::CameraModel> {
+        let mut m = cams[i].model.clone();
+        m.intrinsics = renderer.intrinsics(i).context("camera intrinsics")?;
+        Ok(m)
+    };
+    let colour_models: Vec<_> = colour.iter().map(|&i| model(i)).collect::<Result<_>>()?;
+    let stereo_models = match stereo {
+        Some((l, r)) => Some((model(l)?, model(r)?)),
+        None => None,
+    };
+    let rate = if cfg.vision.rate > 0.0 {
+        cfg.vision.rate
+    } else {
+        30.0
+    };
+    let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
+    let mut pooled = Scorer::default();
+    let mut games = Vec::new();
+    for &seed in &seeds {
+        let mut pcfg = cfg.vision.pipeline();
+        pcfg.rate = 0.0;
+        let mut vis = Vision::new(colour_models.clone(), stereo_models.clone(), pcfg)
+            .context("vision.toml")?;
+        let mut acfg = stack::sim::arena_config(&cfg, dt_ns)?;
+        acfg.seed = seed;
+        acfg.drone = false;
+        let mut arena = arena_sim::Arena::new(acfg);
+        let mut scorer = Scorer::default();
+        let wall = std::time::Instant::now();
+        let frames = (duration * rate).floor() as u64;
+        for k in 1..=frames {
+            let t_ns = (k as f64 * 1e9 / rate).round() as u64;
+            while arena.time_ns() < t_ns {
+                arena.step();
+            }
+            let truth = arena.truth();
+            // The frame's instant lies between ticks: robots carried back to it.
+            let scene =
+                Scene::from_truth_at(&truth, (t_ns as f64 - truth.header.stamp_ns as f64) * 1e-9);
+            let t = t_ns as f64 * 1e-9;
+            let (pos, att) = flight(t);
+            vis.on_pose(BodyPose {
+                stamp_ns: t_ns,
+                position: pos,
+                attitude: att,
+                velocity: Vector3::zeros(),
+                angular_velocity: Vector3::zeros(),
+            });
+            let mut wanted = colour.clone();
+            if let Some((l, r)) = stereo {
+                wanted.extend([l, r]);
+            }
+            let reqs: Vec<Request> = wanted
+                .iter()
+                .map(|&i| {
+                    let p = camera::world_from_camera(pos, att, &cams[i].model.mount);
+                    Request {
+                        camera: i,
+                        start: p,
+                        end: p,
+                        frame: k,
+                    }
+                })
+                .collect();
+            let mut outs: Vec<(usize, Option<Output>, Vec<u32>)> = Vec::new();
+            renderer.render(&scene, &reqs, true, |f| {
+                let c = &cams[f.camera];
+                let k = &c.model.intrinsics;
+                let bpp = if c.pixel_format == msgs::pixel_format::RGB8 {
+                    3
+                } else {
+                    1
+                };
+                let header = msgs::FrameHeader {
+                    header: msgs::Header {
+                        stamp_ns: t_ns,
+                        ..Default::default()
+                    },
+                    camera_id: c.model.id,
+                    width: k.width,
+                    height: k.height,
+                    stride: k.width * bpp,
+                    pixel_format: c.pixel_format,
+                    ..Default::default()
+                };
+                let out = vis.on_frame(&header, f.pixels);
+                outs.push((
+                    f.camera,
+                    out,
+                    f.ids.map(<[u32]>::to_vec).unwrap_or_default(),
+                ));
+            })?;
+            for (ci, out, ids) in &outs {
+                let ci = *ci;
+                let pose = reqs
+                    .iter()
+                    .find(|q| q.camera == ci)
+                    .map(|q| q.start)
+                    .unwrap();
+                let k = renderer.intrinsics(ci).context("camera intrinsics")?;
+                match out {
+                    Some(Output::Plates(plates)) => {
+                        let truth: Vec<TruthPlate> =
+                            render::truth::plate_visibility(ids, &k, &pose, &scene)
+                                .into_iter()
+                                .map(|v| TruthPlate {
+                                    robot: v.robot,
+                                    color: v.color,
+                                    world: v.world,
+                                    visible: v.visible,
+                                    range: v.range,
+                                })
+                                .collect();
+                        let dets: Vec<Scored> = plates
+                            .iter()
+                            .map(|p| Scored {
+                                color: p.color,
+                                position: [p.position[0], p.position[1]],
+                            })
+                            .collect();
+                        scorer.plates(t, &cams[ci].model.name, &truth, &dets);
+                    }
+                    Some(Output::Poles(poles)) => {
+                        // The pair's truth is the left eye's ids.
+                        let Some((l, _)) = stereo else { continue };
+                        let lpose = reqs
+                            .iter()
+                            .find(|q| q.camera == l)
+                            .map(|q| q.start)
+                            .unwrap();
+                        let Some((_, _, lids)) = outs.iter().find(|(c, _, _)| *c == l) else {
+                            continue;
+                        };
+                        let truth: Vec<(u32, [f64; 2], f64, u32)> =
+                            render::truth::pole_visibility(lids, &lpose, &scene)
+                                .into_iter()
+                                .map(|v| (v.robot, [v.world[0], v.world[1]], v.range, v.pixels))
+                                .collect();
+                        let dets: Vec<Scored> = poles
+                            .iter()
+                            .map(|p| Scored {
+                                color: 0,
+                                position: [p.position[0], p.position[1]],
+                            })
+                            .collect();
+                        scorer.poles(t, &truth, &dets);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let wall = wall.elapsed().as_secs_f64();
+        let p = scorer.figures("plate", None, None);
+        let o = scorer.figures("pole", None, None);
+        let (_, found) = vis.counts();
+        println!(
+            "seed {seed}: plates precision {:.4} recall {:.4} ({} in recall), error median {:.3} m p95 {:.3} m, \
+             {:.3} false alarms/frame; obstacles precision {:.3} recall {:.3} ({} in recall, {} missed inside 3 m), \
+             error median {:.3} m; {} colour frames, {} pairs, {} plates, {} poles ({:.1} s wall)",
+            p.precision,
+            p.recall,
+            p.recall_count,
+            p.error_median,
+            p.error_p95,
+            p.false_alarms_per_frame,
+            o.precision,
+            o.recall,
+            o.recall_count,
+            o.missed_inside_3m,
+            o.error_median,
+            p.frames,
+            o.frames,
+            found[0],
+            found[1],
+            wall
+        );
+        if let Some(w) = &mut csv {
+            for r in &scorer.rows {
+                writeln!(
+                    w,
+                    "{seed},{:.4},{},{},{},{:.3},{:.3},{},{},{:.4},{:.3},{:.3}",
+                    r.t,
+                    r.camera,
+                    r.kind,
+                    if r.robot == u32::MAX {
+                        -1
+                    } else {
+                        r.robot as i64
+                    },
+                    r.range,
+                    r.visible,
+                    r.in_recall as u8,
+                    r.detected as u8,
+                    r.error,
+                    r.position[0],
+                    r.position[1]
+                )?;
+            }
+        }
+        pooled.rows.extend(scorer.rows.iter().cloned());
+        for (c, n) in &scorer.plate_frames {
+            match pooled.plate_frames.iter_mut().find(|(x, _)| x == c) {
+                Some(e) => e.1 += n,
+                None => pooled.plate_frames.push((c.clone(), *n)),
+            }
+        }
+        pooled.stereo_frames += scorer.stereo_frames;
+        let mut g = figures_json(&scorer);
+        g["seed"] = json!(seed);
+        g["wall_seconds"] = json!(wall);
+        games.push(g);
+    }
+    if let Some(w) = &mut csv {
+        w.flush()?;
+    }
+    let mut summary = figures_json(&pooled);
+    summary["seeds"] = json!(seeds);
+    summary["duration_s"] = json!(duration);
+    summary["rate_hz"] = json!(rate);
+    summary["adapter"] = json!(renderer.adapter());
+    summary["games"] = Value::Array(games);
+    if seeds.len() > 1 {
+        let p = pooled.figures("plate", None, None);
+        let o = pooled.figures("pole", None, None);
+        println!(
+            "all seeds: plates precision {:.4} recall {:.4}, error median {:.3} m p95 {:.3} m, {:.3} false alarms/frame; \
+             obstacles precision {:.3} recall {:.3}, {} missed inside 3 m, error median {:.3} m",
+            p.precision,
+            p.recall,
+            p.error_median,
+            p.error_p95,
+            p.false_alarms_per_frame,
+            o.precision,
+            o.recall,
+            o.missed_inside_3m,
+            o.error_median
+        );
+    }
+    if let Some(path) = &a.summary_json {
+        std::fs::write(path, serde_json::to_string_pretty(&summary)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,1694 @@
+//! Stereo: rectification, block-matching disparity and the point cloud of the forward pair.
+//!
+//! - **Rectification** from the rig's calibration: a common rectified frame whose x axis runs
+//!   along the baseline (left optical centre → right one) and whose z axis is the mean of the
+//!   two optical axes, both eyes resampled (bilinear, one remap table per eye computed once in
+//!   [`StereoMatcher::new`]) to one ideal pinhole: the left eye's `cx, cy`, its focal lengths
+//!   scaled down so that the lens's full width stays in view ([`StereoConfig::fov`]). With the
+//!   rig's identical mount rotations this is plain undistortion.
+//! - **Prefilter**: a horizontal Sobel response clamped to ±[`StereoConfig::prefilter_cap`]
+//!   (insensitive to the two eyes' different exposure gains).
+//! - **Disparity**: sum of absolute differences over a square block, winner takes all over
+//!   `0 .. max_disparity`, rejected where the block has too little texture or where the best
+//!   cost is not unique (a cost more than one disparity away within
+//!   [`StereoConfig::uniqueness`] of it); subpixel by a parabola through the three costs
+//!   around the minimum.
+//! - **Points**: triangulated in the rectified frame and rotated into the left camera's
+//!   optical frame (x right, y down, z forward) `[m]`.
+//!
+//! All buffers live in the [`StereoMatcher`]: the per-frame path allocates nothing.
+
+use crate::{Frame, VisionError};
+use camera::CameraModel;
+use nalgebra::{Matrix3, Vector3};
+
+/// How the disparity between integer steps is found from the costs `c₋, c₀, c₊` at the best
+/// disparity and its two neighbours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Subpixel {
+    /// A parabola through the three costs.
+    Parabola,
+    /// Two lines of opposite slope through them (fits the V shape of SAD costs; less
+    /// pulled toward whole pixels than the parabola).
+    Equiangular,
+}
+
+/// Knobs of the matcher.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StereoConfig {
+    /// Number of disparities searched, `0 .. max_disparity` `[px]` (a multiple of 16 in
+    /// 16 ..= 256, less than half the image width). The nearest depth seen is `fx · b / D`:
+    /// at `fov` = 1 (fx ≈ 352 px, b = 0.10 m) 80 reaches 0.44 m, 64 only 0.55 m (a pole in
+    /// front of the body, 0.5 m from the camera, would be missed).
+    pub max_disparity: usize,
+    /// Side of the square matching block `[px]` (odd, 3 ..= 21).
+    pub block: usize,
+    /// Uniqueness margin `[-]` in [0, 1): a disparity is kept only when every cost more than
+    /// one disparity away from the best exceeds the best cost × (1 + `uniqueness`).
+    pub uniqueness: f32,
+    /// Field of view kept by rectification `[-]` in [0, 1]: 0 keeps the left eye's focal
+    /// lengths (the undistorted image is cropped: the barrel lens sees wider than its pinhole),
+    /// 1 lowers them so that the raw image's full width (along the principal row) fits the
+    /// rectified one; between, linearly. The principal point stays.
+    pub fov: f32,
+    /// Subpixel interpolation of the disparity.
+    pub subpixel: Subpixel,
+    /// Left-right consistency: a disparity is kept only when the right image's best match
+    /// of its right pixel lies within one disparity of it (rejects occlusions and aliasing).
+    pub left_right: bool,
+    /// Speckle filter: disparities are kept only in regions (4-connected at `point_step`
+    /// spacing, neighbours within one pixel of disparity) of at least this many samples `[-]`
+    /// (0: off). Mismatches come in small blobs; a pole's edge is a long streak.
+    pub min_region: usize,
+    /// Clamp of the horizontal Sobel prefilter `[DN]` (1 ..= 63).
+    pub prefilter_cap: u8,
+    /// Least mean absolute prefilter response over the block `[DN per px]`: blocks with less
+    /// texture (walls, the inside of a pole) get no disparity (≥ 0).
+    pub min_texture: f32,
+    /// Smallest disparity turned into a point `[px]` (> 0; farther points are too uncertain).
+    pub min_disparity: f32,
+    /// Points farther than this along the optical axis are dropped `[m]` (> 0).
+    pub max_range: f32,
+    /// Disparity is computed (and a point emitted) at every `point_step`-th pixel of every
+    /// `point_step`-th row `[px]` (1 ..= 8; 1 = dense).
+    pub point_step: usize,
+}
+
+impl Default for StereoConfig {
+    fn default() -> Self {
+        StereoConfig {
+            max_disparity: 80,
+            block: 9,
+            uniqueness: 0.15,
+            fov: 1.0,
+            subpixel: Subpixel::Equiangular,
+            left_right: true,
+            min_region: 40,
+            prefilter_cap: 31,
+            min_texture: 6.0,
+            min_disparity: 2.0,
+            max_range: 12.0,
+            point_step: 1,
+        }
+    }
+}
+
+impl StereoConfig {
+    /// Checks every field's range (the error names the field).
+    pub fn validate(&self) -> Result<(), VisionError> {
+        let bad = |s: String| Err(VisionError::Config(s));
+        if !(16..=256).contains(&self.max_disparity) || self.max_disparity % 16 != 0 {
+            return bad(format!(
+                "stereo.max_disparity = {} must be a multiple of 16 in 16..=256",
+                self.max_disparity
+            ));
+        }
+        if !(3..=21).contains(&self.block) || self.block % 2 == 0 {
+            return bad(format!(
+                "stereo.block = {} must be odd in 3..=21",
+                self.block
+            ));
+        }
+        if !(self.uniqueness.is_finite() && (0.0..1.0).contains(&self.uniqueness)) {
+            return bad(format!(
+                "stereo.uniqueness = {} must be in [0, 1)",
+                self.uniqueness
+            ));
+        }
+        if self.min_region > 1 << 20 {
+            return bad(format!(
+                "stereo.min_region = {} must be at most 2^20",
+                self.min_region
+            ));
+        }
+        if !(self.fov.is_finite() && (0.0..=1.0).contains(&self.fov)) {
+            return bad(format!("stereo.fov = {} must be in [0, 1]", self.fov));
+        }
+        if !(1..=63).contains(&self.prefilter_cap) {
+            return bad(format!(
+                "stereo.prefilter_cap = {} must be in 1..=63",
+                self.prefilter_cap
+            ));
+        }
+        if !(self.min_texture.is_finite() && self.min_texture >= 0.0) {
+            return bad(format!(
+                "stereo.min_texture = {} must be finite, >= 0",
+                self.min_texture
+            ));
+        }
+        if !(self.min_disparity.is_finite() && self.min_disparity > 0.0) {
+            return bad(format!(
+                "stereo.min_disparity = {} must be finite, > 0",
+                self.min_disparity
+            ));
+        }
+        if !(self.max_range.is_finite() && self.max_range > 0.0) {
+            return bad(format!(
+                "stereo.max_range = {} must be finite, > 0",
+                self.max_range
+            ));
+        }
+        if !(1..=8).contains(&self.point_step) {
+            return bad(format!(
+                "stereo.point_step = {} must be in 1..=8",
+                self.point_step
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One eye of the pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Eye {
+    /// The left camera (the reference: disparities and points are in its terms).
+    Left,
+    /// The right camera.
+    Right,
+}
+
+/// A rectified pixel's source in the raw image: the top-left neighbour and the bilinear
+/// weights of the right and lower ones `[1/256]`; `x == u16::MAX` (in `new` only, then
+/// (0, 0) with `valid` 0): outside the raw image.
+#[derive(Debug, Clone, Copy)]
+struct Tap {
+    x: u16,
+    y: u16,
+    ax: u16,
+    ay: u16,
+}
+
+const NO_TAP: Tap = Tap {
+    x: u16::MAX,
+    y: 0,
+    ax: 0,
+    ay: 0,
+};
+
+/// The rectified geometry of the pair.
+#[derive(Debug, Clone, Copy)]
+struct Rectified {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    /// Baseline `[m]`.
+    baseline: f64,
+    /// Rotation rectified frame → each eye's optical frame.
+    to_eye: [Matrix3<f64>; 2],
+}
+
+/// Rectification and block matching of one calibrated pair, with every buffer it needs.
+#[derive(Debug)]
+pub struct StereoMatcher {
+    cfg: StereoConfig,
+    width: usize,
+    height: usize,
+    left: CameraModel,
+    right: CameraModel,
+    rect: Rectified,
+    /// Rotation rectified frame → left optical frame (f32, for the points).
+    rect_to_left: [[f32; 3]; 3],
+    taps: [Vec<Tap>; 2],
+    /// Rectified images `[DN]`, `width × height`.
+    rectified: [Vec<u8>; 2],
+    /// Whether each rectified pixel has a source (1) or not (0), per eye.
+    valid: [Vec<u8>; 2],
+    /// Prefiltered left image `[DN]` (`cap` = flat), `width × height`.
+    filt_left: Vec<u8>,
+    /// Prefiltered right image, each row reversed and padded by `max_disparity` flat pixels:
+    /// `right[x − d]` is `rev[row · (width + D) + width − 1 − x + d]`.
+    filt_right_rev: Vec<u8>,
+    /// Box sums of |prefiltered − cap| per pixel (the texture measure) `[DN]`.
+    texture: Vec<u32>,
+    /// Horizontal box sums of the texture measure.
+    tex_h: Vec<u32>,
+    /// Running vertical sum of `tex_h`, one row.
+    tex_run: Vec<u32>,
+    /// Column sums of the SAD over the block's rows, `[x][d]`.
+    colsum: Vec<i16>,
+    /// Horizontal window sum (the block's SAD) for the current pixel, `[d]`.
+    acc: Vec<i16>,
+    /// 0 .. D.
+    index: Vec<i16>,
+    /// `acc` with the disparities past the image's left edge set to `i16::MAX`, `[d]`.
+    masked: Vec<i16>,
+    /// Per right pixel (reversed: `width − 1 − x`) of the current row: its best cost…
+    rcost: Vec<i16>,
+    /// …and the disparity giving it.
+    rdisp: Vec<i16>,
+    /// Per left pixel of the current row: the integer winner (−1: none).
+    lbest: Vec<i16>,
+    /// Disparity of the left rectified image `[px]` (NaN: none).
+    disparity: Vec<f32>,
+    /// Speckle filter: pixels already in a region.
+    seen: Vec<bool>,
+    /// Speckle filter: the region being grown.
+    region: Vec<u32>,
+    points: Vec<[f32; 3]>,
+    #[doc(hidden)] // TMPTIME
+    pub tmp_times: [f64; 5], // TMPTIME
+}
+
+fn config_err(s: String) -> VisionError {
+    VisionError::Config(s)
+}
+
+impl StereoMatcher {
+    /// A matcher for the pair `left`, `right` (`camera::CameraModel` of `stereo_left` and
+    /// `stereo_right`: intrinsics and mount); precomputes the rectification's remap tables.
+    /// An error when the configuration is out of range or the two cameras do not form a
+    /// horizontal pair of one image size.
+    pub fn new(
+        left: &CameraModel,
+        right: &CameraModel,
+        cfg: StereoConfig,
+    ) -> Result<StereoMatcher, VisionError> {
+        cfg.validate()?;
+        let (kl, kr) = (&left.intrinsics, &right.intrinsics);
+        if (kl.width, kl.height) != (kr.width, kr.height) {
+            return Err(config_err(format!(
+                "stereo: left is {}x{} px, right {}x{} px",
+                kl.width, kl.height, kr.width, kr.height
+            )));
+        }
+        let (w, h) = (kl.width as usize, kl.height as usize);
+        if w >= u16::MAX as usize
+            || h >= u16::MAX as usize
+            || w < 2 * cfg.max_disparity
+            || h < cfg.block + 2
+        {
+            return Err(config_err(format!(
+                "stereo: image {w}x{h} px does not fit max_disparity = {} and block = {}",
+                cfg.max_disparity, cfg.block
+            )));
+        }
+        for (name, k) in [(&left.name, kl), (&right.name, kr)] {
+            k.validate(name)
+                .map_err(|e| config_err(format!("stereo: {e}")))?;
+        }
+        // The rectified frame, in body coordinates.
+        let t = right.mount.position - left.mount.position;
+        let baseline = t.norm();
+        if !(baseline > 1e-3 && baseline.is_finite()) {
+            return Err(config_err(format!(
+                "stereo: baseline {baseline} m is too short"
+            )));
+        }
+        let x = t / baseline;
+        let zl = left.mount.rotation * Vector3::z();
+        let zr = right.mount.rotation * Vector3::z();
+        let zm = zl + zr;
+        let y = zm.cross(&x);
+        if zl.dot(&zr) < 0.9 || y.norm() < 0.5 * zm.norm() {
+            return Err(config_err(
+                "stereo: the optical axes must be nearly parallel and across the baseline".into(),
+            ));
+        }
+        let y = y.normalize();
+        let z = x.cross(&y);
+        let rect_to_body = Matrix3::from_columns(&[x, y, z]);
+        let to_eye = [
+            left.mount.rotation.matrix().transpose() * rect_to_body,
+            right.mount.rotation.matrix().transpose() * rect_to_body,
+        ];
+        // Focal length that fits the raw principal row's ends of both eyes.
+        let mut fit = kl.fx;
+        for (eye, k) in [kl, kr].into_iter().enumerate() {
+            for u in [0.0, (w - 1) as f64] {
+                let ray = k
+                    .pixel_ray(u, k.cy)
+                    .ok_or_else(|| config_err("stereo: lens not invertible".into()))?;
+                let r = to_eye[eye].transpose() * ray;
+                if r.z > 1e-6 {
+                    let x = r.x / r.z;
+                    let room = if x < 0.0 {
+                        kl.cx
+                    } else {
+                        (w - 1) as f64 - kl.cx
+                    };
+                    fit = fit.min(room / x.abs().max(1e-9));
+                }
+            }
+        }
+        let fx = kl.fx + cfg.fov as f64 * (fit - kl.fx);
+        let fy = fx * kl.fy / kl.fx;
+        let rect = Rectified {
+            fx,
+            fy,
+            cx: kl.cx,
+            cy: kl.cy,
+            baseline,
+            to_eye,
+        };
+        let mut rect_to_left = [[0f32; 3]; 3];
+        for (r, row) in rect_to_left.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = to_eye[0][(r, c)] as f32;
+            }
+        }
+        let mut taps = [vec![NO_TAP; w * h], vec![NO_TAP; w * h]];
+        for (eye, k) in [kl, kr].into_iter().enumerate() {
+            for v in 0..h {
+                for u in 0..w {
+                    let ray = Vector3::new(
+                        (u as f64 - rect.cx) / rect.fx,
+                        (v as f64 - rect.cy) / rect.fy,
+                        1.0,
+                    );
+                    let Some(p) = k.project(to_eye[eye] * ray) else {
+                        continue;
+                    };
+                    let (sx, sy) = (p[0], p[1]);
+                    if !(sx >= 0.0 && sy >= 0.0 && sx <= (w - 1) as f64 && sy <= (h - 1) as f64) {
+                        continue;
+                    }
+                    // Keep the lower-right neighbour inside: at the last column or row, step
+                    // back one with a full weight.
+                    let (mut x0, mut y0) = (sx.floor() as usize, sy.floor() as usize);
+                    let (mut ax, mut ay) = (sx - x0 as f64, sy - y0 as f64);
+                    if x0 == w - 1 {
+                        x0 -= 1;
+                        ax = 1.0;
+                    }
+                    if y0 == h - 1 {
+                        y0 -= 1;
+                        ay = 1.0;
+                    }
+                    taps[eye][v * w + u] = Tap {
+                        x: x0 as u16,
+                        y: y0 as u16,
+                        ax: (ax * 256.0).round() as u16,
+                        ay: (ay * 256.0).round() as u16,
+                    };
+                }
+            }
+        }
+        let d = cfg.max_disparity;
+        let mut valid = [vec![0u8; w * h], vec![0u8; w * h]];
+        for (t, v) in taps.iter_mut().zip(valid.iter_mut()) {
+            for (t, v) in t.iter_mut().zip(v.iter_mut()) {
+                if t.x == u16::MAX {
+                    *t = Tap {
+                        x: 0,
+                        y: 0,
+                        ax: 0,
+                        ay: 0,
+                    };
+                } else {
+                    *v = 1;
+                }
+            }
+        }
+        Ok(StereoMatcher {
+            cfg,
+            width: w,
+            height: h,
+            left: left.clone(),
+            right: right.clone(),
+            rect,
+            rect_to_left,
+            taps,
+            rectified: [vec![0; w * h], vec![0; w * h]],
+            valid,
+            filt_left: vec![0; w * h],
+            filt_right_rev: vec![0; (w + d) * h],
+            texture: vec![0; w * h],
+            tex_h: vec![0; w * h],
+            tex_run: vec![0; w],
+            colsum: vec![0; w * d],
+            acc: vec![0; d],
+            index: (0..d as i16).collect(),
+            masked: vec![0; d],
+            rcost: vec![i16::MAX; w + d],
+            rdisp: vec![-1; w + d],
+            lbest: vec![-1; w],
+            disparity: vec![f32::NAN; w * h],
+            seen: vec![false; w * h],
+            region: Vec::with_capacity(w * h),
+            points: Vec::with_capacity(w * h / 4),
+            tmp_times: [0.0; 5], // TMPTIME
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &StereoConfig {
+        &self.cfg
+    }
+
+    /// The rectified pinhole `(fx, fy, cx, cy)` `[px]` shared by both rectified images (the
+    /// left eye's principal point; focal lengths per [`StereoConfig::fov`]).
+    pub fn rectified_intrinsics(&self) -> (f64, f64, f64, f64) {
+        (self.rect.fx, self.rect.fy, self.rect.cx, self.rect.cy)
+    }
+
+    /// The baseline, left optical centre to right `[m]`.
+    pub fn baseline(&self) -> f64 {
+        self.rect.baseline
+    }
+
+    /// Rotation from the rectified frame (x along the baseline, y down, z forward) to the
+    /// left camera's optical frame `[-]`.
+    pub fn rectified_to_left(&self) -> Matrix3<f64> {
+        self.rect.to_eye[0]
+    }
+
+    /// Where a raw pixel of `eye` `[px]` lands in that eye's rectified image `[px]`; `None`
+    /// outside the distortion model's invertible region.
+    pub fn rectify_pixel(&self, eye: Eye, raw: [f64; 2]) -> Option<[f64; 2]> {
+        let (k, i) = match eye {
+            Eye::Left => (&self.left.intrinsics, 0),
+            Eye::Right => (&self.right.intrinsics, 1),
+        };
+        let ray = k.pixel_ray(raw[0], raw[1])?;
+        let r = self.rect.to_eye[i].transpose() * ray;
+        if r.z <= 1e-9 {
+            return None;
+        }
+        Some([
+            self.rect.fx * r.x / r.z + self.rect.cx,
+            self.rect.fy * r.y / r.z + self.rect.cy,
+        ])
+    }
+
+    /// The last pair's rectified images (left, right), `width × height` `[DN]`.
+    pub fn rectified(&self) -> (&[u8], &[u8]) {
+        (&self.rectified[0], &self.rectified[1])
+    }
+
+    /// The last pair's disparity per pixel of the left rectified image `[px]` (NaN: none),
+    /// `width × height`, row-major.
+    pub fn disparity(&self) -> &[f32] {
+        &self.disparity
+    }
+
+    /// The calibrated image size `(width, height)` `[px]`.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    fn check(&self, f: &Frame<'_>) -> Result<(), VisionError> {
+        if f.bpp != 1 {
+            return Err(VisionError::Format {
+                found: msgs::pixel_format::RGB8,
+                expected: msgs::pixel_format::MONO8,
+            });
+        }
+        if (f.width, f.height) != (self.width, self.height) {
+            return Err(VisionError::Size {
+                found: (f.width as u32, f.height as u32),
+                expected: (self.width as u32, self.height as u32),
+            });
+        }
+        if f.stride < f.width {
+            return Err(VisionError::Stride {
+                stride: f.stride as u32,
+                width: f.width as u32,
+                bpp: 1,
+            });
+        }
+        let need = f.stride * (f.height - 1) + f.width;
+        if f.pixels.len() < need {
+            return Err(VisionError::Truncated {
+                found: f.pixels.len(),
+                expected: need,
+            });
+        }
+        Ok(())
+    }
+
+    /// Disparity of a pair (both mono8, the calibrated size); returns the points in the LEFT
+    /// camera's optical frame (x right, y down, z forward) `[m]`, valid until the next call.
+    pub fn points(
+        &mut self,
+        left: &Frame<'_>,
+        right: &Frame<'_>,
+    ) -> Result<&[[f32; 3]], VisionError> {
+        self.check(left)?;
+        self.check(right)?;
+        let t0 = std::time::Instant::now(); // TMPTIME
+        self.remap(0, left);
+        self.remap(1, right);
+        let t1 = std::time::Instant::now(); // TMPTIME
+        self.prefilter();
+        self.texture_sums();
+        let t2 = std::time::Instant::now(); // TMPTIME
+        self.match_blocks();
+        let t3 = std::time::Instant::now(); // TMPTIME
+        self.despeckle();
+        let t4 = std::time::Instant::now(); // TMPTIME
+        self.triangulate();
+        let t5 = std::time::Instant::now(); // TMPTIME
+        self.tmp_times =
+            [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4].map(|d| d.as_secs_f64() * 1e3); // TMPTIME
+        Ok(&self.points)
+    }
+
+    fn remap(&mut self, eye: usize, f: &Frame<'_>) {
+        let s = f.stride;
+        let px = f.pixels;
+        let out = &mut self.rectified[eye];
+        // Every tap reads 2 x 2 pixels from (x, y); `check` ensured stride ≥ width and
+        // stride · (height − 1) + width pixels, and taps have x ≤ width − 2, y ≤ height − 2.
+        let (w, h) = (self.width, self.height);
+        assert!(w >= 2 && h >= 2 && s >= w && px.len() >= s * (h - 1) + w);
+        // Branch-free: a tap without source reads pixel (0, 0) and is masked to 0 by `valid`
+        // (fixed by the calibration, set in `new`).
+        for ((t, o), &ok) in self.taps[eye]
+            .iter()
+            .zip(out.iter_mut())
+            .zip(self.valid[eye].iter())
+        {
+            let i = t.y as usize * s + t.x as usize;
+            // SAFETY: i + s + 1 ≤ (h − 2 + 1) · s + w − 1 < s · (h − 1) + w ≤ px.len()
+            // (the taps' bounds, from `new`, and the assert above).
+            let (p00, p01, p10, p11) = unsafe {
+                (
+                    *px.get_unchecked(i) as u32,
+                    *px.get_unchecked(i + 1) as u32,
+                    *px.get_unchecked(i + s) as u32,
+                    *px.get_unchecked(i + s + 1) as u32,
+                )
+            };
+            let (ax, ay) = (t.ax as u32, t.ay as u32);
+            let top = p00 * (256 - ax) + p01 * ax;
+            let bot = p10 * (256 - ax) + p11 * ax;
+            *o = ((top * (256 - ay) + bot * ay + 32768) >> 16) as u8 & (0u8.wrapping_sub(ok));
+        }
+    }
+
+    /// Horizontal Sobel, clamped to ±cap and offset by cap; the right image reversed and padded.
+    fn prefilter(&mut self) {
+        let (w, h) = (self.width, self.height);
+        let cap = self.cfg.prefilter_cap as i32;
+        let d = self.cfg.max_disparity;
+        let pw = w + d;
+        for eye in 0..2 {
+            let img = &self.rectified[eye];
+            for y in 0..h {
+                let up = &img[y.saturating_sub(1) * w..][..w];
+                let mid = &img[y * w..][..w];
+                let dn = &img[(y + 1).min(h - 1) * w..][..w];
+                let mut put = |x: usize, v: u8| {
+                    if eye == 0 {
+                        self.filt_left[y * w + x] = v;
+                    } else {
+                        self.filt_right_rev[y * pw + (w - 1 - x)] = v;
+                    }
+                };
+                put(0, cap as u8);
+                put(w - 1, cap as u8);
+                for x in 1..w - 1 {
+                    let g = (up[x + 1] as i32 + 2 * mid[x + 1] as i32 + dn[x + 1] as i32)
+                        - (up[x - 1] as i32 + 2 * mid[x - 1] as i32 + dn[x - 1] as i32);
+                    put(x, (g.clamp(-cap, cap) + cap) as u8);
+                }
+                if eye == 1 {
+                    self.filt_right_rev[y * pw + w..(y + 1) * pw].fill(cap as u8);
+                }
+            }
+        }
+    }
+
+    /// Box sums of |prefiltered left − cap| over the block.
+    fn texture_sums(&mut self) {
+        let (w, h) = (self.width, self.height);
+        let r = self.cfg.block / 2;
+        let cap = self.cfg.prefilter_cap as i32;
+        // Horizontal box into `texture`, then vertical in place by a running column sum.
+        for y in 0..h {
+            let row = &self.filt_left[y * w..][..w];
+            let out = &mut self.tex_h[y * w..][..w];
+            let mut s: u32 = 0;
+            for x in 0..w {
+                s += (row[x] as i32 - cap).unsigned_abs();
+                if x >= 2 * r + 1 {
+                    s -= (row[x - 2 * r - 1] as i32 - cap).unsigned_abs();
+                }
+                if x >= 2 * r {
+                    out[x - r] = s;
+                }
+            }
+        }
+        // Vertical: a running sum per column (rows y − r ..= y + r), row by row.
+        let b = 2 * r + 1;
+        self.tex_run.fill(0);
+        for y in 0..h {
+            for (s, &v) in self.tex_run.iter_mut().zip(&self.tex_h[y * w..][..w]) {
+                *s += v;
+            }
+            if y >= b {
+                for (s, &v) in self.tex_run.iter_mut().zip(&self.tex_h[(y - b) * w..][..w]) {
+                    *s -= v;
+                }
+            }
+            if y >= 2 * r {
+                self.texture[(y - r) * w..][..w].copy_from_slice(&self.tex_run);
+            }
+        }
+    }
+
+    fn match_blocks(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present (checked just above).
+            unsafe { self.match_blocks_avx2() };
+            return;
+        }
+        self.match_blocks_with::<Base, 0>();
+    }
+
+    /// [`Self::match_blocks_with`] compiled for AVX2 (its kernels inline into it).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn match_blocks_avx2(&mut self) {
+        match self.cfg.max_disparity {
+            32 => self.match_blocks_with::<Avx2, 2>(),
+            48 => self.match_blocks_with::<Avx2, 3>(),
+            64 => self.match_blocks_with::<Avx2, 4>(),
+            80 => self.match_blocks_with::<Avx2, 5>(),
+            96 => self.match_blocks_with::<Avx2, 6>(),
+            _ => self.match_blocks_with::<Avx2, 0>(),
+        }
+    }
+
+    /// The matcher; `N > 0` (AVX2 only): `max_disparity = 16 N`, whose rows past the first
+    /// `max_disparity` columns run [`avx2::row`] (the window's costs held in registers).
+    #[inline(always)]
+    fn match_blocks_with<K: Kern, const N: usize>(&mut self) {
+        let (w, h) = (self.width, self.height);
+        let dn = self.cfg.max_disparity;
+        let r = self.cfg.block / 2;
+        let b = 2 * r + 1;
+        let pw = w + dn;
+        let step = self.cfg.point_step;
+        let tex_min = (self.cfg.min_texture * (b * b) as f32).ceil() as u32;
+        let uniq = 1.0 + self.cfg.uniqueness;
+        self.disparity.fill(f32::NAN);
+        self.colsum.fill(0);
+        // Column sums over rows 0 .. b − 1 (the block of row r).
+        for j in 0..b {
+            add_row(
+                &mut self.colsum,
+                &self.filt_left[j * w..][..w],
+                &self.filt_right_rev[j * pw..][..pw],
+                w,
+                dn,
+                1,
+            );
+        }
+        for y in r..h - r {
+            let upd = y > r;
+            let (jn, jo) = (y + r, y.wrapping_sub(r + 1));
+            let emit_row = (y - r) % step == 0;
+            if !emit_row {
+                if upd {
+                    for x in 0..w {
+                        update_col::<K>(
+                            &mut self.colsum,
+                            &self.filt_left,
+                            &self.filt_right_rev,
+                            x,
+                            jn,
+                            jo,
+                            w,
+                            dn,
+                        );
+                    }
+                }
+                continue;
+            }
+            // The new row enters column x's sum just before the window first needs it:
+            // columns 0 ..= 2r now, column x + r as the window reaches x.
+            if upd {
+                for x in 0..b {
+                    update_col::<K>(
+                        &mut self.colsum,
+                        &self.filt_left,
+                        &self.filt_right_rev,
+                        x,
+                        jn,
+                        jo,
+                        w,
+                        dn,
+                    );
+                }
+            }
+            // Horizontal window: columns 0 .. b − 1 → centre r.
+            let acc = &mut self.acc;
+            acc.fill(0);
+            for x in 0..b {
+                for (a, c) in acc.iter_mut().zip(&self.colsum[x * dn..][..dn]) {
+                    *a += *c;
+                }
+            }
+            self.rcost.fill(i16::MAX);
+            self.rdisp.fill(-1);
+            self.lbest.fill(-1);
+            let lr = self.cfg.left_right;
+            let vl = &self.valid[0][y * w..][..w];
+            let vr = &self.valid[1][y * w..][..w];
+            let xs = if N > 0 && K::WIDE { r + 1 } else { w - r };
+            let equi = self.cfg.subpixel == Subpixel::Equiangular;
+            for x in r..xs {
+                if x > r {
+                    if upd {
+                        update_col::<K>(
+                            &mut self.colsum,
+                            &self.filt_left,
+                            &self.filt_right_rev,
+                            x + r,
+                            jn,
+                            jo,
+                            w,
+                            dn,
+                        );
+                    }
+                    let (add, sub) = (
+                        &self.colsum[(x + r) * dn..][..dn],
+                        &self.colsum[(x - r - 1) * dn..][..dn],
+                    );
+                    K::slide(acc, add, sub);
+                }
+                // Disparities whose right block lies inside the image: x − d ≥ r.
+                let n = (x - r + 1).min(dn);
+                // Costs of disparities past the image's left edge: none (i16::MAX).
+                let costs: &[i16] = if n == dn {
+                    &acc[..]
+                } else {
+                    self.masked.copy_from_slice(acc);
+                    self.masked[n..].fill(i16::MAX);
+                    &self.masked
+                };
+                if lr {
+                    // The right pixel x − d sees cost acc[d]: keep each right pixel's best.
+                    let k0 = w - 1 - x;
+                    lr_update::<K>(
+                        costs,
+                        &self.index,
+                        &mut self.rcost[k0..k0 + dn],
+                        &mut self.rdisp[k0..k0 + dn],
+                    );
+                }
+                if (step != 1 && (x - r) % step != 0)
+                    || vl[x] == 0
+                    || self.texture[y * w + x] < tex_min
+                {
+                    continue;
+                }
+                if n < 3 {
+                    continue;
+                }
+                let (best_cost, best, second) = winner::<K>(costs, &self.index);
+                let bi = best as usize;
+                if bi == 0 || bi + 1 >= n {
+                    continue;
+                }
+                if (second as f32) <= best_cost as f32 * uniq {
+                    continue;
+                }
+                if vr[x - bi] == 0 {
+                    continue;
+                }
+                let (cm, c0, cp) = (costs[bi - 1], best_cost, costs[bi + 1]);
+                self.disparity[y * w + x] = bi as f32 + subpixel_offset(cm, c0, cp, equi);
+                self.lbest[x] = best;
+            }
+            #[cfg(target_arch = "x86_64")]
+            if xs < w - r {
+                let args = avx2::RowArgs {
+                    colsum: &mut self.colsum,
+                    fl: &self.filt_left,
+                    frr: &self.filt_right_rev,
+                    acc: &self.acc,
+                    rcost: &mut self.rcost,
+                    rdisp: &mut self.rdisp,
+                    lbest: &mut self.lbest,
+                    disp: &mut self.disparity[y * w..][..w],
+                    vl,
+                    vr,
+                    tex: &self.texture[y * w..][..w],
+                    w,
+                    r,
+                    step,
+                    tex_min,
+                    uniq,
+                    lr,
+                    upd,
+                    jn,
+                    jo,
+                    equi,
+                };
+                // SAFETY: `K::WIDE` holds for `Avx2` alone, used only where AVX2 was detected.
+                unsafe { avx2::row::<N>(args, xs) };
+            }
+            if lr {
+                for x in r..w - r {
+                    let b = self.lbest[x];
+                    if b >= 0 && (self.rdisp[w - 1 - (x - b as usize)] - b).abs() > 1 {
+                        self.disparity[y * w + x] = f32::NAN;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Drops the disparities of regions smaller than `min_region` samples.
+    fn despeckle(&mut self) {
+        let need = self.cfg.min_region;
+        if need <= 1 {
+            return;
+        }
+        let (w, h, st) = (self.width, self.height, self.cfg.point_step);
+        self.seen.fill(false);
+        for start in 0..w * h {
+            if self.seen[start] || !self.disparity[start].is_finite() {
+                continue;
+            }
+            // Flood fill from `start`; `region` holds the members.
+            self.region.clear();
+            self.region.push(start as u32);
+            self.seen[start] = true;
+            let mut head = 0;
+            while head < self.region.len() {
+                let i = self.region[head] as usize;
+                head += 1;
+                let (x, y) = (i % w, i / w);
+                let d = self.disparity[i];
+                let mut visit = |j: usize| {
+                    if !self.seen[j] && (self.disparity[j] - d).abs() <= 1.0 {
+                        self.seen[j] = true;
+                        self.region.push(j as u32);
+                    }
+                };
+                if x >= st {
+                    visit(i - st);
+                }
+                if x + st < w {
+                    visit(i + st);
+                }
+                if y >= st {
+                    visit(i - st * w);
+                }
+                if y + st < h {
+                    visit(i + st * w);
+                }
+            }
+            if self.region.len() < need {
+                for &i in &self.region {
+                    self.disparity[i as usize] = f32::NAN;
+                }
+            }
+        }
+    }
+
+    fn triangulate(&mut self) {
+        self.points.clear();
+        let (w, h) = (self.width, self.height);
+        let fx = self.rect.fx as f32;
+        let (ifx, ify) = (1.0 / self.rect.fx as f32, 1.0 / self.rect.fy as f32);
+        let (cx, cy) = (self.rect.cx as f32, self.rect.cy as f32);
+        let fb = fx * self.rect.baseline as f32;
+        let m = self.rect_to_left;
+        let (dmin, zmax) = (self.cfg.min_disparity, self.cfg.max_range);
+        for y in 0..h {
+            let row = &self.disparity[y * w..][..w];
+            for (x, &d) in row.iter().enumerate() {
+                if !(d >= dmin) {
+                    continue;
+                }
+                let z = fb / d;
+                let px = (x as f32 - cx) * ifx * z;
+                let py = (y as f32 - cy) * ify * z;
+                let p = [
+                    m[0][0] * px + m[0][1] * py + m[0][2] * z,
+                    m[1][0] * px + m[1][1] * py + m[1][2] * z,
+                    m[2][0] * px + m[2][1] * py + m[2][2] * z,
+                ];
+                if p[2] > zmax || p[2] <= 0.0 {
+                    continue;
+                }
+                self.points.push(p);
+            }
+        }
+    }
+}
+
+/// Lanes of the chunked loops (every disparity count is a multiple of it).
+const L: usize = 8;
+
+#[inline(always)]
+fn lanes<T>(s: &[T]) -> impl Iterator<Item = &[T; L]> {
+    s.chunks_exact(L).map(|c| c.try_into().unwrap())
+}
+
+#[inline(always)]
+fn lanes_mut<T>(s: &mut [T]) -> impl Iterator<Item = &mut [T; L]> {
+    s.chunks_exact_mut(L).map(|c| c.try_into().unwrap())
+}
+
+/// `colsum[x][d] += sign · |L[x] − R[x − d]|` for one row.
+fn add_row(colsum: &mut [i16], l: &[u8], rrev: &[u8], w: usize, dn: usize, sign: i16) {
+    for x in 0..w {
+        let lv = l[x];
+        let rr = &rrev[w - 1 - x..][..dn];
+        for (c, rv) in lanes_mut(&mut colsum[x * dn..][..dn]).zip(lanes(rr)) {
+            let (rv, mut cv) = (*rv, *c);
+            for k in 0..L {
+                cv[k] += sign * lv.abs_diff(rv[k]) as i16;
+            }
+            *c = cv;
+        }
+    }
+}
+
+/// `colsum[x][d] += |Ln[x] − Rn[x − d]| − |Lo[x] − Ro[x − d]|` for one column `x`: row `jn`
+/// enters the sum, row `jo` leaves it.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn update_col<K: Kern>(
+    colsum: &mut [i16],
+    fl: &[u8],
+    frr: &[u8],
+    x: usize,
+    jn: usize,
+    jo: usize,
+    w: usize,
+    dn: usize,
+) {
+    let pw = w + dn;
+    K::update(
+        &mut colsum[x * dn..][..dn],
+        fl[jn * w + x],
+        &frr[jn * pw + w - 1 - x..][..dn],
+        fl[jo * w + x],
+        &frr[jo * pw + w - 1 - x..][..dn],
+    );
+}
+
+/// The disparity between whole steps from the costs `cm, c0, cp` at best − 1, best, best + 1
+/// `[px]` (in −0.5 ..= 0.5): equiangular (`equi`) or parabola.
+#[inline(always)]
+fn subpixel_offset(cm: i16, c0: i16, cp: i16, equi: bool) -> f32 {
+    let (cm, c0, cp) = (cm as f32, c0 as f32, cp as f32);
+    if equi {
+        let s = (cm - c0).max(cp - c0);
+        if s > 0.0 { 0.5 * (cm - cp) / s } else { 0.0 }
+    } else {
+        let den = cm + cp - 2.0 * c0;
+        if den > 0.0 {
+            0.5 * (cm - cp) / den
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Keeps, per right pixel, the best cost seen and its disparity (`rc`, `rd` reversed so that
+/// they line up with `costs`).
+#[inline(always)]
+fn lr_update<K: Kern>(costs: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
+    if costs.len() % 16 == 0 {
+        K::lr_update(costs, idx, rc, rd);
+    } else if costs.len() % L == 0 {
+        for (((c, d), rc), rd) in lanes(costs)
+            .zip(lanes(idx))
+            .zip(lanes_mut(rc))
+            .zip(lanes_mut(rd))
+        {
+            let (c, d, mut cv, mut dv) = (*c, *d, *rc, *rd);
+            for k in 0..L {
+                let better = c[k] < cv[k];
+                dv[k] = if better { d[k] } else { dv[k] };
+                cv[k] = if better { c[k] } else { cv[k] };
+            }
+            *rc = cv;
+            *rd = dv;
+        }
+    } else {
+        for (((c, d), rc), rd) in costs.iter().zip(idx).zip(rc).zip(rd) {
+            if *c < *rc {
+                *rc = *c;
+                *rd = *d;
+            }
+        }
+    }
+}
+
+/// The winner of `costs`: (best cost, its disparity — the smallest on a tie —, the best cost
+/// more than one disparity away from it).
+#[inline(always)]
+fn winner<K: Kern>(costs: &[i16], idx: &[i16]) -> (i16, i16, i16) {
+    if costs.len() % 16 == 0 {
+        return K::winner(costs, idx);
+    }
+    if costs.len() % L != 0 {
+        let best_cost = costs.iter().copied().fold(i16::MAX, i16::min);
+        let best = costs
+            .iter()
+            .zip(idx)
+            .filter(|(c, _)| **c == best_cost)
+            .map(|(_, i)| *i)
+            .next()
+            .unwrap_or(0);
+        let second = costs
+            .iter()
+            .zip(idx)
+            .filter(|(_, i)| (**i - best).abs() > 1)
+            .map(|(c, _)| *c)
+            .fold(i16::MAX, i16::min);
+        return (best_cost, best, second);
+    }
+    let mut m = [i16::MAX; L];
+    for c in lanes(costs) {
+        for k in 0..L {
+            m[k] = m[k].min(c[k]);
+        }
+    }
+    let best_cost = m.iter().copied().fold(i16::MAX, i16::min);
+    let mut bi = [i16::MAX; L];
+    for (c, d) in lanes(costs).zip(lanes(idx)) {
+        for k in 0..L {
+            bi[k] = bi[k].min(if c[k] == best_cost { d[k] } else { i16::MAX });
+        }
+    }
+    let best = bi.iter().copied().fold(i16::MAX, i16::min);
+    let mut s = [i16::MAX; L];
+    for (c, d) in lanes(costs).zip(lanes(idx)) {
+        for k in 0..L {
+            let far = (d[k] - best).abs() > 1;
+            s[k] = s[k].min(if far { c[k] } else { i16::MAX });
+        }
+    }
+    (best_cost, best, s.iter().copied().fold(i16::MAX, i16::min))
+}
+
+/// The kernels of the matcher, one implementation per instruction set; slices are multiples
+/// of 16 long.
+trait Kern {
+    /// Whether [`avx2::row`] may be used.
+    const WIDE: bool;
+    /// `c[d] += |a − rn[d]| − |b − ro[d]|`.
+    fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]);
+    /// `acc += add − sub`.
+    fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]);
+    /// `rc = min(rc, c)`, `rd` the index of the winner (the earlier on a tie).
+    fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]);
+    /// (best cost, its smallest index, the best cost more than one index away).
+    fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16);
+}
+
+/// SSE2 on x86-64, portable code elsewhere.
+struct Base;
+
+impl Kern for Base {
+    const WIDE: bool = false;
+    #[inline(always)]
+    fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
+        kern::update(c, a, rn, b, ro)
+    }
+    #[inline(always)]
+    fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
+        kern::slide(acc, add, sub)
+    }
+    #[inline(always)]
+    fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
+        kern::lr_update(c, idx, rc, rd)
+    }
+    #[inline(always)]
+    fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
+        kern::winner(c, idx)
+    }
+}
+
+/// AVX2: only used from [`StereoMatcher::match_blocks_avx2`], after the run-time check.
+#[cfg(target_arch = "x86_64")]
+struct Avx2;
+
+#[cfg(target_arch = "x86_64")]
+impl Kern for Avx2 {
+    const WIDE: bool = true;
+    #[inline(always)]
+    fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
+        // SAFETY: `Avx2` is used only where AVX2 was detected.
+        unsafe { avx2::update(c, a, rn, b, ro) }
+    }
+    #[inline(always)]
+    fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
+        // SAFETY: as above.
+        unsafe { avx2::slide(acc, add, sub) }
+    }
+    #[inline(always)]
+    fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
+        // SAFETY: as above.
+        unsafe { avx2::lr_update(c, idx, rc, rd) }
+    }
+    #[inline(always)]
+    fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
+        // SAFETY: as above.
+        unsafe { avx2::winner(c, idx) }
+    }
+}
+
+/// The AVX2 kernels (16 disparities a vector).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// What [`row`] works on: the matcher's buffers for one row `y` and the knobs.
+    pub struct RowArgs<'a> {
+        /// Column sums `[x][d]`, `w × 16 N`.
+        pub colsum: &'a mut [i16],
+        /// Prefiltered left image.
+        pub fl: &'a [u8],
+        /// Prefiltered right image, reversed and padded.
+        pub frr: &'a [u8],
+        /// The window's costs at the column before the first one of [`row`].
+        pub acc: &'a [i16],
+        /// Per reversed right pixel: best cost and its disparity.
+        pub rcost: &'a mut [i16],
+        pub rdisp: &'a mut [i16],
+        /// Per left pixel of the row: the integer winner.
+        pub lbest: &'a mut [i16],
+        /// The row of the disparity image `[px]`.
+        pub disp: &'a mut [f32],
+        /// Valid rectified pixels of the row, left and right.
+        pub vl: &'a [u8],
+        pub vr: &'a [u8],
+        /// Texture sums of the row.
+        pub tex: &'a [u32],
+        pub w: usize,
+        pub r: usize,
+        pub step: usize,
+        pub tex_min: u32,
+        pub uniq: f32,
+        pub lr: bool,
+        /// Whether row `jn` enters the column sums and `jo` leaves (as the window reaches them).
+        pub upd: bool,
+        pub jn: usize,
+        pub jo: usize,
+        pub equi: bool,
+    }
+
+    /// Columns `x0 .. w − r` of one row with `16 N` disparities (those whose right block
+    /// would leave the image, `d > x − r`, count as none), `x0 > r`.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn row<const N: usize>(a: RowArgs<'_>, x0: usize) {
+        let dn = 16 * N;
+        let (w, r) = (a.w, a.r);
+        let pw = w + dn;
+        assert!(N > 0 && x0 > r && w >= dn + 2 * r + 1);
+        assert!(a.colsum.len() >= w * dn && a.acc.len() >= dn);
+        assert!(a.rcost.len() >= w + dn && a.rdisp.len() >= w + dn);
+        assert!(a.lbest.len() >= w && a.disp.len() >= w && a.vl.len() >= w && a.vr.len() >= w);
+        assert!(a.tex.len() >= w);
+        if a.upd {
+            assert!(a.fl.len() >= (a.jn.max(a.jo) + 1) * w);
+            assert!(a.frr.len() >= (a.jn.max(a.jo) + 1) * pw);
+        }
+        let ld = |p: *const i16| unsafe { _mm256_loadu_si256(p as *const __m256i) };
+        let mut v = [_mm256_setzero_si256(); N];
+        let mut idx = [_mm256_setzero_si256(); N];
+        let mut lanes = [0i16; 16];
+        for k in 0..N {
+            // SAFETY: acc holds dn = 16 N costs (checked above).
+            v[k] = ld(unsafe { a.acc.as_ptr().add(16 * k) });
+            for (j, l) in lanes.iter_mut().enumerate() {
+                *l = (16 * k + j) as i16;
+            }
+            idx[k] = ld(lanes.as_ptr());
+        }
+        let max = _mm256_set1_epi16(i16::MAX);
+        let cs = a.colsum.as_mut_ptr();
+        let mut buf = [0i16; 16 * 16];
+        for x in x0..w - r {
+            // SAFETY (the whole body): columns x − r − 1 .. = x + r lie in 0 .. w, each of
+            // dn sums; the reversed right rows hold pw = w + dn samples, read from
+            // w − 1 − (x + r) for dn; rcost and rdisp from w − 1 − x for dn (all checked above).
+            unsafe {
+                let pa = cs.add((x + r) * dn);
+                let ps = cs.add((x - r - 1) * dn);
+                let mut add = [_mm256_setzero_si256(); N];
+                if a.upd {
+                    let c = x + r;
+                    let va = _mm_set1_epi8(*a.fl.get_unchecked(a.jn * w + c) as i8);
+                    let vb = _mm_set1_epi8(*a.fl.get_unchecked(a.jo * w + c) as i8);
+                    let rn = a.frr.as_ptr().add(a.jn * pw + w - 1 - c);
+                    let ro = a.frr.as_ptr().add(a.jo * pw + w - 1 - c);
+                    for k in 0..N {
+                        let p = _mm_loadu_si128(rn.add(16 * k) as *const __m128i);
+                        let q = _mm_loadu_si128(ro.add(16 * k) as *const __m128i);
+                        let dp = _mm_sub_epi8(_mm_max_epu8(va, p), _mm_min_epu8(va, p));
+                        let dq = _mm_sub_epi8(_mm_max_epu8(vb, q), _mm_min_epu8(vb, q));
+                        let d =
+                            _mm256_sub_epi16(_mm256_cvtepu8_epi16(dp), _mm256_cvtepu8_epi16(dq));
+                        let nc = _mm256_add_epi16(ld(pa.add(16 * k)), d);
+                        _mm256_storeu_si256(pa.add(16 * k) as *mut __m256i, nc);
+                        add[k] = nc;
+                    }
+                } else {
+                    for k in 0..N {
+                        add[k] = ld(pa.add(16 * k));
+                    }
+                }
+                for k in 0..N {
+                    v[k] = _mm256_add_epi16(v[k], _mm256_sub_epi16(add[k], ld(ps.add(16 * k))));
+                }
+                // Near the left edge: no costs past x − r.
+                let lim = x - r;
+                let n = (lim + 1).min(dn);
+                let mut vm = v;
+                if lim + 1 < dn {
+                    let l = _mm256_set1_epi16(lim as i16);
+                    for k in 0..N {
+                        vm[k] = _mm256_blendv_epi8(v[k], max, _mm256_cmpgt_epi16(idx[k], l));
+                    }
+                }
+                let v = vm;
+                if a.lr {
+                    let k0 = w - 1 - x;
+                    let rcp = a.rcost.as_mut_ptr().add(k0);
+                    let rdp = a.rdisp.as_mut_ptr().add(k0);
+                    for k in 0..N {
+                        let old = ld(rcp.add(16 * k));
+                        let better = _mm256_cmpgt_epi16(old, v[k]);
+                        let od = ld(rdp.add(16 * k));
+                        _mm256_storeu_si256(
+                            rdp.add(16 * k) as *mut __m256i,
+                            _mm256_blendv_epi8(od, idx[k], better),
+                        );
+                        _mm256_storeu_si256(
+                            rcp.add(16 * k) as *mut __m256i,
+                            _mm256_min_epi16(old, v[k]),
+                        );
+                    }
+                }
+                if (a.step != 1 && (x - r) % a.step != 0) || a.vl[x] == 0 || a.tex[x] < a.tex_min {
+                    continue;
+                }
+                let (mut m, mut mi) = (max, max);
+                for k in 0..N {
+                    let better = _mm256_cmpgt_epi16(m, v[k]);
+                    mi = _mm256_blendv_epi8(mi, idx[k], better);
+                    m = _mm256_min_epi16(m, v[k]);
+                }
+                let best_cost = hmin(m);
+                let eq = _mm256_cmpeq_epi16(m, _mm256_set1_epi16(best_cost));
+                let best = hmin(_mm256_blendv_epi8(max, mi, eq));
+                let bi = best as usize;
+                if n < 3 || bi == 0 || bi + 1 >= n {
+                    continue;
+                }
+                let (lo, hi) = (_mm256_set1_epi16(best - 1), _mm256_set1_epi16(best + 1));
+                let mut s = max;
+                for k in 0..N {
+                    let far = _mm256_or_si256(
+                        _mm256_cmpgt_epi16(lo, idx[k]),
+                        _mm256_cmpgt_epi16(idx[k], hi),
+                    );
+                    s = _mm256_min_epi16(s, _mm256_blendv_epi8(max, v[k], far));
+                }
+                let second = hmin(s);
+                if (second as f32) <= best_cost as f32 * a.uniq {
+                    continue;
+                }
+                if a.vr[x - bi] == 0 {
+                    continue;
+                }
+                for k in 0..N {
+                    _mm256_storeu_si256(buf.as_mut_ptr().add(16 * k) as *mut __m256i, v[k]);
+                }
+                let off = super::subpixel_offset(buf[bi - 1], best_cost, buf[bi + 1], a.equi);
+                a.disp[x] = bi as f32 + off;
+                a.lbest[x] = best;
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
+        let n = c.len();
+        assert!(n % 16 == 0 && rn.len() >= n && ro.len() >= n);
+        let (va, vb) = (_mm_set1_epi8(a as i8), _mm_set1_epi8(b as i8));
+        let mut i = 0;
+        while i < n {
+            // SAFETY: i + 16 <= n and every slice holds n elements (checked above).
+            unsafe {
+                let p = _mm_loadu_si128(rn.as_ptr().add(i) as *const __m128i);
+                let q = _mm_loadu_si128(ro.as_ptr().add(i) as *const __m128i);
+                let dp = _mm_sub_epi8(_mm_max_epu8(va, p), _mm_min_epu8(va, p));
+                let dq = _mm_sub_epi8(_mm_max_epu8(vb, q), _mm_min_epu8(vb, q));
+                let d = _mm256_sub_epi16(_mm256_cvtepu8_epi16(dp), _mm256_cvtepu8_epi16(dq));
+                let cp = c.as_mut_ptr().add(i) as *mut __m256i;
+                _mm256_storeu_si256(cp, _mm256_add_epi16(_mm256_loadu_si256(cp), d));
+            }
+            i += 16;
+        }
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
+        let n = acc.len();
+        assert!(n % 16 == 0 && add.len() >= n && sub.len() >= n);
+        let mut i = 0;
+        while i < n {
+            // SAFETY: as in `update`.
+            unsafe {
+                let ap = acc.as_mut_ptr().add(i) as *mut __m256i;
+                let p = _mm256_loadu_si256(add.as_ptr().add(i) as *const __m256i);
+                let m = _mm256_loadu_si256(sub.as_ptr().add(i) as *const __m256i);
+                _mm256_storeu_si256(
+                    ap,
+                    _mm256_add_epi16(_mm256_loadu_si256(ap), _mm256_sub_epi16(p, m)),
+                );
+            }
+            i += 16;
+        }
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
+        let n = c.len();
+        assert!(n % 16 == 0 && idx.len() >= n && rc.len() >= n && rd.len() >= n);
+        let mut i = 0;
+        while i < n {
+            // SAFETY: as in `update`.
+            unsafe {
+                let v = _mm256_loadu_si256(c.as_ptr().add(i) as *const __m256i);
+                let d = _mm256_loadu_si256(idx.as_ptr().add(i) as *const __m256i);
+                let rcp = rc.as_mut_ptr().add(i) as *mut __m256i;
+                let rdp = rd.as_mut_ptr().add(i) as *mut __m256i;
+                let old = _mm256_loadu_si256(rcp);
+                let better = _mm256_cmpgt_epi16(old, v);
+                let od = _mm256_loadu_si256(rdp);
+                _mm256_storeu_si256(rdp, _mm256_blendv_epi8(od, d, better));
+                _mm256_storeu_si256(rcp, _mm256_min_epi16(old, v));
+            }
+            i += 16;
+        }
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn hmin(m: __m256i) -> i16 {
+        let m = _mm_min_epi16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+        let m = _mm_min_epi16(m, _mm_shuffle_epi32(m, 0x4E));
+        let m = _mm_min_epi16(m, _mm_shuffle_epi32(m, 0xB1));
+        let m = _mm_min_epi16(m, _mm_shufflelo_epi16(m, 0xB1));
+        _mm_extract_epi16(m, 0) as i16
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
+        let n = c.len();
+        assert!(n % 16 == 0 && n > 0 && idx.len() >= n);
+        let max = _mm256_set1_epi16(i16::MAX);
+        // One pass: per lane the least cost and its (earliest) index.
+        let (mut m, mut mi) = (max, max);
+        let mut i = 0;
+        while i < n {
+            // SAFETY: as in `update`.
+            let (v, d) = unsafe {
+                (
+                    _mm256_loadu_si256(c.as_ptr().add(i) as *const __m256i),
+                    _mm256_loadu_si256(idx.as_ptr().add(i) as *const __m256i),
+                )
+            };
+            let better = _mm256_cmpgt_epi16(m, v);
+            mi = _mm256_blendv_epi8(mi, d, better);
+            m = _mm256_min_epi16(m, v);
+            i += 16;
+        }
+        let best_cost = hmin(m);
+        let eq = _mm256_cmpeq_epi16(m, _mm256_set1_epi16(best_cost));
+        let best = hmin(_mm256_blendv_epi8(max, mi, eq));
+        let (lo, hi) = (
+            _mm256_set1_epi16(best.wrapping_sub(1)),
+            _mm256_set1_epi16(best.wrapping_add(1)),
+        );
+        let mut s = max;
+        i = 0;
+        while i < n {
+            // SAFETY: as in `update`.
+            let (v, d) = unsafe {
+                (
+                    _mm256_loadu_si256(c.as_ptr().add(i) as *const __m256i),
+                    _mm256_loadu_si256(idx.as_ptr().add(i) as *const __m256i),
+                )
+            };
+            let far = _mm256_or_si256(_mm256_cmpgt_epi16(lo, d), _mm256_cmpgt_epi16(d, hi));
+            s = _mm256_min_epi16(s, _mm256_blendv_epi8(max, v, far));
+            i += 16;
+        }
+        (best_cost, best, hmin(s))
+    }
+}
+
+/// The SIMD kernels (SSE2, which every x86-64 has); slices are multiples of 16 long.
+#[cfg(target_arch = "x86_64")]
+mod kern {
+    use std::arch::x86_64::*;
+
+    /// `c[d] += |a − rn[d]| − |b − ro[d]|`.
+    #[inline(always)]
+    pub fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
+        let n = c.len();
+        assert!(n % 16 == 0 && rn.len() >= n && ro.len() >= n);
+        // SAFETY: SSE2 is part of x86-64; every access is within the slices (checked above).
+        unsafe {
+            let (va, vb, z) = (
+                _mm_set1_epi8(a as i8),
+                _mm_set1_epi8(b as i8),
+                _mm_setzero_si128(),
+            );
+            let mut i = 0;
+            while i < n {
+                let p = _mm_loadu_si128(rn.as_ptr().add(i) as *const __m128i);
+                let q = _mm_loadu_si128(ro.as_ptr().add(i) as *const __m128i);
+                let dp = _mm_sub_epi8(_mm_max_epu8(va, p), _mm_min_epu8(va, p));
+                let dq = _mm_sub_epi8(_mm_max_epu8(vb, q), _mm_min_epu8(vb, q));
+                let cp = c.as_mut_ptr().add(i) as *mut __m128i;
+                let lo = _mm_sub_epi16(_mm_unpacklo_epi8(dp, z), _mm_unpacklo_epi8(dq, z));
+                let hi = _mm_sub_epi16(_mm_unpackhi_epi8(dp, z), _mm_unpackhi_epi8(dq, z));
+                _mm_storeu_si128(cp, _mm_add_epi16(_mm_loadu_si128(cp), lo));
+                _mm_storeu_si128(cp.add(1), _mm_add_epi16(_mm_loadu_si128(cp.add(1)), hi));
+                i += 16;
+            }
+        }
+    }
+
+    /// `acc += add − sub`.
+    #[inline(always)]
+    pub fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
+        let n = acc.len();
+        assert!(n % 8 == 0 && add.len() >= n && sub.len() >= n);
+        // SAFETY: as in `update`.
+        unsafe {
+            let mut i = 0;
+            while i < n {
+                let ap = acc.as_mut_ptr().add(i) as *mut __m128i;
+                let p = _mm_loadu_si128(add.as_ptr().add(i) as *const __m128i);
+                let m = _mm_loadu_si128(sub.as_ptr().add(i) as *const __m128i);
+                _mm_storeu_si128(ap, _mm_add_epi16(_mm_loadu_si128(ap), _mm_sub_epi16(p, m)));
+                i += 8;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn hmin(m: __m128i) -> i16 {
+        // SAFETY: SSE2 is part of x86-64.
+        unsafe {
+            let m = _mm_min_epi16(m, _mm_shuffle_epi32(m, 0x4E));
+            let m = _mm_min_epi16(m, _mm_shuffle_epi32(m, 0xB1));
+            let m = _mm_min_epi16(m, _mm_shufflelo_epi16(m, 0xB1));
+            _mm_extract_epi16(m, 0) as i16
+        }
+    }
+
+    /// `rc = min(rc, c)`, `rd` the index of the winner (the earlier on a tie).
+    #[inline(always)]
+    pub fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
+        let n = c.len();
+        assert!(n % 8 == 0 && idx.len() >= n && rc.len() >= n && rd.len() >= n);
+        // SAFETY: as in `update`.
+        unsafe {
+            let mut i = 0;
+            while i < n {
+                let v = _mm_loadu_si128(c.as_ptr().add(i) as *const __m128i);
+                let d = _mm_loadu_si128(idx.as_ptr().add(i) as *const __m128i);
+                let rcp = rc.as_mut_ptr().add(i) as *mut __m128i;
+                let rdp = rd.as_mut_ptr().add(i) as *mut __m128i;
+                let old = _mm_loadu_si128(rcp);
+                let better = _mm_cmpgt_epi16(old, v);
+                let od = _mm_loadu_si128(rdp);
+                _mm_storeu_si128(
+                    rdp,
+                    _mm_or_si128(_mm_and_si128(better, d), _mm_andnot_si128(better, od)),
+                );
+                _mm_storeu_si128(rcp, _mm_min_epi16(old, v));
+                i += 8;
+            }
+        }
+    }
+
+    /// (best cost, its smallest index, the best cost more than one index away).
+    #[inline(always)]
+    pub fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
+        let n = c.len();
+        assert!(n % 8 == 0 && n > 0 && idx.len() >= n);
+        // SAFETY: as in `update`.
+        unsafe {
+            let ld = |s: &[i16], i: usize| _mm_loadu_si128(s.as_ptr().add(i) as *const __m128i);
+            let max = _mm_set1_epi16(i16::MAX);
+            let mut m = max;
+            let mut i = 0;
+            while i < n {
+                m = _mm_min_epi16(m, ld(c, i));
+                i += 8;
+            }
+            let best_cost = hmin(m);
+            let vb = _mm_set1_epi16(best_cost);
+            let mut bi = max;
+            i = 0;
+            while i < n {
+                let eq = _mm_cmpeq_epi16(ld(c, i), vb);
+                bi = _mm_min_epi16(
+                    bi,
+                    _mm_or_si128(_mm_and_si128(eq, ld(idx, i)), _mm_andnot_si128(eq, max)),
+                );
+                i += 8;
+            }
+            let best = hmin(bi);
+            let (lo, hi) = (
+                _mm_set1_epi16(best.wrapping_sub(2)),
+                _mm_set1_epi16(best.wrapping_add(2)),
+            );
+            let mut s = max;
+            i = 0;
+            while i < n {
+                let d = ld(idx, i);
+                let far = _mm_or_si128(_mm_cmpgt_epi16(lo, d), _mm_cmpgt_epi16(d, hi));
+                let far = _mm_or_si128(far, _mm_cmpeq_epi16(d, lo));
+                let far = _mm_or_si128(far, _mm_cmpeq_epi16(d, hi));
+                s = _mm_min_epi16(
+                    s,
+                    _mm_or_si128(_mm_and_si128(far, ld(c, i)), _mm_andnot_si128(far, max)),
+                );
+                i += 8;
+            }
+            (best_cost, best, hmin(s))
+        }
+    }
+}
+
+/// Portable versions of the kernels.
+#[cfg(not(target_arch = "x86_64"))]
+mod kern {
+    pub fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
+        for ((c, p), q) in c.iter_mut().zip(rn).zip(ro) {
+            *c = c
+                .wrapping_add(a.abs_diff(*p) as i16)
+                .wrapping_sub(b.abs_diff(*q) as i16);
+        }
+    }
+    pub fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
+        for ((a, p), m) in acc.iter_mut().zip(add).zip(sub) {
+            *a = a.wrapping_add(p.wrapping_sub(*m));
+        }
+    }
+    pub fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
+        for (((c, d), rc), rd) in c.iter().zip(idx).zip(rc).zip(rd) {
+            if *c < *rc {
+                *rc = *c;
+                *rd = *d;
+            }
+        }
+    }
+    pub fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
+        let best_cost = c.iter().copied().fold(i16::MAX, i16::min);
+        let best = c
+            .iter()
+            .zip(idx)
+            .find(|(c, _)| **c == best_cost)
+            .map(|(_, i)| *i)
+            .unwrap_or(0);
+        let second = c
+            .iter()
+            .zip(idx)
+            .filter(|(_, i)| (**i - best).abs() > 1)
+            .map(|(c, _)| *c)
+            .fold(i16::MAX, i16::min);
+        (best_cost, best, second)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 path (registers, masked left edge) gives exactly the portable/SSE2 path's
+    /// disparities, for every disparity count it specialises and at a point step.
+    #[test]
+    fn the_avx2_path_matches_the_base_path() {
+        #[cfg(target_arch = "x86_64")]
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let rig = camera::Rig::load(&render::scenes::assets_dir()).unwrap();
+        let (l, r) = (
+            rig.get("stereo_left").unwrap().model.clone(),
+            rig.get("stereo_right").unwrap().model.clone(),
+        );
+        let (w, h) = (l.intrinsics.width as usize, l.intrinsics.height as usize);
+        // A texture with two depths: a near strip (large shift) over a far background.
+        let tex = |x: f64, y: f64| {
+            128.0 + 60.0 * (x / 3.1).sin() * (y / 4.3).cos() + 40.0 * ((x + 2.0 * y) / 7.7).sin()
+        };
+        let shift = |x: usize| if (300..420).contains(&x) { 57.4 } else { 11.3 };
+        let left: Vec<u8> = (0..w * h)
+            .map(|i| tex((i % w) as f64, (i / w) as f64).round() as u8)
+            .collect();
+        let right: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let x = i % w;
+                tex(x as f64 + shift(x), (i / w) as f64).round() as u8
+            })
+            .collect();
+        let (lf, rf) = (
+            Frame::packed(w, h, 1, &left).unwrap(),
+            Frame::packed(w, h, 1, &right).unwrap(),
+        );
+        for (d, step) in [(32, 1), (48, 1), (64, 2), (80, 1), (96, 1), (112, 1)] {
+            let cfg = StereoConfig {
+                max_disparity: d,
+                point_step: step,
+                ..Default::default()
+            };
+            let mut m = StereoMatcher::new(&l, &r, cfg).unwrap();
+            m.points(&lf, &rf).unwrap();
+            m.match_blocks_with::<Base, 0>();
+            let base = m.disparity.clone();
+            m.match_blocks();
+            let found = base.iter().filter(|v| v.is_finite()).count();
+            assert!(found > 10_000, "d = {d}: {found} disparities");
+            for (i, (a, b)) in base.iter().zip(&m.disparity).enumerate() {
+                assert!(
+                    a.to_bits() == b.to_bits(),
+                    "d = {d}, step {step}: pixel ({}, {}): base {a}, avx2 {b}",
+                    i % w,
+                    i / w
+                );
+            }
+        }
+    }
+}
