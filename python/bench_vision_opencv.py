@@ -92,8 +92,15 @@ def main():
     ap.add_argument("--json", help="write the figures here")
     ap.add_argument("--reps", type=int, default=300)
     ap.add_argument("--skip-cargo", action="store_true", help="use the last criterion results")
-    ap.add_argument("--max-disparity", type=int, default=64)
-    ap.add_argument("--block", type=int, default=7)
+    # The matcher's own settings (assets/vision.toml [stereo]) unless given.
+    try:
+        import tomllib
+        with open(os.path.join(ROOT, "assets", "vision.toml"), "rb") as f:
+            st = tomllib.load(f)["stereo"]
+    except (ImportError, OSError, KeyError):
+        st = {"max_disparity": 80, "block": 9}
+    ap.add_argument("--max-disparity", type=int, default=st["max_disparity"])
+    ap.add_argument("--block", type=int, default=st["block"])
     a = ap.parse_args()
     cv2.setNumThreads(1)
     frames = {}

@@ -7,7 +7,8 @@
 //! its yaw along the path plus ±30° (11 s). At each frame time of `vision.rate` (30 Hz when
 //! 0) the colour cameras of `vision.toml` and the stereo pair are rendered with their ids,
 //! from the truth at that instant; the pipeline (`vision::pipeline::Vision`, what the stage
-//! runs) gets the true pose, and `vision::eval::Scorer` scores its output.
+//! runs) gets the true pose, and `vision::eval::Scorer` scores its output. `M7_EVAL_DEBUG=1`
+//! prints every false pole with the body's position and the truth poles of its pair.
 
 use crate::ConfigArgs;
 use crate::config::{self, Config};
@@ -129,7 +130,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
             let mut w = std::io::BufWriter::new(f);
             writeln!(
                 w,
-                "seed,t,camera,kind,robot,range_m,visible,in_recall,detected,error_m,det_x,det_y"
+                "seed,t,camera,kind,robot,range_m,visible,pixels,in_recall,detected,error_m,det_x,det_y"
             )?;
             Some(w)
         }
@@ -258,6 +259,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                     world: v.world,
                                     visible: v.visible,
                                     range: v.range,
+                                    pixels: v.pixels,
                                 })
                                 .collect();
                         let dets: Vec<Scored> = plates
@@ -292,6 +294,24 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                 position: [p.position[0], p.position[1]],
                             })
                             .collect();
+                        if std::env::var_os("M7_EVAL_DEBUG").is_some() {
+                            for p in poles.iter() {
+                                let near = truth.iter().any(|q| {
+                                    (q.1[0] - p.position[0]).hypot(q.1[1] - p.position[1]) < 0.5
+                                });
+                                if !near {
+                                    eprintln!(
+                                        "false pole t {t:.2} body {:.2?} pole {:.2?} r {:.2} h {:.2} n {} truth {:?}",
+                                        pos.as_slice(),
+                                        p.position,
+                                        p.radius,
+                                        p.height,
+                                        p.points,
+                                        truth
+                                    );
+                                }
+                            }
+                        }
                         scorer.poles(t, &truth, &dets);
                     }
                     _ => {}
@@ -327,7 +347,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
             for r in &scorer.rows {
                 writeln!(
                     w,
-                    "{seed},{:.4},{},{},{},{:.3},{:.3},{},{},{:.4},{:.3},{:.3}",
+                    "{seed},{:.4},{},{},{},{:.3},{:.3},{},{},{},{:.4},{:.3},{:.3}",
                     r.t,
                     r.camera,
                     r.kind,
@@ -338,6 +358,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                     },
                     r.range,
                     r.visible,
+                    r.pixels,
                     r.in_recall as u8,
                     r.detected as u8,
                     r.error,

@@ -284,7 +284,16 @@ pub struct Mission {
     last_target_position: Option<[f64; 2]>,
     /// The time of the current tick `[s]` (for the log lines).
     now_s: f64,
+    /// The yaw the last far goal was flown with, world ENU `[rad]`.
+    travel_yaw: Option<f64>,
 }
+
+/// Goals farther than this are flown facing them, so that the forward stereo pair (vision's
+/// only obstacle sensor) looks where the drone goes `[m]`; nearer ones keep the yaw.
+pub const FACE_TRAVEL_DISTANCE: f64 = 2.0;
+/// A new travel yaw within this of the last one keeps the last (no replan for a few degrees)
+/// `[rad]`.
+pub const TRAVEL_YAW_HYSTERESIS: f64 = 0.35;
 
 fn hyp(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
@@ -310,6 +319,7 @@ impl Mission {
             seen_offboard: false,
             last_goal: None,
             last_choice: None,
+            travel_yaw: None,
             report: MissionReport {
                 phase: "wait_link".into(),
                 ..Default::default()
@@ -1280,6 +1290,29 @@ impl Mission {
         }
         self.last_goal = Some((now, g));
         let moving = g.velocity.iter().any(|x| *x != 0.0);
+        // Face a far goal (the stereo pair looks forward); hold the yaw near one.
+        let goal_yaw = match self.local {
+            Some(l) => {
+                let (dx, dy) = (
+                    g.position[0] - f64::from(l.position[0]),
+                    g.position[1] - f64::from(l.position[1]),
+                );
+                if dx.hypot(dy) > FACE_TRAVEL_DISTANCE {
+                    let want = dy.atan2(dx);
+                    let keep = self.travel_yaw.filter(|y| {
+                        let d = (want - y + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                            - std::f64::consts::PI;
+                        d.abs() < TRAVEL_YAW_HYSTERESIS
+                    });
+                    let yaw = keep.unwrap_or(want);
+                    self.travel_yaw = Some(yaw);
+                    yaw as f32
+                } else {
+                    f32::NAN
+                }
+            }
+            None => f32::NAN,
+        };
         Some(Decision {
             header: Header {
                 stamp_ns: now,
@@ -1288,7 +1321,7 @@ impl Mission {
             action: g.action,
             target_id: g.target,
             goal_position: g.position.map(|x| x as f32),
-            goal_yaw: f32::NAN,
+            goal_yaw,
             goal_time_ns: g.at_ns,
             expected_value: g.value as f32,
             success_probability: g.success as f32,

@@ -245,3 +245,43 @@ fn it_lands_before_the_game_ends() {
     let margin = cfg.land_before_end.min(60.0);
     assert!(t >= 600.0 - margin - 1e-6 && t < 600.0, "{t}");
 }
+
+#[test]
+fn far_goals_are_flown_facing_them_near_ones_hold_the_yaw() {
+    // The drone moves 0.5 m toward each goal per 100 ms (so goals are far for a while).
+    let mut m = airborne();
+    let mut t = 900 * MS;
+    let mut pos = [0.5f32, 0.5, 0.15];
+    let (mut far, mut near) = (0, 0);
+    while t < 120_000 * MS {
+        t += 100 * MS;
+        m.on_local(&local(t, pos));
+        let o = m.tick(t);
+        if let Some(d) = o.decision {
+            let (dx, dy) = (d.goal_position[0] - pos[0], d.goal_position[1] - pos[1]);
+            let dist = dx.hypot(dy);
+            if dist > mission::FACE_TRAVEL_DISTANCE as f32 + 0.01 {
+                let err = (d.goal_yaw - dy.atan2(dx) + std::f32::consts::PI)
+                    .rem_euclid(std::f32::consts::TAU)
+                    - std::f32::consts::PI;
+                assert!(
+                    err.abs() <= mission::TRAVEL_YAW_HYSTERESIS as f32 + 1e-4,
+                    "goal {:?} from {pos:?}: yaw {} off the bearing by {err}",
+                    d.goal_position,
+                    d.goal_yaw
+                );
+                far += 1;
+            } else if dist < mission::FACE_TRAVEL_DISTANCE as f32 - 0.01 {
+                assert!(d.goal_yaw.is_nan(), "{d:?}");
+                near += 1;
+            }
+            let step = 0.5f32.min(dist);
+            if dist > 0.0 {
+                pos[0] += dx / dist * step;
+                pos[1] += dy / dist * step;
+            }
+            pos[2] = d.goal_position[2];
+        }
+    }
+    assert!(far > 0 && near > 0, "far {far}, near {near}");
+}

@@ -404,7 +404,7 @@ impl Checker<'_> {
 }
 
 impl Config {
-    /// Loads the four files from `dir`, applies `overrides`, checks every value.
+    /// Loads the six files from `dir`, applies `overrides`, checks every value.
     pub fn load(dir: &Path, overrides: &[String]) -> Result<Config> {
         let mut tables = BTreeMap::new();
         for f in FILES {

@@ -90,8 +90,8 @@ pub enum AutopilotLinks {
 
 /// The stand-in detector of `m7 sim` without rendering (`vision.detections = "model"`): the
 /// documented detection model of `ukf::eval` applied to the simulator's truth on the first
-/// truth message (50 Hz) at or after each 30 Hz frame time (so frames come 20 or 40 ms apart,
-/// 25 per second), with the footprints vision has: plates inside the floor footprint of
+/// truth message (50 Hz) at or after each frame time of `vision.rate` (10 Hz: every fifth truth
+/// message), with the footprints vision has: plates inside the floor footprint of
 /// `vision.toml`'s colour cameras, obstacles inside the stereo pair's (`tracking`'s
 /// obstacle footprint), at the drone's true pose; each class with the probability, noise and
 /// false alarms of `vision.toml [model]` (calibrated to vision's measured figures).
@@ -109,7 +109,15 @@ impl SimDetector {
     /// Detections seeded from the run's seed.
     pub fn new(cfg: &Config) -> Self {
         let m = &cfg.vision.model;
-        let base = DetectionModel::default();
+        // At vision's rate, as rendered runs see detections.
+        let base = DetectionModel {
+            rate: if cfg.vision.rate > 0.0 {
+                cfg.vision.rate
+            } else {
+                30.0
+            },
+            ..DetectionModel::default()
+        };
         // The model draws a false alarm's class uniformly from three: a third are obstacles.
         let plates = DetectionModel {
             probability: m.plate_probability,

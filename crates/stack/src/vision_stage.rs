@@ -5,7 +5,8 @@
 //! publishes one `targets` message per stamp of colour frames (every camera of that stamp
 //! together, even when nothing was seen: the tracker learns from empty frames too) and one
 //! `obstacles` message per complete stereo pair. Skipped frames are counted in the report
-//! with the last reason; the first of each kind is logged.
+//! with the last reason; the first bad frame (wrong size, stride, format or camera) is logged
+//! as a warning.
 
 use crate::config::Config;
 use anyhow::{Context, Result};
@@ -110,7 +111,8 @@ impl Stage for VisionStage {
                 continue;
             };
             let stamp = header.header.stamp_ns;
-            let faults = |s: vision::pipeline::Skipped| s.bad_frame + s.no_pose + s.unknown_camera;
+            // A frame before the first pose is expected at start; bad frames are not.
+            let faults = |s: vision::pipeline::Skipped| s.bad_frame + s.unknown_camera;
             let before = faults(self.core.skipped());
             match self.core.on_frame(header, pixels) {
                 Some(Output::Plates(plates)) => {

@@ -87,7 +87,7 @@ impl Default for ClusterConfig {
             min_stereo_points: 40,
             min_pole_height: 0.5,
             min_extent: 0.25,
-            dense_points: 250,
+            dense_points: 120,
             ground_cut: 0.2,
             max_height: 3.0,
             max_range: 6.5,

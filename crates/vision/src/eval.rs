@@ -43,6 +43,8 @@ pub struct TruthPlate {
     pub visible: f64,
     /// Distance from the camera `[m]`.
     pub range: f64,
+    /// Pixels in the id buffer `[px]`.
+    pub pixels: u32,
 }
 
 /// A detection to score: colour and horizontal position.
@@ -69,6 +71,8 @@ pub struct Row {
     pub range: f64,
     /// Visible fraction (plates; NaN for poles) `[-]`.
     pub visible: f64,
+    /// Pixels of the object in the frame's id buffer (0 for a false alarm) `[px]`.
+    pub pixels: u32,
     /// Counted in the recall.
     pub in_recall: bool,
     /// Matched by a detection.
@@ -141,6 +145,7 @@ impl Scorer {
                 robot: p.robot,
                 range: p.range,
                 visible: p.visible,
+                pixels: p.pixels,
                 in_recall: p.visible >= RECALL_MIN_VISIBLE && p.range <= RECALL_RANGE,
                 detected: m.is_some(),
                 error: m.map_or(f64::NAN, |(_, e)| e),
@@ -156,6 +161,7 @@ impl Scorer {
                 robot: u32::MAX,
                 range: f64::NAN,
                 visible: f64::NAN,
+                pixels: 0,
                 in_recall: false,
                 detected: false,
                 error: f64::NAN,
@@ -183,6 +189,7 @@ impl Scorer {
                 robot: p.0,
                 range: p.2,
                 visible: f64::NAN,
+                pixels: p.3,
                 in_recall: p.2 <= RECALL_RANGE,
                 detected: m.is_some(),
                 error: m.map_or(f64::NAN, |(_, e)| e),
@@ -205,6 +212,7 @@ impl Scorer {
                     robot: u32::MAX,
                     range: f64::NAN,
                     visible: f64::NAN,
+                    pixels: 0,
                     in_recall: false,
                     detected: false,
                     error: f64::NAN,
@@ -321,6 +329,7 @@ mod tests {
                 world: [1.0, 1.0, 0.1],
                 visible: 1.0,
                 range: 3.0,
+                pixels: 900,
             },
             TruthPlate {
                 robot: 2,
@@ -328,6 +337,7 @@ mod tests {
                 world: [2.0, 1.0, 0.1],
                 visible: 0.6,
                 range: 5.0,
+                pixels: 300,
             },
             // Hidden mostly: not in the recall, but a hit on it is no false alarm.
             TruthPlate {
@@ -336,6 +346,7 @@ mod tests {
                 world: [3.0, 1.0, 0.1],
                 visible: 0.2,
                 range: 3.0,
+                pixels: 100,
             },
         ];
         let dets = [

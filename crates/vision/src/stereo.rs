@@ -81,7 +81,7 @@ impl Default for StereoConfig {
         StereoConfig {
             max_disparity: 80,
             block: 9,
-            uniqueness: 0.15,
+            uniqueness: 0.3,
             fov: 1.0,
             subpixel: Subpixel::Equiangular,
             left_right: true,
@@ -233,6 +233,10 @@ pub struct StereoMatcher {
     acc: Vec<i16>,
     /// 0 .. D.
     index: Vec<i16>,
+    /// `max_disparity` zeros.
+    zeros: Vec<u8>,
+    /// One prefiltered row before its reversal, `[x]`.
+    row_tmp: Vec<u8>,
     /// `acc` with the disparities past the image's left edge set to `i16::MAX`, `[d]`.
     masked: Vec<i16>,
     /// Per right pixel (reversed: `width − 1 − x`) of the current row: its best cost…
@@ -248,8 +252,6 @@ pub struct StereoMatcher {
     /// Speckle filter: the region being grown.
     region: Vec<u32>,
     points: Vec<[f32; 3]>,
-    #[doc(hidden)] // TMPTIME
-    pub tmp_times: [f64; 5], // TMPTIME
 }
 
 fn config_err(s: String) -> VisionError {
@@ -422,6 +424,8 @@ impl StereoMatcher {
             acc: vec![0; d],
             index: (0..d as i16).collect(),
             masked: vec![0; d],
+            row_tmp: vec![0; w],
+            zeros: vec![0; d],
             rcost: vec![i16::MAX; w + d],
             rdisp: vec![-1; w + d],
             lbest: vec![-1; w],
@@ -429,7 +433,6 @@ impl StereoMatcher {
             seen: vec![false; w * h],
             region: Vec::with_capacity(w * h),
             points: Vec::with_capacity(w * h / 4),
-            tmp_times: [0.0; 5], // TMPTIME
         })
     }
 
@@ -528,21 +531,13 @@ impl StereoMatcher {
     ) -> Result<&[[f32; 3]], VisionError> {
         self.check(left)?;
         self.check(right)?;
-        let t0 = std::time::Instant::now(); // TMPTIME
         self.remap(0, left);
         self.remap(1, right);
-        let t1 = std::time::Instant::now(); // TMPTIME
         self.prefilter();
         self.texture_sums();
-        let t2 = std::time::Instant::now(); // TMPTIME
         self.match_blocks();
-        let t3 = std::time::Instant::now(); // TMPTIME
         self.despeckle();
-        let t4 = std::time::Instant::now(); // TMPTIME
         self.triangulate();
-        let t5 = std::time::Instant::now(); // TMPTIME
-        self.tmp_times =
-            [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4].map(|d| d.as_secs_f64() * 1e3); // TMPTIME
         Ok(&self.points)
     }
 
@@ -582,7 +577,7 @@ impl StereoMatcher {
     /// Horizontal Sobel, clamped to ±cap and offset by cap; the right image reversed and padded.
     fn prefilter(&mut self) {
         let (w, h) = (self.width, self.height);
-        let cap = self.cfg.prefilter_cap as i32;
+        let cap = self.cfg.prefilter_cap as i16;
         let d = self.cfg.max_disparity;
         let pw = w + d;
         for eye in 0..2 {
@@ -591,22 +586,28 @@ impl StereoMatcher {
                 let up = &img[y.saturating_sub(1) * w..][..w];
                 let mid = &img[y * w..][..w];
                 let dn = &img[(y + 1).min(h - 1) * w..][..w];
-                let mut put = |x: usize, v: u8| {
-                    if eye == 0 {
-                        self.filt_left[y * w + x] = v;
-                    } else {
-                        self.filt_right_rev[y * pw + (w - 1 - x)] = v;
-                    }
+                let out: &mut [u8] = if eye == 0 {
+                    &mut self.filt_left[y * w..][..w]
+                } else {
+                    &mut self.row_tmp[..w]
                 };
-                put(0, cap as u8);
-                put(w - 1, cap as u8);
-                for x in 1..w - 1 {
-                    let g = (up[x + 1] as i32 + 2 * mid[x + 1] as i32 + dn[x + 1] as i32)
-                        - (up[x - 1] as i32 + 2 * mid[x - 1] as i32 + dn[x - 1] as i32);
-                    put(x, (g.clamp(-cap, cap) + cap) as u8);
+                out[0] = cap as u8;
+                out[w - 1] = cap as u8;
+                // Straight-line over slices (vectorised): (x + 1) − (x − 1) columns.
+                let (ua, ub) = (&up[2..], &up[..w - 2]);
+                let (ma, mb) = (&mid[2..], &mid[..w - 2]);
+                let (da, db) = (&dn[2..], &dn[..w - 2]);
+                for (i, o) in out[1..w - 1].iter_mut().enumerate() {
+                    let g = (ua[i] as i16 + 2 * ma[i] as i16 + da[i] as i16)
+                        - (ub[i] as i16 + 2 * mb[i] as i16 + db[i] as i16);
+                    *o = (g.clamp(-cap, cap) + cap) as u8;
                 }
                 if eye == 1 {
-                    self.filt_right_rev[y * pw + w..(y + 1) * pw].fill(cap as u8);
+                    let row = &mut self.filt_right_rev[y * pw..][..pw];
+                    for (o, &v) in row[..w].iter_mut().zip(self.row_tmp[..w].iter().rev()) {
+                        *o = v;
+                    }
+                    row[w..].fill(cap as u8);
                 }
             }
         }
@@ -692,15 +693,21 @@ impl StereoMatcher {
         self.disparity.fill(f32::NAN);
         self.colsum.fill(0);
         // Column sums over rows 0 .. b − 1 (the block of row r).
+        // (As a row entering while a zero row leaves: |0 − 0| = 0.)
         for j in 0..b {
-            add_row(
-                &mut self.colsum,
+            let (l, rr) = (
                 &self.filt_left[j * w..][..w],
                 &self.filt_right_rev[j * pw..][..pw],
-                w,
-                dn,
-                1,
             );
+            for x in 0..w {
+                K::update(
+                    &mut self.colsum[x * dn..][..dn],
+                    l[x],
+                    &rr[w - 1 - x..][..dn],
+                    0,
+                    &self.zeros,
+                );
+            }
         }
         for y in r..h - r {
             let upd = y > r;
@@ -952,21 +959,6 @@ fn lanes_mut<T>(s: &mut [T]) -> impl Iterator<Item = &mut [T; L]> {
     s.chunks_exact_mut(L).map(|c| c.try_into().unwrap())
 }
 
-/// `colsum[x][d] += sign · |L[x] − R[x − d]|` for one row.
-fn add_row(colsum: &mut [i16], l: &[u8], rrev: &[u8], w: usize, dn: usize, sign: i16) {
-    for x in 0..w {
-        let lv = l[x];
-        let rr = &rrev[w - 1 - x..][..dn];
-        for (c, rv) in lanes_mut(&mut colsum[x * dn..][..dn]).zip(lanes(rr)) {
-            let (rv, mut cv) = (*rv, *c);
-            for k in 0..L {
-                cv[k] += sign * lv.abs_diff(rv[k]) as i16;
-            }
-            *c = cv;
-        }
-    }
-}
-
 /// `colsum[x][d] += |Ln[x] − Rn[x − d]| − |Lo[x] − Ro[x − d]|` for one column `x`: row `jn`
 /// enters the sum, row `jo` leaves it.
 #[allow(clippy::too_many_arguments)]
@@ -1198,11 +1190,12 @@ mod avx2 {
     /// Columns `x0 .. w − r` of one row with `16 N` disparities (those whose right block
     /// would leave the image, `d > x − r`, count as none), `x0 > r`.
     #[target_feature(enable = "avx2")]
+    #[allow(clippy::needless_range_loop)] // k indexes several register arrays at once
     pub unsafe fn row<const N: usize>(a: RowArgs<'_>, x0: usize) {
         let dn = 16 * N;
         let (w, r) = (a.w, a.r);
         let pw = w + dn;
-        assert!(N > 0 && x0 > r && w >= dn + 2 * r + 1);
+        assert!(N > 0 && x0 > r && w > dn + 2 * r);
         assert!(a.colsum.len() >= w * dn && a.acc.len() >= dn);
         assert!(a.rcost.len() >= w + dn && a.rdisp.len() >= w + dn);
         assert!(a.lbest.len() >= w && a.disp.len() >= w && a.vl.len() >= w && a.vr.len() >= w);

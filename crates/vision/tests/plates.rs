@@ -80,6 +80,7 @@ fn score(
                     world: v.world,
                     visible: v.visible,
                     range: v.range,
+                    pixels: v.pixels,
                 })
                 .collect();
             let dets: Vec<Scored> = plates
