@@ -971,7 +971,8 @@ fn sim_tracks_every_robot_it_sees_beside_the_truth() {
     let r = log::LogReader::open(&log).unwrap();
     let truth = r.read_topic(msgs::topics::TRUTH).unwrap();
     let tracks = r.read_topic(msgs::topics::TRACKS).unwrap();
-    assert!(tracks.len() >= 25 * 29, "{} tracks messages", tracks.len());
+    // At vision's rate (10 Hz), as the stand-in is calibrated to it.
+    assert!(tracks.len() >= 10 * 29, "{} tracks messages", tracks.len());
     let viz = r
         .messages()
         .map(|m| m.unwrap())
@@ -1018,7 +1019,7 @@ fn sim_tracks_every_robot_it_sees_beside_the_truth() {
         }
     }
     errors.sort_by(f32::total_cmp);
-    assert!(errors.len() > 1000, "{} samples", errors.len());
+    assert!(errors.len() > 500, "{} samples", errors.len());
     let median = errors[errors.len() / 2];
     let p95 = errors[errors.len() * 95 / 100];
     eprintln!(
