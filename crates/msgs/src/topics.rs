@@ -135,9 +135,9 @@ topic_table! {
         /// Grid localization fix.
         GRID_FIX: GridFix = "grid_fix", "≤ 150 Hz", "grid_loc", "vio, ukf, log", default=true, input=false;
         /// Target detections.
-        TARGETS: Targets = "targets", "30 Hz", "vision (arena_sim's stand-in detector until then)", "ukf, log", default=true, input=true;
+        TARGETS: Targets = "targets", "`vision.rate` (10 Hz)", "vision (arena_sim's stand-in detector without rendering)", "ukf, log", default=true, input=true;
         /// Obstacle detections.
-        OBSTACLES: Obstacles = "obstacles", "30 Hz", "vision (arena_sim's stand-in detector until then)", "ukf, traj, log", default=true, input=true;
+        OBSTACLES: Obstacles = "obstacles", "`vision.rate` (10 Hz)", "vision (arena_sim's stand-in detector without rendering)", "ukf, traj, log", default=true, input=true;
         /// Tracks of every ground robot.
         TRACKS: Tracks = "tracks", "30 Hz", "ukf", "mdp, log", default=true, input=false;
         /// Planner decisions.
