@@ -187,9 +187,27 @@ pub fn disc_image_centroid(
     c: [f64; 3],
     r: f64,
 ) -> Option<[f64; 2]> {
-    let n = 64;
-    let h = 2.0 * r / n as f64;
     let (mut su, mut sv, mut sw) = (0.0, 0.0, 0.0);
+    disc_samples(k, pose, c, r, 64, |p, w| {
+        su += w * p[0];
+        sv += w * p[1];
+        sw += w;
+    })?;
+    (sw > 0.0).then(|| [su / sw, sv / sw])
+}
+
+/// Samples a horizontal disc (centre `c`, radius `r`, world ENU `[m]`) on an `n` × `n` grid:
+/// hands `f` each sample's pixel and the local image-area Jacobian `|det|` `[px²/m²]`; `None`
+/// when a sample does not project.
+fn disc_samples(
+    k: &Intrinsics,
+    pose: &CameraPose,
+    c: [f64; 3],
+    r: f64,
+    n: usize,
+    mut f: impl FnMut([f64; 2], f64),
+) -> Option<()> {
+    let h = 2.0 * r / n as f64;
     for j in 0..n {
         for i in 0..n {
             let x = -r + (i as f64 + 0.5) * h;
@@ -203,13 +221,10 @@ pub fn disc_image_centroid(
             let (p, px, py) = (proj(0.0, 0.0)?, proj(1e-5, 0.0)?, proj(0.0, 1e-5)?);
             let (a, b) = ((px[0] - p[0]) / 1e-5, (px[1] - p[1]) / 1e-5);
             let (cc, d) = ((py[0] - p[0]) / 1e-5, (py[1] - p[1]) / 1e-5);
-            let w = (a * d - b * cc).abs();
-            su += w * p[0];
-            sv += w * p[1];
-            sw += w;
+            f(p, (a * d - b * cc).abs());
         }
     }
-    (sw > 0.0).then(|| [su / sw, sv / sw])
+    Some(())
 }
 
 /// How much of a target's plate a frame shows, from the frame's id buffer.
@@ -235,24 +250,9 @@ pub struct PlateVisibility {
 /// when part of it is behind the camera.
 pub fn disc_image_area(k: &Intrinsics, pose: &CameraPose, c: [f64; 3], r: f64) -> Option<f64> {
     let n = 48;
-    let h = 2.0 * r / n as f64;
+    let cell = (2.0 * r / n as f64).powi(2);
     let mut area = 0.0;
-    for j in 0..n {
-        for i in 0..n {
-            let x = -r + (i as f64 + 0.5) * h;
-            let y = -r + (j as f64 + 0.5) * h;
-            if x * x + y * y > r * r {
-                continue;
-            }
-            let proj = |dx: f64, dy: f64| {
-                k.project(pose.to_camera(Point3::new(c[0] + x + dx, c[1] + y + dy, c[2])))
-            };
-            let (p, px, py) = (proj(0.0, 0.0)?, proj(1e-5, 0.0)?, proj(0.0, 1e-5)?);
-            let (a, b) = ((px[0] - p[0]) / 1e-5, (px[1] - p[1]) / 1e-5);
-            let (cc, d) = ((py[0] - p[0]) / 1e-5, (py[1] - p[1]) / 1e-5);
-            area += (a * d - b * cc).abs() * h * h;
-        }
-    }
+    disc_samples(k, pose, c, r, n, |_, w| area += w * cell)?;
     Some(area)
 }
 
