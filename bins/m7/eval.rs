@@ -44,22 +44,33 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     }
 }
 
-fn tracking(a: TrackingArgs) -> Result<()> {
-    let dir = a
-        .config
+/// What every `m7 eval` command starts from: the configuration, the seeds (`--seed`, else
+/// `arena.seed`) and the checked duration (`--duration`, else `default_duration`) `[s]`.
+pub(crate) fn setup(
+    config: &ConfigArgs,
+    seed: &[u64],
+    duration: Option<f64>,
+    default_duration: impl FnOnce(&Config) -> f64,
+) -> Result<(Config, Vec<u64>, f64)> {
+    let dir = config
         .config_dir
         .clone()
         .unwrap_or_else(config::default_dir);
-    let cfg = Config::load(&dir, &a.config.overrides)?;
-    let duration = a.duration.unwrap_or(cfg.mission.duration);
+    let cfg = Config::load(&dir, &config.overrides)?;
+    let duration = duration.unwrap_or_else(|| default_duration(&cfg));
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be a positive number of seconds, got {duration}");
     }
-    let seeds = if a.seed.is_empty() {
+    let seeds = if seed.is_empty() {
         vec![cfg.arena.seed]
     } else {
-        a.seed.clone()
+        seed.to_vec()
     };
+    Ok((cfg, seeds, duration))
+}
+
+fn tracking(a: TrackingArgs) -> Result<()> {
+    let (cfg, seeds, duration) = setup(&a.config, &a.seed, a.duration, |c| c.mission.duration)?;
     // The detection model of issue 6 (documented in `ukf::eval`): the down camera and the four
     // obliques; `m7 sim`'s stand-in detector uses vision's own footprints instead.
     let cameras: Vec<camera::CameraModel> = ["down", "front", "left", "right", "back"]

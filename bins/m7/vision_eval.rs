@@ -11,8 +11,7 @@
 //! prints every false pole with the body's position and the truth poles of its pair.
 
 use crate::ConfigArgs;
-use crate::config::{self, Config};
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 use nalgebra::{UnitQuaternion, Vector3};
 use render::{Request, Scene};
@@ -108,21 +107,7 @@ fn figures_json(s: &Scorer) -> Value {
 }
 
 pub fn vision(a: VisionArgs) -> Result<()> {
-    let dir = a
-        .config
-        .config_dir
-        .clone()
-        .unwrap_or_else(config::default_dir);
-    let cfg = Config::load(&dir, &a.config.overrides)?;
-    let duration = a.duration.unwrap_or(20.0);
-    if !(duration.is_finite() && duration > 0.0) {
-        bail!("--duration must be a positive number of seconds, got {duration}");
-    }
-    let seeds = if a.seed.is_empty() {
-        vec![cfg.arena.seed]
-    } else {
-        a.seed.clone()
-    };
+    let (cfg, seeds, duration) = crate::eval::setup(&a.config, &a.seed, a.duration, |_| 20.0)?;
     let mut csv = match &a.csv {
         Some(p) => {
             let f = std::fs::File::create(p)

@@ -83,6 +83,25 @@ pub struct Row {
     pub position: [f64; 2],
 }
 
+impl Row {
+    /// The row of a detection that matched nothing.
+    fn false_alarm(t: f64, camera: &str, kind: &'static str, d: &Scored) -> Row {
+        Row {
+            t,
+            camera: camera.to_string(),
+            kind,
+            robot: u32::MAX,
+            range: f64::NAN,
+            visible: f64::NAN,
+            pixels: 0,
+            in_recall: false,
+            detected: false,
+            error: f64::NAN,
+            position: d.position,
+        }
+    }
+}
+
 /// Accumulates frames.
 #[derive(Debug, Clone, Default)]
 pub struct Scorer {
@@ -152,21 +171,8 @@ impl Scorer {
                 position: m.map_or([f64::NAN; 2], |(j, _)| dets[j].position),
             });
         }
-        for (j, d) in dets.iter().enumerate().filter(|(j, _)| !used[*j]) {
-            let _ = j;
-            self.rows.push(Row {
-                t,
-                camera: camera.to_string(),
-                kind: "plate",
-                robot: u32::MAX,
-                range: f64::NAN,
-                visible: f64::NAN,
-                pixels: 0,
-                in_recall: false,
-                detected: false,
-                error: f64::NAN,
-                position: d.position,
-            });
+        for (_, d) in dets.iter().enumerate().filter(|(j, _)| !used[*j]) {
+            self.rows.push(Row::false_alarm(t, camera, "plate", d));
         }
     }
 
@@ -205,19 +211,7 @@ impl Scorer {
                 (d.position[0] - p.1[0]).hypot(d.position[1] - p.1[1]) <= POLE_MATCH_RADIUS
             });
             if !near_any {
-                self.rows.push(Row {
-                    t,
-                    camera: "stereo".into(),
-                    kind: "pole",
-                    robot: u32::MAX,
-                    range: f64::NAN,
-                    visible: f64::NAN,
-                    pixels: 0,
-                    in_recall: false,
-                    detected: false,
-                    error: f64::NAN,
-                    position: d.position,
-                });
+                self.rows.push(Row::false_alarm(t, "stereo", "pole", d));
             }
         }
     }

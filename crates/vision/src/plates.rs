@@ -652,16 +652,7 @@ impl PlateDetector {
             self.rejects.range += 1;
             return None;
         }
-        let cov = self.covariance(
-            k,
-            pose,
-            pose_cov,
-            bl.centroid,
-            centre,
-            &j,
-            bl.pixels,
-            fitted,
-        );
+        let cov = self.covariance(pose, pose_cov, centre, &j, fitted);
         Some(Plate {
             color: if bl.class == class::RED {
                 color::RED
@@ -775,16 +766,12 @@ impl PlateDetector {
         Some(Vector3::new(c.x, c.y, h))
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn covariance(
         &self,
-        k: &camera::Intrinsics,
         pose: &CameraPose,
         pose_cov: &PoseCovariance,
-        pixel: [f64; 2],
         centre: Vector3<f64>,
         j: &Matrix2<f64>,
-        pixels: u32,
         fitted: bool,
     ) -> [f64; 4] {
         let cfg = &self.cfg;
@@ -792,7 +779,6 @@ impl PlateDetector {
         let s = cfg.pixel_sigma * if fitted { 2.0 } else { 1.0 };
         let ji = j.try_inverse().unwrap_or_else(Matrix2::zeros);
         let mut cov = ji * ji.transpose() * (s * s);
-        let _ = pixels;
         // Pose: numerical Jacobians of the intersection (the centroid's ray, shifted to pass
         // through the centre) with respect to the camera's position and small world rotations.
         let ray = centre - pose.position;
@@ -823,7 +809,6 @@ impl PlateDetector {
             cov += jp * m3(&pose_cov.position) * jp.transpose();
             cov += ja * m3(&pose_cov.attitude) * ja.transpose();
         }
-        let _ = (k, pixel);
         let m = cfg.model_sigma * cfg.model_sigma;
         [cov[(0, 0)] + m, cov[(0, 1)], cov[(1, 0)], cov[(1, 1)] + m]
     }
