@@ -8,7 +8,10 @@
 //!   those on the same files and runs this bench beside them for the ratio.
 //! - `vision/plates_detect/<camera>`: the whole plate detector (components, filters, world
 //!   positions, covariances).
-//! - `vision/stereo_pair`: rectification, disparity, point cloud and pole clustering.
+//! - `vision/stereo_pair`: rectification, disparity, point cloud and pole clustering, over
+//!   the rows the pipeline matches (`stereo.crop_rows`: at the fixtures' 2 m, all of them).
+//! - `vision/stereo_pair_cruise`, `…_cruise_whole`: the same at the cruise height (2.9 m,
+//!   `stereo_{left,right}_cruise.png`), cropped to the rows that can see a pole, and whole.
 
 use camera::CameraPose;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -22,6 +25,9 @@ use vision::stereo::{StereoConfig, StereoMatcher};
 
 /// The fixtures' body pose: mid-game (seed 1, 10 s), 2 m up south of the centre, facing north.
 pub const POSE: [f64; 4] = [10.0, 7.5, 2.0, std::f64::consts::FRAC_PI_2];
+/// The cruise pair's body pose: the same place at the mission's cruise height
+/// (`mission.toml` `cruise_height`, 2.9 m), over the poles.
+pub const CRUISE: [f64; 4] = [10.0, 7.5, 2.9, std::f64::consts::FRAC_PI_2];
 /// Cameras in the fixtures (indices of the asset rig).
 const CAMERAS: [usize; 6] = [1, 2, 3, 4, 5, 6];
 
@@ -51,17 +57,23 @@ fn read_png(path: &Path) -> Option<(u32, u32, Vec<u8>)> {
     Some((info.width, info.height, buf))
 }
 
-/// `(camera index, pixels)` of every fixture, rendering the missing ones.
-fn fixtures(cams: &[render::RenderCamera]) -> Vec<(usize, Vec<u8>)> {
+/// `(camera index, pixels)` of every fixture, rendering the missing ones: `cameras` at body
+/// pose `at` (x, y, z, yaw), files `<camera><suffix>.png`.
+fn fixtures(
+    cams: &[render::RenderCamera],
+    cameras: &[usize],
+    at: [f64; 4],
+    suffix: &str,
+) -> Vec<(usize, Vec<u8>)> {
     let d = dir();
-    let path = |i: usize| d.join(format!("{}.png", cams[i].model.name));
-    if CAMERAS.iter().any(|&i| !path(i).exists()) {
+    let path = |i: usize| d.join(format!("{}{suffix}.png", cams[i].model.name));
+    if cameras.iter().any(|&i| !path(i).exists()) {
         std::fs::create_dir_all(&d).unwrap();
         let (mut r, _) = scenes::asset_renderer(1).expect("a wgpu adapter to render the fixtures");
         let scene = scenes::arena_scene(1, 10.0);
-        let reqs: Vec<_> = scenes::rig_requests(cams, [POSE[0], POSE[1], POSE[2]], POSE[3])
+        let reqs: Vec<_> = scenes::rig_requests(cams, [at[0], at[1], at[2]], at[3])
             .into_iter()
-            .filter(|q| CAMERAS.contains(&q.camera))
+            .filter(|q| cameras.contains(&q.camera))
             .collect();
         r.render(&scene, &reqs, false, |f| {
             let k = &cams[f.camera].model.intrinsics;
@@ -70,19 +82,23 @@ fn fixtures(cams: &[render::RenderCamera]) -> Vec<(usize, Vec<u8>)> {
         })
         .unwrap();
     }
-    CAMERAS
+    cameras
         .iter()
         .map(|&i| (i, read_png(&path(i)).expect("fixture").2))
         .collect()
 }
 
 fn pose(cams: &[render::RenderCamera], i: usize) -> CameraPose {
-    scenes::pose_of(&cams[i], [POSE[0], POSE[1], POSE[2]], 0.0, 0.0, POSE[3])
+    pose_at(cams, i, POSE)
+}
+
+fn pose_at(cams: &[render::RenderCamera], i: usize, at: [f64; 4]) -> CameraPose {
+    scenes::pose_of(&cams[i], [at[0], at[1], at[2]], 0.0, 0.0, at[3])
 }
 
 fn bench(c: &mut Criterion) {
     let cams = scenes::asset_rig().expect("assets rig");
-    let fx = fixtures(&cams);
+    let fx = fixtures(&cams, &CAMERAS, POSE, "");
     let mut g = c.benchmark_group("vision");
     g.sample_size(60);
     g.throughput(Throughput::Elements(1));
@@ -119,32 +135,54 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
-    // The stereo pair: matching, the point cloud and the poles.
+    // The stereo pair: matching, the point cloud and the poles, the rows as the pipeline
+    // crops them (`stereo.crop_rows`; at 2 m a near pole may reach any row: all are matched),
+    // then over the poles at the mission's cruise height, cropped and whole.
     let (l, r) = (5usize, 6usize);
-    let pix = |i: usize| &fx.iter().find(|(c, _)| *c == i).unwrap().1;
+    let cruise = fixtures(&cams, &[l, r], CRUISE, "_cruise");
     let (kl, kr) = (&cams[l].model.intrinsics, &cams[r].model.intrinsics);
-    let lf = Frame::packed(kl.width as usize, kl.height as usize, 1, pix(l)).unwrap();
-    let rf = Frame::packed(kr.width as usize, kr.height as usize, 1, pix(r)).unwrap();
     let mut matcher =
         StereoMatcher::new(&cams[l].model, &cams[r].model, StereoConfig::default()).unwrap();
-    let lpose = pose(&cams, l);
     let ccfg = ClusterConfig::default();
-    let found = {
-        let pts = matcher.points(&lf, &rf).unwrap();
-        eprintln!("stereo: {} points", pts.len());
-        poles(pts, &lpose, &ccfg)
-    };
-    eprintln!(
-        "stereo: {} poles {:?}",
-        found.len(),
-        found.iter().map(|p| p.position).collect::<Vec<_>>()
-    );
-    g.bench_function("stereo_pair", |b| {
-        b.iter(|| {
-            let pts = matcher.points(black_box(&lf), black_box(&rf)).unwrap();
-            black_box(poles(pts, &lpose, &ccfg))
-        })
-    });
+    let margin = matcher.config().crop_margin;
+    for (name, set, at, crop) in [
+        ("stereo_pair", &fx, POSE, true),
+        ("stereo_pair_cruise", &cruise, CRUISE, true),
+        ("stereo_pair_cruise_whole", &cruise, CRUISE, false),
+    ] {
+        let pix = |i: usize| &set.iter().find(|(c, _)| *c == i).unwrap().1;
+        let lf = Frame::packed(kl.width as usize, kl.height as usize, 1, pix(l)).unwrap();
+        let rf = Frame::packed(kr.width as usize, kr.height as usize, 1, pix(r)).unwrap();
+        let lpose = pose_at(&cams, l, at);
+        let rows = if crop {
+            matcher.rows_seeing(&lpose, ccfg.volume(), margin)
+        } else {
+            0..kl.height as usize
+        };
+        let found = {
+            let pts = matcher.points_in_rows(&lf, &rf, rows.clone()).unwrap();
+            eprintln!("{name}: rows {rows:?}, {} points", pts.len());
+            poles(pts, &lpose, &ccfg)
+        };
+        eprintln!(
+            "{name}: {} poles {:?}",
+            found.len(),
+            found.iter().map(|p| p.position).collect::<Vec<_>>()
+        );
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let rows = if crop {
+                    matcher.rows_seeing(&lpose, ccfg.volume(), margin)
+                } else {
+                    0..kl.height as usize
+                };
+                let pts = matcher
+                    .points_in_rows(black_box(&lf), black_box(&rf), rows)
+                    .unwrap();
+                black_box(poles(pts, &lpose, &ccfg))
+            })
+        });
+    }
     g.finish();
 }
 

@@ -722,9 +722,9 @@ fn sim_renders_every_camera_into_the_bus_and_the_log() {
 #[test]
 fn sim_renders_only_what_is_taken() {
     // The default profile keeps 2 Hz thumbnails; vision takes the four obliques and the stereo
-    // pair at `vision.rate` (10 Hz), nothing takes `down`: the obliques and the pair render
-    // 11 frames in a second (0, 0.1, ..., 1 s), `down` the thumbnails' 3 (0, 0.5 and 1 s).
-    // With the stand-in detector every camera renders only the thumbnails' frames, and
+    // pair at `vision.rate` (10 Hz), grid_loc takes `down` at `grid_loc.rate` (10 Hz): each
+    // camera renders 11 frames in a second (0, 0.1, ..., 1 s). With the stand-in detector and
+    // grid_loc off every camera renders only the thumbnails' 3 (0, 0.5 and 1 s), and
     // `rates = "configured"` renders every frame anyway.
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, extra: &[&str]| -> serde_json::Value {
@@ -741,13 +741,22 @@ fn sim_renders_only_what_is_taken() {
     let v = run("vision", &["--duration", "1"]);
     assert_eq!(v["rendered"], true, "{v}");
     for cam in camera::CAMERA_NAMES {
-        let want = if cam == "down" { 3 } else { 11 };
         assert_eq!(
             v["camera_frames"][format!("camera/{cam}")],
-            want,
+            11,
             "{cam}: {v}"
         );
     }
+    // grid_loc got every down frame, on the ground (below its working height) for all but
+    // the first (before any pose): each one a `grid_fix` with its reason.
+    let grid = v["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "grid_loc")
+        .expect("a grid_loc stage");
+    assert_eq!(grid["published"], 11, "{grid}");
+    assert_eq!(grid["detail"]["no_fix"]["height"], 10, "{grid}");
     let vision = v["stages"]
         .as_array()
         .unwrap()
@@ -760,7 +769,14 @@ fn sim_renders_only_what_is_taken() {
     assert_eq!(vision["detail"]["skipped"]["no_pose"], 5, "{vision}");
     let v = run(
         "thumbs",
-        &["--duration", "1", "--set", "vision.detections=model"],
+        &[
+            "--duration",
+            "1",
+            "--set",
+            "vision.detections=model",
+            "--set",
+            "grid_loc.enabled=false",
+        ],
     );
     for cam in camera::CAMERA_NAMES {
         assert_eq!(v["camera_frames"][format!("camera/{cam}")], 3, "{cam}: {v}");

@@ -16,6 +16,9 @@ pub enum EvalCmd {
     Tracking(TrackingArgs),
     /// Run vision on rendered frames along a camera path and score it against the truth.
     Vision(crate::vision_eval::VisionArgs),
+    /// Run grid localization on rendered down frames along a flight and score it.
+    #[command(name = "grid_loc")]
+    GridLoc(crate::grid_eval::GridArgs),
 }
 
 #[derive(Args, Debug)]
@@ -33,14 +36,29 @@ pub struct TrackingArgs {
     /// Write the error series (every robot, every frame) as CSV here.
     #[arg(long, value_name = "PATH")]
     pub csv: Option<PathBuf>,
+    /// Where the detections come from: `model` (the detection model of `ukf::eval` on the
+    /// truth, no rendering) or `vision` (the cameras rendered along the same sweep, vision on
+    /// them, at `vision.rate`; about 1 s of wall time per simulated second on lavapipe).
+    #[arg(long, value_enum, default_value_t = Detections::Model)]
+    pub detections: Detections,
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// Source of `m7 eval tracking`'s detections.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Detections {
+    /// `ukf::eval::DetectionModel` on the truth.
+    Model,
+    /// `vision` on rendered frames.
+    Vision,
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
     match cmd {
         EvalCmd::Tracking(a) => tracking(a),
         EvalCmd::Vision(a) => crate::vision_eval::vision(a),
+        EvalCmd::GridLoc(a) => crate::grid_eval::grid(a),
     }
 }
 
@@ -69,6 +87,33 @@ pub(crate) fn setup(
     Ok((cfg, seeds, duration))
 }
 
+/// The CSV writer of an `m7 eval` command (`--csv`), its header line written.
+pub(crate) fn csv_writer(
+    path: &Option<PathBuf>,
+    header: &str,
+) -> Result<Option<std::io::BufWriter<std::fs::File>>> {
+    let Some(p) = path else {
+        return Ok(None);
+    };
+    let f = std::fs::File::create(p)
+        .with_context(|| format!("cannot create the CSV file {}", p.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    writeln!(w, "{header}")?;
+    Ok(Some(w))
+}
+
+/// Steps `arena` to `t_ns` and returns its truth and the scene at exactly `t_ns` (a frame's
+/// instant lies between ticks: the robots are carried to it).
+pub(crate) fn scene_at(arena: &mut arena_sim::Arena, t_ns: u64) -> (msgs::Truth, render::Scene) {
+    while arena.time_ns() < t_ns {
+        arena.step();
+    }
+    let truth = arena.truth();
+    let scene =
+        render::Scene::from_truth_at(&truth, (t_ns as f64 - truth.header.stamp_ns as f64) * 1e-9);
+    (truth, scene)
+}
+
 fn tracking(a: TrackingArgs) -> Result<()> {
     let (cfg, seeds, duration) = setup(&a.config, &a.seed, a.duration, |c| c.mission.duration)?;
     // The detection model of issue 6 (documented in `ukf::eval`): the down camera and the four
@@ -78,20 +123,15 @@ fn tracking(a: TrackingArgs) -> Result<()> {
         .filter_map(|n| cfg.rig.get(n).map(|c| c.model.clone()))
         .collect();
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
-    let mut csv = match &a.csv {
-        Some(p) => {
-            let f = std::fs::File::create(p)
-                .with_context(|| format!("cannot create the CSV file {}", p.display()))?;
-            let mut w = std::io::BufWriter::new(f);
-            writeln!(
-                w,
-                "seed,t,robot,track,in_view,true_x,true_y,true_heading,est_x,est_y,est_heading,position_error,heading_error,position_sigma,mode,heading_scored"
-            )?;
-            Some(w)
-        }
-        None => None,
-    };
+    let mut csv = csv_writer(
+        &a.csv,
+        "seed,t,robot,track,in_view,true_x,true_y,true_heading,est_x,est_y,est_heading,position_error,heading_error,position_sigma,mode,heading_scored",
+    )?;
     let mut games = Vec::new();
+    let mut rig = match a.detections {
+        Detections::Vision => Some(crate::vision_eval::VisionRig::new(&cfg)?),
+        Detections::Model => None,
+    };
     for &seed in &seeds {
         let mut acfg = stack::sim::arena_config(&cfg, dt_ns)?;
         acfg.seed = seed;
@@ -101,12 +141,15 @@ fn tracking(a: TrackingArgs) -> Result<()> {
         let mut ev = ukf::eval::Evaluation::new(tracker, cameras.clone(), seed);
         ev.keep_series = csv.is_some();
         let wall = std::time::Instant::now();
-        ev.run(duration, |t_ns| {
-            while arena.time_ns() < t_ns {
-                arena.step();
-            }
-            Some(arena.truth())
-        });
+        match rig.as_mut() {
+            None => ev.run(duration, |t_ns| {
+                while arena.time_ns() < t_ns {
+                    arena.step();
+                }
+                Some(arena.truth())
+            }),
+            Some(rig) => track_on_vision(&cfg, rig, &mut ev, &mut arena, duration)?,
+        }
         let wall = wall.elapsed().as_secs_f64();
         let s = arena.score();
         let r = ev.report((s.over_green, s.lost));
@@ -158,6 +201,7 @@ fn tracking(a: TrackingArgs) -> Result<()> {
         }
         let mut v = serde_json::to_value(&r)?;
         v["seed"] = seed.into();
+        v["detections"] = format!("{:?}", a.detections).to_lowercase().into();
         v["wall_seconds"] = wall.into();
         games.push(v);
     }
@@ -186,6 +230,91 @@ fn tracking(a: TrackingArgs) -> Result<()> {
         };
         std::fs::write(p, serde_json::to_string_pretty(&out)? + "\n")
             .with_context(|| format!("cannot write the summary {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// The sweep of `ev` (level, at its altitude) flown through the rendered arena: at
+/// `vision.rate` the cameras are rendered, vision runs on them, and its plates (merged over
+/// the colour cameras as the vision stage does) and poles go to the tracker with the
+/// footprints the `ukf` stage uses (targets: the colour cameras; obstacles: the stereo pair).
+fn track_on_vision(
+    cfg: &Config,
+    rig: &mut crate::vision_eval::VisionRig,
+    ev: &mut ukf::eval::Evaluation,
+    arena: &mut arena_sim::Arena,
+    duration: f64,
+) -> Result<()> {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use ukf::tracker::{Class, Frame};
+    let mut vis = rig.vision(cfg)?;
+    let target_fp = ukf::eval::DetectionModel::default()
+        .footprint_model(&stack::tracking::detection_cameras(cfg));
+    let obstacle_fp = stack::tracking::obstacle_footprint_model(cfg);
+    let merge = cfg.vision.merge_radius;
+    let frames = (duration * rig.rate).floor() as u64;
+    for k in 1..=frames {
+        let t_ns = (k as f64 * 1e9 / rig.rate).round() as u64;
+        let (truth, scene) = scene_at(arena, t_ns);
+        let (p, yaw) = ev.sweep.pose_at(t_ns as f64 * 1e-9);
+        let pos = Vector3::new(p.x, p.y, ev.sweep.altitude);
+        let att = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+        vis.on_pose(vision::pipeline::BodyPose {
+            stamp_ns: t_ns,
+            position: pos,
+            attitude: att,
+            velocity: Vector3::zeros(),
+            angular_velocity: Vector3::zeros(),
+        });
+        let seen = rig.frame(&mut vis, &scene, k, t_ns, pos, att)?;
+        let mut plates = Vec::new();
+        let mut poles = Vec::new();
+        for s in seen {
+            match s.output {
+                Some(vision::pipeline::Output::Plates(p)) => {
+                    let id = rig.cams[s.camera].model.id;
+                    plates.extend(p.into_iter().map(|p| (id, p)));
+                }
+                Some(vision::pipeline::Output::Poles(p)) => poles = p,
+                _ => {}
+            }
+        }
+        let targets = stack::tracking::detections_of_targets(&vision::pipeline::targets_message(
+            t_ns, &plates, merge,
+        ));
+        let obstacles = stack::tracking::detections_of_obstacles(
+            &vision::pipeline::obstacles_message(t_ns, &poles),
+        );
+        // False alarms: detections farther than 0.5 m from every robot on the field.
+        let robots: Vec<[f64; 2]> = truth
+            .robots
+            .iter()
+            .take(truth.robot_count as usize)
+            .map(|r| [r.position[0] as f64, r.position[1] as f64])
+            .collect();
+        let false_alarms = targets
+            .iter()
+            .chain(&obstacles)
+            .filter(|d| {
+                !robots
+                    .iter()
+                    .any(|r| (r[0] - d.position[0]).hypot(r[1] - d.position[1]) <= 0.5)
+            })
+            .count();
+        let (fp, fo) = (target_fp.at(pos, att), obstacle_fp.at(pos, att));
+        let looks = [
+            Frame {
+                detections: &targets,
+                footprint: &fp,
+                classes: &[Class::Red, Class::Green],
+            },
+            Frame {
+                detections: &obstacles,
+                footprint: &fo,
+                classes: &[Class::Obstacle],
+            },
+        ];
+        ev.frame_detected(&truth, &looks, &fp, false_alarms);
     }
     Ok(())
 }

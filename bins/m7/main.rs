@@ -5,6 +5,7 @@
 
 mod campaign;
 mod eval;
+mod grid_eval;
 mod run;
 mod sim;
 mod tools;

@@ -325,6 +325,14 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
             cfg.vision.detections = "model".into();
         }
     }
+    // Grid localization likewise: without recorded `down` frames its `grid_fix` is replayed.
+    if cfg.grid_loc.enabled && !info.channels.iter().any(|c| c.topic == "camera/down") {
+        tracing::info!(
+            "{} has no down camera frames for grid_loc: its recorded `grid_fix` is replayed instead",
+            log_file.display()
+        );
+        cfg.grid_loc.enabled = false;
+    }
     let stop = stop_flag()?;
     let profile = info
         .profile()

@@ -83,6 +83,10 @@ fn world(
     if (sitl || !cfg.render.enabled || args.no_render) && cfg.vision.runs() {
         cfg.vision.detections = "model".into();
     }
+    // Grid localization needs the down camera's frames too.
+    if sitl || !cfg.render.enabled || args.no_render {
+        cfg.grid_loc.enabled = false;
+    }
     let (profile, log_path) = log_identity(&args, &cfg, what)?;
     let mode = if args.realtime {
         Mode::Realtime
@@ -101,12 +105,17 @@ fn world(
     let cameras = if !sitl && cfg.render.enabled && !args.no_render {
         // A camera renders at its rate when a companion stage or the log's raw channel takes
         // its frames, at the thumbnail rate when only the log's thumbnails do.
-        // Vision takes every n-th frame of its cameras (vision.rate), other stages all.
-        let consumed: Vec<(&'static str, bool)> = stages
+        // Vision takes every n-th frame of its cameras (vision.rate), grid_loc of down
+        // (grid_loc.rate), other stages all.
+        let consumed: Vec<(&'static str, &str)> = stages
             .iter()
             .flat_map(|s| {
-                let vision = s.name() == "vision";
-                s.inputs().into_iter().map(move |t| (t.name, vision))
+                let name = match s.name().as_str() {
+                    "vision" => "vision",
+                    "grid_loc" => "grid_loc",
+                    _ => "",
+                };
+                s.inputs().into_iter().map(move |t| (t.name, name))
             })
             .collect();
         let thumbnails = log::THUMBNAIL_PERIOD_NS;
@@ -121,7 +130,11 @@ fn world(
             let taken = consumed
                 .iter()
                 .filter(|(t, _)| *t == topic.name)
-                .map(|(_, vision)| if *vision { cfg.vision.every(rate) } else { 1 })
+                .map(|(_, stage)| match *stage {
+                    "vision" => cfg.vision.every(rate),
+                    "grid_loc" => cfg.grid_loc.every(rate),
+                    _ => 1,
+                })
                 .chain(profile.records(topic).then_some(1))
                 .min();
             let thumbs = profile.subscriptions().iter().any(|t| t.name == topic.name);

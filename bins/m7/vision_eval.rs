@@ -17,7 +17,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use render::{Request, Scene};
 use serde_json::{Value, json};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use vision::eval::{RANGE_BINS, Scored, Scorer, TruthPlate};
 use vision::pipeline::{BodyPose, Output, Vision};
 
@@ -108,54 +108,19 @@ fn figures_json(s: &Scorer) -> Value {
 
 pub fn vision(a: VisionArgs) -> Result<()> {
     let (cfg, seeds, duration) = crate::eval::setup(&a.config, &a.seed, a.duration, |_| 20.0)?;
-    let mut csv = match &a.csv {
-        Some(p) => {
-            let f = std::fs::File::create(p)
-                .with_context(|| format!("cannot create the CSV file {}", p.display()))?;
-            let mut w = std::io::BufWriter::new(f);
-            writeln!(
-                w,
-                "seed,t,camera,kind,robot,range_m,visible,pixels,in_recall,detected,error_m,det_x,det_y"
-            )?;
-            Some(w)
-        }
-        None => None,
-    };
-    let (mut renderer, cams) = stack::cameras::renderer(&cfg)?;
-    let index = |name: &str| cams.iter().position(|c| c.model.name == name);
-    let colour: Vec<usize> = cfg.vision.cameras.iter().filter_map(|n| index(n)).collect();
-    let stereo = if cfg.vision.obstacles {
-        Some((
-            index("stereo_left").context("no stereo_left camera")?,
-            index("stereo_right").context("no stereo_right camera")?,
-        ))
-    } else {
-        None
-    };
-    // The pipeline sees the renderer's intrinsics (what frame headers carry).
-    let model = |i: usize| -> Result<camera::CameraModel> {
-        let mut m = cams[i].model.clone();
-        m.intrinsics = renderer.intrinsics(i).context("camera intrinsics")?;
-        Ok(m)
-    };
-    let colour_models: Vec<_> = colour.iter().map(|&i| model(i)).collect::<Result<_>>()?;
-    let stereo_models = match stereo {
-        Some((l, r)) => Some((model(l)?, model(r)?)),
-        None => None,
-    };
-    let rate = if cfg.vision.rate > 0.0 {
-        cfg.vision.rate
-    } else {
-        30.0
-    };
+    let mut csv = crate::eval::csv_writer(
+        &a.csv,
+        "seed,t,camera,kind,robot,range_m,visible,pixels,in_recall,detected,error_m,det_x,det_y",
+    )?;
+    let mut rig = VisionRig::new(&cfg)?;
+    let rate = rig.rate;
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let mut pooled = Scorer::default();
     let mut games = Vec::new();
     for &seed in &seeds {
-        let mut pcfg = cfg.vision.pipeline();
-        pcfg.rate = 0.0;
-        let mut vis = Vision::new(colour_models.clone(), stereo_models.clone(), pcfg)
-            .context("vision.toml")?;
+        let mut vis = rig.vision(&cfg)?;
+        let debug = std::env::var_os("M7_EVAL_DEBUG").is_some();
+        vis.explain(debug);
         let mut acfg = stack::sim::arena_config(&cfg, dt_ns)?;
         acfg.seed = seed;
         acfg.drone = false;
@@ -165,13 +130,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
         let frames = (duration * rate).floor() as u64;
         for k in 1..=frames {
             let t_ns = (k as f64 * 1e9 / rate).round() as u64;
-            while arena.time_ns() < t_ns {
-                arena.step();
-            }
-            let truth = arena.truth();
-            // The frame's instant lies between ticks: robots carried back to it.
-            let scene =
-                Scene::from_truth_at(&truth, (t_ns as f64 - truth.header.stamp_ns as f64) * 1e-9);
+            let (_, scene) = crate::eval::scene_at(&mut arena, t_ns);
             let t = t_ns as f64 * 1e-9;
             let (pos, att) = flight(t);
             vis.on_pose(BodyPose {
@@ -181,58 +140,16 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                 velocity: Vector3::zeros(),
                 angular_velocity: Vector3::zeros(),
             });
-            let mut wanted = colour.clone();
-            if let Some((l, r)) = stereo {
-                wanted.extend([l, r]);
-            }
-            let reqs: Vec<Request> = wanted
-                .iter()
-                .map(|&i| {
-                    let p = camera::world_from_camera(pos, att, &cams[i].model.mount);
-                    Request {
-                        camera: i,
-                        start: p,
-                        end: p,
-                        frame: k,
-                    }
-                })
-                .collect();
-            let mut outs: Vec<(usize, Option<Output>, Vec<u32>)> = Vec::new();
-            renderer.render(&scene, &reqs, true, |f| {
-                let c = &cams[f.camera];
-                let k = &c.model.intrinsics;
-                let bpp = if c.pixel_format == msgs::pixel_format::RGB8 {
-                    3
-                } else {
-                    1
-                };
-                let header = msgs::FrameHeader {
-                    header: msgs::Header {
-                        stamp_ns: t_ns,
-                        ..Default::default()
-                    },
-                    camera_id: c.model.id,
-                    width: k.width,
-                    height: k.height,
-                    stride: k.width * bpp,
-                    pixel_format: c.pixel_format,
-                    ..Default::default()
-                };
-                let out = vis.on_frame(&header, f.pixels);
-                outs.push((
-                    f.camera,
-                    out,
-                    f.ids.map(<[u32]>::to_vec).unwrap_or_default(),
-                ));
-            })?;
-            for (ci, out, ids) in &outs {
-                let ci = *ci;
-                let pose = reqs
-                    .iter()
-                    .find(|q| q.camera == ci)
-                    .map(|q| q.start)
-                    .unwrap();
-                let k = renderer.intrinsics(ci).context("camera intrinsics")?;
+            let outs = rig.frame(&mut vis, &scene, k, t_ns, pos, att)?;
+            for Seen {
+                camera: ci,
+                output: out,
+                ids,
+                pose,
+            } in &outs
+            {
+                let (ci, pose) = (*ci, *pose);
+                let k = rig.renderer.intrinsics(ci).context("camera intrinsics")?;
                 match out {
                     Some(Output::Plates(plates)) => {
                         let truth: Vec<TruthPlate> =
@@ -254,23 +171,31 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                 position: [p.position[0], p.position[1]],
                             })
                             .collect();
-                        scorer.plates(t, &cams[ci].model.name, &truth, &dets);
+                        scorer.plates(t, &rig.cams[ci].model.name, &truth, &dets);
                     }
                     Some(Output::Poles(poles)) => {
-                        // The pair's truth is the left eye's ids.
-                        let Some((l, _)) = stereo else { continue };
-                        let lpose = reqs
-                            .iter()
-                            .find(|q| q.camera == l)
-                            .map(|q| q.start)
-                            .unwrap();
-                        let Some((_, _, lids)) = outs.iter().find(|(c, _, _)| *c == l) else {
+                        // The pair's truth: the poles both eyes see (their fewer pixels),
+                        // the range from the left eye.
+                        let Some((l, r)) = rig.stereo else { continue };
+                        let (Some(left), Some(right)) = (
+                            outs.iter().find(|o| o.camera == l),
+                            outs.iter().find(|o| o.camera == r),
+                        ) else {
                             continue;
                         };
+                        let lpose = left.pose;
+                        let in_right =
+                            render::truth::pole_visibility(&right.ids, &right.pose, &scene);
                         let truth: Vec<(u32, [f64; 2], f64, u32)> =
-                            render::truth::pole_visibility(lids, &lpose, &scene)
+                            render::truth::pole_visibility(&left.ids, &lpose, &scene)
                                 .into_iter()
-                                .map(|v| (v.robot, [v.world[0], v.world[1]], v.range, v.pixels))
+                                .map(|v| {
+                                    let rp = in_right
+                                        .iter()
+                                        .find(|q| q.robot == v.robot)
+                                        .map_or(0, |q| q.pixels);
+                                    (v.robot, [v.world[0], v.world[1]], v.range, v.pixels.min(rp))
+                                })
                                 .collect();
                         let dets: Vec<Scored> = poles
                             .iter()
@@ -279,7 +204,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                 position: [p.position[0], p.position[1]],
                             })
                             .collect();
-                        if std::env::var_os("M7_EVAL_DEBUG").is_some() {
+                        if debug {
                             for p in poles.iter() {
                                 let near = truth.iter().any(|q| {
                                     (q.1[0] - p.position[0]).hypot(q.1[1] - p.position[1]) < 0.5
@@ -295,6 +220,15 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                         truth
                                     );
                                 }
+                            }
+                        }
+                        if debug
+                            && explain_misses(t, pos.as_slice(), &truth, &dets, vis.explained())
+                        {
+                            if let (Some(dir), Some(m)) =
+                                (std::env::var_os("M7_EVAL_DUMP"), vis.stereo_matcher())
+                            {
+                                dump_pair(Path::new(&dir), seed, t, m);
                             }
                         }
                         scorer.poles(t, &truth, &dets);
@@ -372,7 +306,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
     summary["seeds"] = json!(seeds);
     summary["duration_s"] = json!(duration);
     summary["rate_hz"] = json!(rate);
-    summary["adapter"] = json!(renderer.adapter());
+    summary["adapter"] = json!(rig.renderer.adapter());
     summary["games"] = Value::Array(games);
     if seeds.len() > 1 {
         let p = pooled.figures("plate", None, None);
@@ -396,4 +330,216 @@ pub fn vision(a: VisionArgs) -> Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
+}
+
+/// `M7_EVAL_DEBUG`: for each pole in the stereo view within 3 m that vision missed, the
+/// pair's points near it and the clusters there that were not poles, with the reason.
+fn explain_misses(
+    t: f64,
+    body: &[f64],
+    truth: &[(u32, [f64; 2], f64, u32)],
+    dets: &[Scored],
+    (rejected, points): (&[vision::cluster::RejectedCluster], &[[f32; 3]]),
+) -> bool {
+    let mut missed = false;
+    for p in truth.iter().filter(|p| p.2 <= 3.0 && p.3 >= 20) {
+        let hit = dets
+            .iter()
+            .any(|d| (d.position[0] - p.1[0]).hypot(d.position[1] - p.1[1]) <= 0.5);
+        if hit {
+            continue;
+        }
+        missed = true;
+        let near = |x: f64, y: f64| (x - p.1[0]).hypot(y - p.1[1]) <= 0.5;
+        let pts: Vec<_> = points
+            .iter()
+            .filter(|q| near(q[0] as f64, q[1] as f64))
+            .collect();
+        let above = pts.iter().filter(|q| q[2] >= 0.5).count();
+        let zmax = pts.iter().map(|q| q[2]).fold(f32::MIN, f32::max);
+        eprintln!(
+            "missed pole t {t:.2} body {:.2?} robot {} at {:.2?} range {:.2} px {}: {} points within 0.5 m ({} at z >= 0.5, top {:.2}) of {}",
+            body,
+            p.0,
+            p.1,
+            p.2,
+            p.3,
+            pts.len(),
+            above,
+            zmax,
+            points.len()
+        );
+        for r in rejected
+            .iter()
+            .filter(|r| (r.centroid[0] - p.1[0]).hypot(r.centroid[1] - p.1[1]) <= 1.0)
+        {
+            eprintln!(
+                "    cluster at {:.2?} ({} voxels): {:?}",
+                r.centroid, r.voxels, r.reason
+            );
+        }
+    }
+    missed
+}
+
+/// `M7_EVAL_DUMP=DIR` (with `M7_EVAL_DEBUG`): a missed pair's rectified eyes and disparity
+/// (×3) as PGM files, `DIR/s{seed}_t{t}_{left,right,disp}.pgm`.
+fn dump_pair(dir: &Path, seed: u64, t: f64, m: &vision::stereo::StereoMatcher) {
+    let (w, h) = m.size();
+    let (l, r) = m.rectified();
+    let d: Vec<u8> = m
+        .disparity()
+        .iter()
+        .map(|&v| {
+            if v.is_finite() {
+                (v * 3.0).clamp(0.0, 255.0) as u8
+            } else {
+                0
+            }
+        })
+        .collect();
+    for (name, px) in [("left", l), ("right", r), ("disp", &d[..])] {
+        let path = dir.join(format!("s{seed}_t{t:.2}_{name}.pgm"));
+        let mut bytes = format!("P5\n{w} {h}\n255\n").into_bytes();
+        bytes.extend_from_slice(px);
+        if let Err(e) = std::fs::write(&path, bytes) {
+            eprintln!("cannot write {}: {e}", path.display());
+        }
+    }
+}
+
+/// What one camera of [`VisionRig::frame`] gave: its index in the rig, vision's output on its
+/// frame, the renderer's per-pixel ids, and the camera's pose.
+pub(crate) struct Seen {
+    pub camera: usize,
+    pub output: Option<Output>,
+    pub ids: Vec<u32>,
+    pub pose: camera::CameraPose,
+}
+
+/// The renderer and the cameras vision reads (`vision.toml`: the colour cameras, the stereo
+/// pair), for the evaluations that render a flight and run vision on it.
+pub(crate) struct VisionRig {
+    pub renderer: render::Renderer,
+    pub cams: Vec<render::RenderCamera>,
+    pub colour: Vec<usize>,
+    pub stereo: Option<(usize, usize)>,
+    colour_models: Vec<camera::CameraModel>,
+    stereo_models: Option<(camera::CameraModel, camera::CameraModel)>,
+    /// Frames per second vision takes (`vision.rate`, 0: 30) `[Hz]`.
+    pub rate: f64,
+}
+
+impl VisionRig {
+    pub fn new(cfg: &crate::config::Config) -> Result<VisionRig> {
+        let (renderer, cams) = stack::cameras::renderer(cfg)?;
+        let index = |name: &str| cams.iter().position(|c| c.model.name == name);
+        let colour: Vec<usize> = cfg.vision.cameras.iter().filter_map(|n| index(n)).collect();
+        let stereo = if cfg.vision.obstacles {
+            Some((
+                index("stereo_left").context("no stereo_left camera")?,
+                index("stereo_right").context("no stereo_right camera")?,
+            ))
+        } else {
+            None
+        };
+        // The pipeline sees the renderer's intrinsics (what frame headers carry).
+        let model = |i: usize| -> Result<camera::CameraModel> {
+            let mut m = cams[i].model.clone();
+            m.intrinsics = renderer.intrinsics(i).context("camera intrinsics")?;
+            Ok(m)
+        };
+        let colour_models: Vec<_> = colour.iter().map(|&i| model(i)).collect::<Result<_>>()?;
+        let stereo_models = match stereo {
+            Some((l, r)) => Some((model(l)?, model(r)?)),
+            None => None,
+        };
+        let rate = if cfg.vision.rate > 0.0 {
+            cfg.vision.rate
+        } else {
+            30.0
+        };
+        Ok(VisionRig {
+            renderer,
+            cams,
+            colour,
+            stereo,
+            colour_models,
+            stereo_models,
+            rate,
+        })
+    }
+
+    /// A fresh pipeline for these cameras that takes every frame it is given.
+    pub fn vision(&self, cfg: &crate::config::Config) -> Result<Vision> {
+        let mut pcfg = cfg.vision.pipeline();
+        pcfg.rate = 0.0;
+        Vision::new(self.colour_models.clone(), self.stereo_models.clone(), pcfg)
+            .context("vision.toml")
+    }
+
+    /// Renders vision's cameras for a body at `pos` (world ENU `[m]`) with attitude `att` at
+    /// `t_ns` (frame number `k`) and gives each frame to `vis` (its pose must be given first).
+    pub fn frame(
+        &mut self,
+        vis: &mut Vision,
+        scene: &Scene,
+        k: u64,
+        t_ns: u64,
+        pos: Vector3<f64>,
+        att: UnitQuaternion<f64>,
+    ) -> Result<Vec<Seen>> {
+        let mut wanted = self.colour.clone();
+        if let Some((l, r)) = self.stereo {
+            wanted.extend([l, r]);
+        }
+        let cams = &self.cams;
+        let reqs: Vec<Request> = wanted
+            .iter()
+            .map(|&i| {
+                let p = camera::world_from_camera(pos, att, &cams[i].model.mount);
+                Request {
+                    camera: i,
+                    start: p,
+                    end: p,
+                    frame: k,
+                }
+            })
+            .collect();
+        let mut outs = Vec::new();
+        self.renderer.render(scene, &reqs, true, |f| {
+            let c = &cams[f.camera];
+            let k = &c.model.intrinsics;
+            let bpp = if c.pixel_format == msgs::pixel_format::RGB8 {
+                3
+            } else {
+                1
+            };
+            let header = msgs::FrameHeader {
+                header: msgs::Header {
+                    stamp_ns: t_ns,
+                    ..Default::default()
+                },
+                camera_id: c.model.id,
+                width: k.width,
+                height: k.height,
+                stride: k.width * bpp,
+                pixel_format: c.pixel_format,
+                ..Default::default()
+            };
+            let output = vis.on_frame(&header, f.pixels);
+            let pose = reqs
+                .iter()
+                .find(|q| q.camera == f.camera)
+                .map(|q| q.start)
+                .expect("a frame of a requested camera");
+            outs.push(Seen {
+                camera: f.camera,
+                output,
+                ids: f.ids.map(<[u32]>::to_vec).unwrap_or_default(),
+                pose,
+            });
+        })?;
+        Ok(outs)
+    }
 }

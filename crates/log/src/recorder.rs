@@ -68,6 +68,7 @@ struct Viz {
     tf: u16,
     drone_truth: u16,
     odometry: u16,
+    grid_fix: u16,
     robots: u16,
     tracks: u16,
     trajectory: u16,
@@ -190,6 +191,12 @@ impl<W: Write + Seek> McapRecorder<W> {
             odometry: json_channel(
                 &mut writer,
                 "/viz/odometry",
+                "foxglove.PoseInFrame",
+                foxglove::pose_in_frame_schema(),
+            )?,
+            grid_fix: json_channel(
+                &mut writer,
+                "/viz/grid_fix",
                 "foxglove.PoseInFrame",
                 foxglove::pose_in_frame_schema(),
             )?,
@@ -385,6 +392,13 @@ impl<W: Write + Seek> McapRecorder<W> {
             self.write_json_text(self.viz.tf, "/tf", ns, &tf)?;
             let pose = foxglove::pose_in_frame(ns, "world", o.position, o.orientation);
             self.write_json_text(self.viz.odometry, "/viz/odometry", ns, &pose)?;
+        } else if let Some(g) = r.get(msgs::topics::GRID_FIX)
+            && g.valid == 1
+        {
+            // The fix's pose (its yaw about z; grid_loc gives no roll or pitch).
+            let (s, c) = (0.5 * g.yaw).sin_cos();
+            let pose = foxglove::pose_in_frame(ns, "world", g.position, [0.0, 0.0, s, c]);
+            self.write_json_text(self.viz.grid_fix, "/viz/grid_fix", ns, &pose)?;
         } else if let Some(t) = r.get(msgs::topics::TRACKS)
             && self
                 .last_tracks_scene

@@ -263,14 +263,17 @@ pod_struct! {
         pub yaw: f32,
         /// Upper triangle (10) of the 4×4 covariance over (x, y, z `[m]`, yaw `[rad]`).
         pub covariance: [f32; 10],
-        /// Grid intersections matched `[-]`.
+        /// Grid line points matched (inliers of the fit; the grid's nodes are not needed
+        /// apart) `[-]`.
         pub nodes_matched: u32,
         /// RMS reprojection residual `[px]`.
         pub residual_px: f32,
-        /// 1 when the fix is valid, 0 otherwise.
+        /// 1 when the fix is valid, 0 otherwise (position, yaw and covariance NaN).
         pub valid: u32,
-        /// Reserved, always 0.
-        pub reserved: u32,
+        /// Why there is no fix (0 with one): `grid_loc::NoFix::code` 1-8 (frame, no_prior,
+        /// height, tilt, few_points, ambiguous, diverged, poor_fit), 9 the filter found the
+        /// cell ambiguous, 10 the filter gated the fix out.
+        pub reason: u32,
     }
 }
 
@@ -956,7 +959,7 @@ messages! {
     Imu = "m7_msgs/Imu" v 1,
     Range = "m7_msgs/Range" v 1,
     Odometry = "m7_msgs/Odometry" v 1,
-    GridFix = "m7_msgs/GridFix" v 1,
+    GridFix = "m7_msgs/GridFix" v 2,
     Targets = "m7_msgs/Targets" v 1,
     Obstacles = "m7_msgs/Obstacles" v 1,
     Tracks = "m7_msgs/Tracks" v 1,

@@ -9,6 +9,7 @@
 //! | `demo_flight` (`flight.mode = "square"`, instead of `mission`) | `vehicle_status`, `vehicle_local_position`, `vehicle_command_ack` | `decision`, `vehicle_command` |
 //! | `traj` | `decision`, `vehicle_local_position` | `trajectory`, `setpoint` |
 //! | `vision` (`vision.detections = "vision"`, not with `tracking.perfect_info`) | `vehicle_local_position`, `camera/front`, `camera/left`, `camera/right`, `camera/back`, `camera/stereo_left`, `camera/stereo_right` (as `vision.toml` names them) | `targets`, `obstacles` |
+//! | `grid_loc` (`grid_loc.enabled`, when rendering) | `vehicle_local_position`, `range`, `camera/down` | `grid_fix` |
 //! | `ukf` (not with `tracking.perfect_info`: the simulator publishes `tracks`) | `targets`, `obstacles`, `vehicle_local_position`, `maneuver` | `tracks` |
 //!
 //! No companion stage reads the simulator's `truth` or `events` (a test checks it). The
@@ -17,6 +18,7 @@
 
 use crate::config::Config;
 use crate::demo::{DemoConfig, DemoStage};
+use crate::grid_stage::GridStage;
 use crate::mission_stage::MissionStage;
 use crate::tracking::UkfStage;
 use crate::traj_stage::TrajStage;
@@ -92,6 +94,9 @@ pub fn companion(cfg: &Config, link: AutopilotLink) -> Result<Vec<Box<dyn Stage>
             stages.push(Box::new(TrajStage::new(cfg)?));
         }
         _ => tracing::warn!("mission.flight.mode = \"off\": the drone does not fly"),
+    }
+    if cfg.grid_loc.enabled {
+        stages.push(Box::new(GridStage::new(cfg)?));
     }
     if !cfg.mission.tracking.perfect_info {
         if cfg.vision.runs() {

@@ -291,12 +291,39 @@ pub struct Config {
     pub mission: Mission,
     pub mavlink: Mavlink,
     pub vision: VisionSettings,
+    pub grid_loc: GridLocSettings,
     #[serde(skip)]
     pub dir: PathBuf,
 }
 
-const FILES: [&str; 6] = [
-    "arena", "vehicle", "cameras", "mission", "mavlink", "vision",
+/// Grid localization (`grid_loc.toml`): whether the stage runs, how often, the locator's and
+/// the filter's settings (validated by the `grid_loc` crate).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridLocSettings {
+    /// Run the grid_loc stage on the `down` camera when rendering `[-]`.
+    pub enabled: bool,
+    /// Frames per second it takes of `down` `[Hz]` (0: every frame, 150 Hz).
+    pub rate: f64,
+    /// The locator.
+    pub locator: grid_loc::GridConfig,
+    /// The filter fusing fixes with the vehicle's own motion.
+    pub filter: grid_loc::filter::FilterConfig,
+}
+
+impl GridLocSettings {
+    /// Every how many frames of `down` at `camera_rate` `[Hz]` the stage takes one.
+    pub fn every(&self, camera_rate: f64) -> u64 {
+        if self.rate > 0.0 {
+            (camera_rate / self.rate).round().max(1.0) as u64
+        } else {
+            1
+        }
+    }
+}
+
+const FILES: [&str; 7] = [
+    "arena", "vehicle", "cameras", "mission", "mavlink", "vision", "grid_loc",
 ];
 
 /// The folder holding the TOML files: `--config-dir`, else `./assets`, else the source tree's.
@@ -433,9 +460,9 @@ impl Config {
                 Some(toml::Value::Table(t)) => {
                     tables.insert(f, t);
                 }
-                // Logs from before vision.toml existed: today's defaults.
-                None if f == "vision" => {
-                    let p = default_dir().join("vision.toml");
+                // Logs from before vision.toml (grid_loc.toml) existed: today's defaults.
+                None if f == "vision" || f == "grid_loc" => {
+                    let p = default_dir().join(format!("{f}.toml"));
                     let text = std::fs::read_to_string(&p)
                         .with_context(|| format!("cannot read {}", p.display()))?;
                     let t: toml::Table =
@@ -511,6 +538,7 @@ impl Config {
             mission: typed(dir, "mission", &tables["mission"])?,
             mavlink: typed(dir, "mavlink", &tables["mavlink"])?,
             vision: typed(dir, "vision", &tables["vision"])?,
+            grid_loc: typed(dir, "grid_loc", &tables["grid_loc"])?,
             dir: dir.to_path_buf(),
         };
         cfg.validate()?;
@@ -858,6 +886,34 @@ impl Config {
             c.errors
                 .push(format!("{}: {e}", self.dir.join("vision.toml").display()));
         }
+        let g = &self.grid_loc;
+        c.range("grid_loc", "rate", g.rate, 0.0, 1000.0, "Hz");
+        if let Err(e) = g.locator.validate() {
+            c.errors
+                .push(format!("{}: {e}", self.dir.join("grid_loc.toml").display()));
+        }
+        let f = &g.filter;
+        for (k, x, lo, hi, u) in [
+            (
+                "filter.position_walk",
+                f.position_walk,
+                1e-6,
+                10.0,
+                "m/sqrt(s)",
+            ),
+            (
+                "filter.yaw_walk_deg",
+                f.yaw_walk_deg,
+                1e-6,
+                90.0,
+                "deg/sqrt(s)",
+            ),
+            ("filter.commit", f.commit, 0.5, 0.999999, ""),
+            ("filter.gate", f.gate, 0.1, 100.0, ""),
+            ("filter.spacing", f.spacing, 0.1, 10.0, "m"),
+        ] {
+            c.range("grid_loc", k, x, lo, hi, u);
+        }
         if let Err(e) = l.fly_url.parse::<mavlink_link::Endpoint>() {
             c.errors.push(format!(
                 "{}: `fly_url`: {e}",
@@ -892,6 +948,7 @@ impl Config {
         all.insert("mission".into(), toml::Value::try_from(&self.mission)?);
         all.insert("mavlink".into(), toml::Value::try_from(&self.mavlink)?);
         all.insert("vision".into(), toml::Value::try_from(&self.vision)?);
+        all.insert("grid_loc".into(), toml::Value::try_from(&self.grid_loc)?);
         Ok(toml::to_string_pretty(&all)?)
     }
 }

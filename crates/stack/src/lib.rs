@@ -15,6 +15,7 @@ pub mod cameras;
 pub mod companion;
 pub mod config;
 pub mod demo;
+pub mod grid_stage;
 pub mod mission_stage;
 pub mod replay;
 pub mod sim;

@@ -217,7 +217,8 @@ pub fn tracks_message(tracker: &Tracker, stamp_ns: u64) -> Tracks {
     m
 }
 
-fn detections_of_targets(t: &Targets) -> Vec<Detection> {
+/// The tracker's detections of a `targets` message (red and green plates).
+pub fn detections_of_targets(t: &Targets) -> Vec<Detection> {
     t.detections
         .iter()
         .take(t.count as usize)
@@ -236,7 +237,8 @@ fn detections_of_targets(t: &Targets) -> Vec<Detection> {
         .collect()
 }
 
-fn detections_of_obstacles(o: &Obstacles) -> Vec<Detection> {
+/// The tracker's detections of an `obstacles` message.
+pub fn detections_of_obstacles(o: &Obstacles) -> Vec<Detection> {
     o.detections
         .iter()
         .take(o.count as usize)

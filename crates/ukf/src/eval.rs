@@ -430,16 +430,40 @@ impl Evaluation {
             UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
         );
         let (dets, fa) = self.model.detect(truth, &footprint, &mut self.rng);
-        self.detections += (dets.len() - fa) as u64;
-        self.false_alarms += fa as u64;
-        let dt = t - self.tracker.time();
-        self.tracker.predict(dt);
-        self.tracker.update(Frame {
+        let look = Frame {
             detections: &dets,
             footprint: &footprint,
             classes: &crate::tracker::ALL_CLASSES,
-        });
-        self.score(t, truth, &footprint);
+        };
+        self.frame_detected(truth, &[look], &footprint, fa);
+    }
+
+    /// One frame at the truth's game time with detections from elsewhere (a detector on
+    /// rendered frames, `m7 eval tracking --detections vision`): `looks` are its perception
+    /// cycles (detections, where they looked, which classes), `scored_in` the footprint a
+    /// robot counts as in view in (the targets'), `false_alarms` how many of the detections
+    /// matched no robot. Tracks, then scores.
+    pub fn frame_detected(
+        &mut self,
+        truth: &Truth,
+        looks: &[Frame<'_>],
+        scored_in: &Footprint,
+        false_alarms: usize,
+    ) {
+        let t = truth.game_time as f64;
+        let found: usize = looks.iter().map(|l| l.detections.len()).sum();
+        self.detections += found.saturating_sub(false_alarms) as u64;
+        self.false_alarms += false_alarms as u64;
+        let dt = t - self.tracker.time();
+        self.tracker.predict(dt);
+        for look in looks {
+            self.tracker.update(Frame {
+                detections: look.detections,
+                footprint: look.footprint,
+                classes: look.classes,
+            });
+        }
+        self.score(t, truth, scored_in);
         self.frames += 1;
         self.last_t = t;
     }

@@ -37,7 +37,9 @@ pub struct ClusterConfig {
     /// Larger than `tolerance`: the matcher's points along a pole's edges come in streaks with
     /// gaps (where the background matches the pole's shade).
     pub vertical_tolerance: f32,
-    /// Least number of voxels of a cluster at or above `min_pole_height` for a pole `[-]` (≥ 1).
+    /// Least number of voxels of a cluster at or above `min_pole_height` for a pole `[-]` (≥ 1),
+    /// unless it has `dense_points`, 60 or more per voxel (a pole within a metre: its few
+    /// edge voxels hold hundreds of points).
     pub min_points: usize,
     /// Least number of stereo points in those voxels `[-]`: a real pole's edge streaks fill
     /// their voxels (several points each even at 6 m), scattered mismatches do not.
@@ -47,13 +49,21 @@ pub struct ClusterConfig {
     pub min_pole_height: f32,
     /// Least vertical extent of a pole's points `[m]` (≥ 0), unless it has `dense_points`.
     pub min_extent: f32,
-    /// A cluster with at least this many stereo points at or above `min_pole_height` needs no
-    /// vertical extent `[-]` (≥ 1): a near pole seen from above shows little more than its
+    /// A cluster with at least this many stereo points at or above `min_pole_height` needs
+    /// neither `min_points` voxels nor vertical extent `[-]` (≥ 1): a near pole seen from above shows little more than its
     /// top, whose disc is textured while its edges may barely stand out from the floor.
     pub dense_points: usize,
+    /// A cluster whose voxels all lie at or above this height needs neither `min_points`
+    /// voxels (3 do) nor `min_extent` `[m]` (≥ `min_pole_height`): only a pole's top reaches
+    /// there (poles stand 1-2 m; robots 0.1 m), and from above or close by the top is all
+    /// the matcher finds of a pole whose shade is the floor's. The mismatches of `m7 eval
+    /// vision` seeds 1-5 all lay below 1.1 m.
+    pub top_height: f32,
     /// Points below this height (world ENU z) are the floor or robot bodies `[m]`.
     pub ground_cut: f32,
-    /// Points above this height are dropped `[m]` (> `min_pole_height`).
+    /// Points above this height are dropped `[m]` (> `min_pole_height`). The arena's poles
+    /// stand 1–2 m tall; with the stereo pair's `crop_rows`, a drone above this height matches
+    /// no row over the horizon.
     pub max_height: f32,
     /// Points farther than this from the camera, horizontally, are dropped `[m]` (> 0).
     pub max_range: f32,
@@ -88,8 +98,9 @@ impl Default for ClusterConfig {
             min_pole_height: 0.5,
             min_extent: 0.25,
             dense_points: 120,
+            top_height: 1.2,
             ground_cut: 0.2,
-            max_height: 3.0,
+            max_height: 2.5,
             max_range: 6.5,
             max_radius: 0.25,
             surface_offset: 0.0,
@@ -101,10 +112,20 @@ impl Default for ClusterConfig {
 }
 
 impl ClusterConfig {
+    /// Where points are kept (heights `ground_cut ..= max_height` within `max_range`): the
+    /// stereo rows worth matching ([`crate::stereo::StereoMatcher::rows_seeing`]).
+    pub fn volume(&self) -> crate::stereo::Volume {
+        crate::stereo::Volume {
+            z_min: self.ground_cut as f64,
+            z_max: self.max_height as f64,
+            range: self.max_range as f64,
+        }
+    }
+
     /// Checks every field's range (the error names the field).
     pub fn validate(&self) -> Result<(), crate::VisionError> {
         let fin = |v: f32| v.is_finite();
-        let checks: [(bool, &str, f32, &str); 15] = [
+        let checks: [(bool, &str, f32, &str); 16] = [
             (
                 fin(self.voxel) && (0.005..=1.0).contains(&self.voxel),
                 "voxel",
@@ -140,6 +161,12 @@ impl ClusterConfig {
                 "min_extent",
                 self.min_extent,
                 ">= 0 m",
+            ),
+            (
+                fin(self.top_height) && self.top_height >= self.min_pole_height,
+                "top_height",
+                self.top_height,
+                ">= min_pole_height",
             ),
             (
                 fin(self.ground_cut),
@@ -237,6 +264,53 @@ struct Voxel {
 /// Sorted by horizontal distance from the camera. An invalid `cfg` gives no poles (check it
 /// with [`ClusterConfig::validate`]).
 pub fn poles(points_cam: &[[f32; 3]], camera_pose: &CameraPose, cfg: &ClusterConfig) -> Vec<Pole> {
+    poles_explained(points_cam, camera_pose, cfg, None)
+}
+
+/// Why a cluster of the point cloud is not a pole (see [`poles_explained`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rejected {
+    /// Fewer than `min_points` voxels or `min_stereo_points` points above `min_pole_height`.
+    Sparse {
+        /// Voxels at or above `min_pole_height` `[-]`.
+        voxels: usize,
+        /// Stereo points in them `[-]`.
+        points: u32,
+        /// Their vertical extent `[m]`.
+        extent: f64,
+    },
+    /// Vertical extent under `min_extent` and fewer than `dense_points` points.
+    Short {
+        /// Extent of the voxels at or above `min_pole_height` `[m]`.
+        extent: f64,
+        /// Stereo points in them `[-]`.
+        points: u32,
+    },
+    /// Half-width across the line of sight over `max_radius` `[m]`.
+    Wide(f64),
+    /// Mostly inside a nearer pole's silhouette.
+    Phantom,
+}
+
+/// A cluster that is not a pole: the mean of its voxels (world ENU) `[m]`, its voxels and why.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RejectedCluster {
+    /// Mean of the cluster's voxels (all heights), world ENU `[m]`.
+    pub centroid: [f64; 3],
+    /// Voxels in the cluster `[-]`.
+    pub voxels: usize,
+    /// Why.
+    pub reason: Rejected,
+}
+
+/// [`poles`], and when `rejected` is given, every cluster that did not become a pole with the
+/// reason (the evaluation's diagnostics; the same code path).
+pub fn poles_explained(
+    points_cam: &[[f32; 3]],
+    camera_pose: &CameraPose,
+    cfg: &ClusterConfig,
+    mut rejected: Option<&mut Vec<RejectedCluster>>,
+) -> Vec<Pole> {
     if cfg.validate().is_err() {
         return Vec::new();
     }
@@ -279,8 +353,8 @@ pub fn poles(points_cam: &[[f32; 3]], camera_pose: &CameraPose, cfg: &ClusterCon
         let mut s = [0f64; 3];
         let mut n = 0u32;
         while i < keyed.len() && keyed[i].0 == k {
-            for a in 0..3 {
-                s[a] += keyed[i].1[a] as f64;
+            for (a, v) in s.iter_mut().zip(keyed[i].1) {
+                *a += v as f64;
             }
             n += 1;
             i += 1;
@@ -331,13 +405,24 @@ pub fn poles(points_cam: &[[f32; 3]], camera_pose: &CameraPose, cfg: &ClusterCon
                     }
                 });
         }
-        if let Some(p) = pole_of(&voxels, &queue, c, cfg) {
-            let members: Vec<[f32; 3]> = queue
-                .iter()
-                .map(|&m| voxels[m as usize].p)
-                .filter(|p| p[2] >= cfg.min_pole_height)
-                .collect();
-            out.push((p, members));
+        match pole_of(&voxels, &queue, c, cfg) {
+            Ok(p) => {
+                let members: Vec<[f32; 3]> = queue
+                    .iter()
+                    .map(|&m| voxels[m as usize].p)
+                    .filter(|p| p[2] >= cfg.min_pole_height)
+                    .collect();
+                out.push((p, members));
+            }
+            Err(reason) => {
+                if let Some(r) = rejected.as_deref_mut() {
+                    r.push(RejectedCluster {
+                        centroid: centroid(&voxels, &queue),
+                        voxels: queue.len(),
+                        reason,
+                    });
+                }
+            }
         }
     }
     // 4. Nearest first.
@@ -361,6 +446,12 @@ pub fn poles(points_cam: &[[f32; 3]], camera_pose: &CameraPose, cfg: &ClusterCon
             .any(|(q, _)| shadowed_share(q, &members, c, cfg) >= SHADOWED_SHARE);
         if !hidden {
             kept.push((p, members));
+        } else if let Some(r) = rejected.as_deref_mut() {
+            r.push(RejectedCluster {
+                centroid: p.position,
+                voxels: members.len(),
+                reason: Rejected::Phantom,
+            });
         }
     }
     kept.into_iter().map(|(p, _)| p).collect()
@@ -404,7 +495,35 @@ fn shadowed_share(q: &Pole, points: &[[f32; 3]], cam: [f32; 3], cfg: &ClusterCon
 }
 
 /// The pole of one cluster (voxel indices `members`), if it is one.
-fn pole_of(voxels: &[Voxel], members: &[u32], cam: [f32; 3], cfg: &ClusterConfig) -> Option<Pole> {
+/// Stereo points per voxel above which a cluster of `dense_points` needs fewer than
+/// `min_points` voxels `[-]`: a pole within a metre (a 5 cm voxel spans 18 px or more) puts
+/// 75-92 points in each of its 5-7 voxels in `m7 eval vision` seed 5 at 22.2 s; the densest
+/// mismatch seen (the floor grid aliased, 0.7 m ahead, tests/stereo.rs) 51.
+const NEAR_POINTS_PER_VOXEL: f64 = 60.0;
+
+/// …or that spans this much vertically `[m]` (a near pole's edge: 0.21 m, 33 points per voxel
+/// in tests/stereo.rs at 0.5 m with 11 px blocks; the aliased mismatch 0.04 m).
+const NEAR_MIN_EXTENT: f64 = 0.15;
+
+/// Fewest voxels of a pole's top seen alone (`top_height`) `[-]`.
+const TOP_MIN_VOXELS: usize = 3;
+
+fn centroid(voxels: &[Voxel], members: &[u32]) -> [f64; 3] {
+    let mut s = [0f64; 3];
+    for &m in members {
+        for (a, v) in s.iter_mut().zip(voxels[m as usize].p) {
+            *a += v as f64;
+        }
+    }
+    s.map(|v| v / members.len().max(1) as f64)
+}
+
+fn pole_of(
+    voxels: &[Voxel],
+    members: &[u32],
+    cam: [f32; 3],
+    cfg: &ClusterConfig,
+) -> Result<Pole, Rejected> {
     let mut top = f64::MIN;
     let (mut zlo, mut zhi) = (f64::MAX, f64::MIN);
     let (mut sx, mut sy, mut sw) = (0f64, 0f64, 0f64);
@@ -423,12 +542,24 @@ fn pole_of(voxels: &[Voxel], members: &[u32], cam: [f32; 3], cfg: &ClusterConfig
             sw += 1.0;
         }
     }
-    if count < cfg.min_points || (points as usize) < cfg.min_stereo_points {
-        return None;
+    // A pole within a metre fills few voxels with many points each; a cluster wholly above
+    // `top_height` is a pole's top (nothing else in the arena reaches there).
+    let near = (points as usize) >= cfg.dense_points
+        && (points as f64 >= NEAR_POINTS_PER_VOXEL * count as f64 || zhi - zlo >= NEAR_MIN_EXTENT);
+    let high = zlo >= cfg.top_height as f64 && count >= TOP_MIN_VOXELS;
+    if (points as usize) < cfg.min_stereo_points || (count < cfg.min_points && !near && !high) {
+        return Err(Rejected::Sparse {
+            voxels: count,
+            points,
+            extent: zhi - zlo,
+        });
     }
     let (mx, my) = (sx / sw, sy / sw);
-    if zhi - zlo < cfg.min_extent as f64 && (points as usize) < cfg.dense_points {
-        return None;
+    if zhi - zlo < cfg.min_extent as f64 && (points as usize) < cfg.dense_points && !high {
+        return Err(Rejected::Short {
+            extent: zhi - zlo,
+            points,
+        });
     }
     // Line of sight (horizontal) and across it.
     let (dx, dy) = (mx - cam[0] as f64, my - cam[1] as f64);
@@ -451,7 +582,7 @@ fn pole_of(voxels: &[Voxel], members: &[u32], cam: [f32; 3], cfg: &ClusterConfig
     }
     let radius = 0.5 * (hi - lo);
     if radius > cfg.max_radius as f64 {
-        return None;
+        return Err(Rejected::Wide(radius));
     }
     let n = sw;
     let s2 = (cfg.position_sigma as f64).powi(2);
@@ -459,7 +590,7 @@ fn pole_of(voxels: &[Voxel], members: &[u32], cam: [f32; 3], cfg: &ClusterConfig
     let k = 1.0 / (n * (n - 1.0).max(1.0));
     let covariance = [cxx * k + s2, cxy * k, cxy * k, cyy * k + s2];
     let off = cfg.surface_offset as f64;
-    Some(Pole {
+    Ok(Pole {
         position: [mx + ux * off, my + uy * off, 0.0],
         radius,
         height: top,

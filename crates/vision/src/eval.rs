@@ -13,8 +13,8 @@
 //! - position errors: horizontal distance of matched detections from the plate's centre.
 //!
 //! # Obstacles
-//! Truth is every pole with at least [`POLE_MIN_PIXELS`] pixels in the stereo left eye's id
-//! buffer; detections match poles within [`POLE_MATCH_RADIUS`] (horizontal, at floor level).
+//! Truth is every pole with at least [`POLE_MIN_PIXELS`] pixels in each eye's id buffer of
+//! the stereo pair (a pole only one eye sees cannot be triangulated); detections match poles within [`POLE_MATCH_RADIUS`] (horizontal, at floor level).
 //! Recall is over poles within [`RECALL_RANGE`] (horizontal) of the camera.
 
 /// Largest distance of a detection from a truth plate it matches `[m]`.
@@ -177,7 +177,7 @@ impl Scorer {
     }
 
     /// Scores one stereo pair at `t` `[s]`: truth poles `(robot, floor xy [m], horizontal range
-    /// [m], pixels [px])` and the detections (colour 0).
+    /// [m], pixels [px], the fewer of the two eyes')` and the detections (colour 0).
     pub fn poles(&mut self, t: f64, truth: &[(u32, [f64; 2], f64, u32)], dets: &[Scored]) {
         self.stereo_frames += 1;
         let seen: Vec<_> = truth.iter().filter(|p| p.3 >= POLE_MIN_PIXELS).collect();

@@ -14,6 +14,8 @@
 //! - [`pipeline`]: pose and frames in, `targets` and `obstacles` out (what the stage runs).
 //! - [`eval`]: scoring against the renderer's truth (`m7 eval vision`).
 #![warn(missing_docs)]
+// `!(a <= b)` is how NaN is turned away here (a NaN fails every comparison): deliberate.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod cluster;
 pub mod eval;

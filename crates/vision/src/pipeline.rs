@@ -12,7 +12,7 @@
 //! - [`targets_message`], [`obstacles_message`]: the messages of one stamp, a plate seen by
 //!   two cameras merged (the smaller covariance kept).
 
-use crate::cluster::{ClusterConfig, Pole, poles};
+use crate::cluster::{ClusterConfig, Pole, RejectedCluster, poles, poles_explained};
 use crate::plates::{Plate, PlateConfig, PlateDetector, PoseCovariance};
 use crate::stereo::{StereoConfig, StereoMatcher};
 use crate::{Frame, VisionError};
@@ -193,6 +193,9 @@ pub struct Vision {
     last_error: Option<String>,
     /// Stamp of the last frame taken, per camera id `[ns]`.
     last_taken: Vec<(u32, u64)>,
+    /// Diagnostics ([`Vision::explain`]): the last pair's clusters that were not poles, and
+    /// its point cloud in the world frame.
+    explain: Option<(Vec<RejectedCluster>, Vec<[f32; 3]>)>,
 }
 
 impl Vision {
@@ -224,6 +227,7 @@ impl Vision {
             detections: [0; 2],
             last_error: None,
             last_taken: Vec::new(),
+            explain: None,
         })
     }
 
@@ -382,13 +386,50 @@ impl Vision {
         };
         let cluster = self.cfg.cluster;
         let rig = self.stereo.as_mut()?;
-        let found = match rig.matcher.points(&lf, &rf) {
-            Ok(points) => poles(points, &pose, &cluster),
+        let rows = if rig.matcher.config().crop_rows {
+            rig.matcher
+                .rows_seeing(&pose, cluster.volume(), rig.matcher.config().crop_margin)
+        } else {
+            0..kl.height as usize
+        };
+        let found = match rig.matcher.points_in_rows(&lf, &rf, rows) {
+            Ok(points) => match self.explain.as_mut() {
+                None => poles(points, &pose, &cluster),
+                Some((rejected, world)) => {
+                    rejected.clear();
+                    world.clear();
+                    world.extend(points.iter().map(|p| {
+                        let w = pose.rotation * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+                            + pose.position;
+                        [w.x as f32, w.y as f32, w.z as f32]
+                    }));
+                    poles_explained(points, &pose, &cluster, Some(rejected))
+                }
+            },
             Err(e) => return self.skip(e),
         };
         self.processed[1] += 1;
         self.detections[1] += found.len() as u64;
         Some(Output::Poles(found))
+    }
+
+    /// Keep, per stereo pair, the clusters that were not poles and the point cloud (world
+    /// ENU) for [`Vision::explained`]: the evaluation's diagnostics, off by default.
+    pub fn explain(&mut self, on: bool) {
+        self.explain = on.then(Default::default);
+    }
+
+    /// The last pair's clusters that were not poles, and its points (world ENU) `[m]`; empty
+    /// unless [`Vision::explain`] is on.
+    pub fn explained(&self) -> (&[RejectedCluster], &[[f32; 3]]) {
+        self.explain
+            .as_ref()
+            .map_or((&[], &[]), |(r, w)| (r.as_slice(), w.as_slice()))
+    }
+
+    /// The stereo matcher (its last pair's rectified images and disparity), if there is a pair.
+    pub fn stereo_matcher(&self) -> Option<&StereoMatcher> {
+        self.stereo.as_ref().map(|r| &r.matcher)
     }
 
     /// Frames skipped so far, by reason.

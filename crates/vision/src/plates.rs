@@ -692,15 +692,15 @@ impl PlateDetector {
             top = top.min(run.y);
             bottom = bottom.max(run.y);
             let y = run.y as f64;
-            if run.x0 > 0 {
-                if let Some(p) = on_plane(k, pose, [run.x0 as f64 - 0.5, y], h) {
-                    pts.push(p.xy());
-                }
+            if run.x0 > 0
+                && let Some(p) = on_plane(k, pose, [run.x0 as f64 - 0.5, y], h)
+            {
+                pts.push(p.xy());
             }
-            if run.x1 + 1 < w {
-                if let Some(p) = on_plane(k, pose, [run.x1 as f64 + 0.5, y], h) {
-                    pts.push(p.xy());
-                }
+            if run.x1 + 1 < w
+                && let Some(p) = on_plane(k, pose, [run.x1 as f64 + 0.5, y], h)
+            {
+                pts.push(p.xy());
             }
         }
         // The top and bottom rows' pixels, unless on the border.
@@ -828,14 +828,13 @@ fn inside_fraction(k: &camera::Intrinsics, pose: &CameraPose, c: Vector3<f64>, r
             }
             all += 1;
             let p = c + Vector3::new(x, y, 0.0);
-            if let Some(px) = k.project(pose.to_camera(p.into())) {
-                if px[0] >= -0.5
-                    && px[1] >= -0.5
-                    && px[0] <= k.width as f64 - 0.5
-                    && px[1] <= k.height as f64 - 0.5
-                {
-                    inside += 1;
-                }
+            if let Some(px) = k.project(pose.to_camera(p.into()))
+                && px[0] >= -0.5
+                && px[1] >= -0.5
+                && px[0] <= k.width as f64 - 0.5
+                && px[1] <= k.height as f64 - 0.5
+            {
+                inside += 1;
             }
         }
     }

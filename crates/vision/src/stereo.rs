@@ -19,7 +19,7 @@
 //! All buffers live in the [`StereoMatcher`]: the per-frame path allocates nothing.
 
 use crate::{Frame, VisionError};
-use camera::CameraModel;
+use camera::{CameraModel, CameraPose};
 use nalgebra::{Matrix3, Vector3};
 
 /// How the disparity between integer steps is found from the costs `c₋, c₀, c₊` at the best
@@ -74,13 +74,21 @@ pub struct StereoConfig {
     /// Disparity is computed (and a point emitted) at every `point_step`-th pixel of every
     /// `point_step`-th row `[px]` (1 ..= 8; 1 = dense).
     pub point_step: usize,
+    /// Match only the rows whose rays can reach the cluster's volume (heights `ground_cut ..
+    /// max_height` within `max_range` of the camera, `ClusterConfig`), from the pose: above
+    /// the poles, the rows over the horizon see nothing to cluster (the pipeline's choice;
+    /// [`StereoMatcher::rows_seeing`]) `[-]`.
+    pub crop_rows: bool,
+    /// Rows added each side of that range (pose error, depth error at the volume's edge)
+    /// `[px]` (≤ 480).
+    pub crop_margin: usize,
 }
 
 impl Default for StereoConfig {
     fn default() -> Self {
         StereoConfig {
             max_disparity: 80,
-            block: 9,
+            block: 11,
             uniqueness: 0.3,
             fov: 1.0,
             subpixel: Subpixel::Equiangular,
@@ -91,6 +99,8 @@ impl Default for StereoConfig {
             min_disparity: 2.0,
             max_range: 12.0,
             point_step: 1,
+            crop_rows: true,
+            crop_margin: 12,
         }
     }
 }
@@ -99,13 +109,13 @@ impl StereoConfig {
     /// Checks every field's range (the error names the field).
     pub fn validate(&self) -> Result<(), VisionError> {
         let bad = |s: String| Err(VisionError::Config(s));
-        if !(16..=256).contains(&self.max_disparity) || self.max_disparity % 16 != 0 {
+        if !(16..=256).contains(&self.max_disparity) || !self.max_disparity.is_multiple_of(16) {
             return bad(format!(
                 "stereo.max_disparity = {} must be a multiple of 16 in 16..=256",
                 self.max_disparity
             ));
         }
-        if !(3..=21).contains(&self.block) || self.block % 2 == 0 {
+        if !(3..=21).contains(&self.block) || self.block.is_multiple_of(2) {
             return bad(format!(
                 "stereo.block = {} must be odd in 3..=21",
                 self.block
@@ -148,6 +158,12 @@ impl StereoConfig {
             return bad(format!(
                 "stereo.max_range = {} must be finite, > 0",
                 self.max_range
+            ));
+        }
+        if self.crop_margin > 480 {
+            return bad(format!(
+                "stereo.crop_margin = {} must be at most 480 px",
+                self.crop_margin
             ));
         }
         if !(1..=8).contains(&self.point_step) {
@@ -252,6 +268,20 @@ pub struct StereoMatcher {
     /// Speckle filter: the region being grown.
     region: Vec<u32>,
     points: Vec<[f32; 3]>,
+    /// Rows of the rectified images the last pair was matched over (`points_in_rows`).
+    rows: std::ops::Range<usize>,
+}
+
+/// Where obstacles can be, for [`StereoMatcher::rows_seeing`]: a slab of heights within a
+/// horizontal range of the camera (world ENU).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Volume {
+    /// Lowest height of interest, world ENU z `[m]`.
+    pub z_min: f64,
+    /// Highest `[m]`.
+    pub z_max: f64,
+    /// Horizontal distance from the camera `[m]`.
+    pub range: f64,
 }
 
 fn config_err(s: String) -> VisionError {
@@ -433,6 +463,7 @@ impl StereoMatcher {
             seen: vec![false; w * h],
             region: Vec::with_capacity(w * h),
             points: Vec::with_capacity(w * h / 4),
+            rows: 0..h,
         })
     }
 
@@ -492,6 +523,62 @@ impl StereoMatcher {
         (self.width, self.height)
     }
 
+    /// The rows of the last pair's disparity that were matched (the others are NaN).
+    pub fn rows(&self) -> std::ops::Range<usize> {
+        self.rows.clone()
+    }
+
+    /// The rows of the rectified images whose rays (from the left eye at `left_pose`, the
+    /// camera pose in the world) can reach `volume`, widened by `margin` rows each way: the
+    /// rows worth matching. Rows looking over everything (above the highest pole from a
+    /// drone cruising over the poles) are left out. Tested at 33 points along each row (a
+    /// row's rays form a plane fan; the margin covers what lies between them and pose error).
+    /// An empty range when no row can.
+    pub fn rows_seeing(
+        &self,
+        left_pose: &CameraPose,
+        volume: Volume,
+        margin: usize,
+    ) -> std::ops::Range<usize> {
+        let (w, h) = (self.width, self.height);
+        let m = left_pose.rotation.matrix() * self.rect.to_eye[0];
+        let c = left_pose.position;
+        let reaches = |u: f64, v: f64| {
+            let d = m * Vector3::new(
+                (u - self.rect.cx) / self.rect.fx,
+                (v - self.rect.cy) / self.rect.fy,
+                1.0,
+            );
+            let dh = d.x.hypot(d.y);
+            let t_far = if dh > 1e-12 {
+                volume.range / dh
+            } else {
+                f64::INFINITY
+            };
+            let (lo, hi) = if d.z.abs() < 1e-12 {
+                if c.z >= volume.z_min && c.z <= volume.z_max {
+                    (0.0, f64::INFINITY)
+                } else {
+                    (1.0, 0.0)
+                }
+            } else {
+                let (a, b) = ((volume.z_min - c.z) / d.z, (volume.z_max - c.z) / d.z);
+                (a.min(b), a.max(b))
+            };
+            lo.max(0.0) <= hi.min(t_far)
+        };
+        const SAMPLES: usize = 33;
+        let row_hit = |y: usize| {
+            (0..SAMPLES)
+                .any(|i| reaches((w - 1) as f64 * i as f64 / (SAMPLES - 1) as f64, y as f64))
+        };
+        let Some(first) = (0..h).find(|&y| row_hit(y)) else {
+            return 0..0;
+        };
+        let last = (first..h).rev().find(|&y| row_hit(y)).unwrap_or(first);
+        first.saturating_sub(margin)..(last + 1 + margin).min(h)
+    }
+
     fn check(&self, f: &Frame<'_>) -> Result<(), VisionError> {
         if f.bpp != 1 {
             return Err(VisionError::Format {
@@ -529,19 +616,46 @@ impl StereoMatcher {
         left: &Frame<'_>,
         right: &Frame<'_>,
     ) -> Result<&[[f32; 3]], VisionError> {
+        self.points_in_rows(left, right, 0..self.height)
+    }
+
+    /// [`StereoMatcher::points`] over the rectified rows `rows` alone (clamped to the image;
+    /// see [`StereoMatcher::rows_seeing`]): the disparity of the other rows is NaN. Within
+    /// `rows` the disparity equals the full frame's but for regions of the speckle filter cut
+    /// by the range's ends.
+    pub fn points_in_rows(
+        &mut self,
+        left: &Frame<'_>,
+        right: &Frame<'_>,
+        rows: std::ops::Range<usize>,
+    ) -> Result<&[[f32; 3]], VisionError> {
         self.check(left)?;
         self.check(right)?;
-        self.remap(0, left);
-        self.remap(1, right);
-        self.prefilter();
-        self.texture_sums();
-        self.match_blocks();
-        self.despeckle();
-        self.triangulate();
+        let r = self.cfg.block / 2;
+        let h = self.height;
+        // Rows of matching: the block's centre stays r rows inside the image.
+        let (y0, y1) = (rows.start.max(r), rows.end.min(h - r));
+        self.disparity.fill(f32::NAN);
+        self.points.clear();
+        if y0 >= y1 {
+            self.rows = 0..0;
+            return Ok(&self.points);
+        }
+        self.rows = y0..y1;
+        // Prefiltered rows feeding the blocks, rectified rows feeding the prefilter (±1).
+        let (f0, f1) = (y0 - r, y1 + r);
+        let (g0, g1) = (f0.saturating_sub(1), (f1 + 1).min(h));
+        self.remap(0, left, g0..g1);
+        self.remap(1, right, g0..g1);
+        self.prefilter(f0..f1);
+        self.texture_sums(f0..f1);
+        self.match_blocks(y0..y1);
+        self.despeckle(y0..y1);
+        self.triangulate(y0..y1);
         Ok(&self.points)
     }
 
-    fn remap(&mut self, eye: usize, f: &Frame<'_>) {
+    fn remap(&mut self, eye: usize, f: &Frame<'_>, rows: std::ops::Range<usize>) {
         let s = f.stride;
         let px = f.pixels;
         let out = &mut self.rectified[eye];
@@ -551,10 +665,11 @@ impl StereoMatcher {
         assert!(w >= 2 && h >= 2 && s >= w && px.len() >= s * (h - 1) + w);
         // Branch-free: a tap without source reads pixel (0, 0) and is masked to 0 by `valid`
         // (fixed by the calibration, set in `new`).
-        for ((t, o), &ok) in self.taps[eye]
+        let span = rows.start * w..rows.end * w;
+        for ((t, o), &ok) in self.taps[eye][span.clone()]
             .iter()
-            .zip(out.iter_mut())
-            .zip(self.valid[eye].iter())
+            .zip(out[span.clone()].iter_mut())
+            .zip(self.valid[eye][span].iter())
         {
             let i = t.y as usize * s + t.x as usize;
             // SAFETY: i + s + 1 ≤ (h − 2 + 1) · s + w − 1 < s · (h − 1) + w ≤ px.len()
@@ -575,14 +690,14 @@ impl StereoMatcher {
     }
 
     /// Horizontal Sobel, clamped to ±cap and offset by cap; the right image reversed and padded.
-    fn prefilter(&mut self) {
+    fn prefilter(&mut self, rows: std::ops::Range<usize>) {
         let (w, h) = (self.width, self.height);
         let cap = self.cfg.prefilter_cap as i16;
         let d = self.cfg.max_disparity;
         let pw = w + d;
         for eye in 0..2 {
             let img = &self.rectified[eye];
-            for y in 0..h {
+            for y in rows.clone() {
                 let up = &img[y.saturating_sub(1) * w..][..w];
                 let mid = &img[y * w..][..w];
                 let dn = &img[(y + 1).min(h - 1) * w..][..w];
@@ -614,18 +729,19 @@ impl StereoMatcher {
     }
 
     /// Box sums of |prefiltered left − cap| over the block.
-    fn texture_sums(&mut self) {
-        let (w, h) = (self.width, self.height);
+    /// Over the prefiltered rows `rows`: valid for rows `rows.start + r .. rows.end − r`.
+    fn texture_sums(&mut self, rows: std::ops::Range<usize>) {
+        let w = self.width;
         let r = self.cfg.block / 2;
         let cap = self.cfg.prefilter_cap as i32;
         // Horizontal box into `texture`, then vertical in place by a running column sum.
-        for y in 0..h {
+        for y in rows.clone() {
             let row = &self.filt_left[y * w..][..w];
             let out = &mut self.tex_h[y * w..][..w];
             let mut s: u32 = 0;
             for x in 0..w {
                 s += (row[x] as i32 - cap).unsigned_abs();
-                if x >= 2 * r + 1 {
+                if x > 2 * r {
                     s -= (row[x - 2 * r - 1] as i32 - cap).unsigned_abs();
                 }
                 if x >= 2 * r {
@@ -636,29 +752,32 @@ impl StereoMatcher {
         // Vertical: a running sum per column (rows y − r ..= y + r), row by row.
         let b = 2 * r + 1;
         self.tex_run.fill(0);
-        for y in 0..h {
+        let y0 = rows.start;
+        for y in rows {
             for (s, &v) in self.tex_run.iter_mut().zip(&self.tex_h[y * w..][..w]) {
                 *s += v;
             }
-            if y >= b {
+            if y >= y0 + b {
                 for (s, &v) in self.tex_run.iter_mut().zip(&self.tex_h[(y - b) * w..][..w]) {
                     *s -= v;
                 }
             }
-            if y >= 2 * r {
+            if y >= y0 + 2 * r {
                 self.texture[(y - r) * w..][..w].copy_from_slice(&self.tex_run);
             }
         }
     }
 
-    fn match_blocks(&mut self) {
+    /// The disparity of rows `rows` (`r ≤ start < end ≤ h − r`; the prefiltered rows and
+    /// texture sums around them ready).
+    fn match_blocks(&mut self, rows: std::ops::Range<usize>) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is present (checked just above).
-            unsafe { self.match_blocks_avx2() };
+            unsafe { self.match_blocks_avx2(rows) };
             return;
         }
-        self.match_blocks_with::<Base, 0>();
+        self.match_blocks_with::<Base, 0>(rows);
     }
 
     /// [`Self::match_blocks_with`] compiled for AVX2 (its kernels inline into it).
@@ -667,21 +786,21 @@ impl StereoMatcher {
     /// The CPU must support AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn match_blocks_avx2(&mut self) {
+    unsafe fn match_blocks_avx2(&mut self, rows: std::ops::Range<usize>) {
         match self.cfg.max_disparity {
-            32 => self.match_blocks_with::<Avx2, 2>(),
-            48 => self.match_blocks_with::<Avx2, 3>(),
-            64 => self.match_blocks_with::<Avx2, 4>(),
-            80 => self.match_blocks_with::<Avx2, 5>(),
-            96 => self.match_blocks_with::<Avx2, 6>(),
-            _ => self.match_blocks_with::<Avx2, 0>(),
+            32 => self.match_blocks_with::<Avx2, 2>(rows),
+            48 => self.match_blocks_with::<Avx2, 3>(rows),
+            64 => self.match_blocks_with::<Avx2, 4>(rows),
+            80 => self.match_blocks_with::<Avx2, 5>(rows),
+            96 => self.match_blocks_with::<Avx2, 6>(rows),
+            _ => self.match_blocks_with::<Avx2, 0>(rows),
         }
     }
 
     /// The matcher; `N > 0` (AVX2 only): `max_disparity = 16 N`, whose rows past the first
     /// `max_disparity` columns run [`avx2::row`] (the window's costs held in registers).
     #[inline(always)]
-    fn match_blocks_with<K: Kern, const N: usize>(&mut self) {
+    fn match_blocks_with<K: Kern, const N: usize>(&mut self, rows: std::ops::Range<usize>) {
         let (w, h) = (self.width, self.height);
         let dn = self.cfg.max_disparity;
         let r = self.cfg.block / 2;
@@ -690,11 +809,12 @@ impl StereoMatcher {
         let step = self.cfg.point_step;
         let tex_min = (self.cfg.min_texture * (b * b) as f32).ceil() as u32;
         let uniq = 1.0 + self.cfg.uniqueness;
-        self.disparity.fill(f32::NAN);
         self.colsum.fill(0);
-        // Column sums over rows 0 .. b − 1 (the block of row r).
+        let ys = rows.start;
+        debug_assert!(ys >= r && rows.end <= h - r);
+        // Column sums over rows ys − r ..= ys + r (the block of row ys).
         // (As a row entering while a zero row leaves: |0 − 0| = 0.)
-        for j in 0..b {
+        for j in ys - r..ys - r + b {
             let (l, rr) = (
                 &self.filt_left[j * w..][..w],
                 &self.filt_right_rev[j * pw..][..pw],
@@ -709,10 +829,10 @@ impl StereoMatcher {
                 );
             }
         }
-        for y in r..h - r {
-            let upd = y > r;
+        for y in rows {
+            let upd = y > ys;
             let (jn, jo) = (y + r, y.wrapping_sub(r + 1));
-            let emit_row = (y - r) % step == 0;
+            let emit_row = (y - r).is_multiple_of(step);
             if !emit_row {
                 if upd {
                     for x in 0..w {
@@ -802,7 +922,7 @@ impl StereoMatcher {
                         &mut self.rdisp[k0..k0 + dn],
                     );
                 }
-                if (step != 1 && (x - r) % step != 0)
+                if (step != 1 && !(x - r).is_multiple_of(step))
                     || vl[x] == 0
                     || self.texture[y * w + x] < tex_min
                 {
@@ -866,14 +986,16 @@ impl StereoMatcher {
     }
 
     /// Drops the disparities of regions smaller than `min_region` samples.
-    fn despeckle(&mut self) {
+    fn despeckle(&mut self, rows: std::ops::Range<usize>) {
         let need = self.cfg.min_region;
         if need <= 1 {
             return;
         }
         let (w, h, st) = (self.width, self.height, self.cfg.point_step);
-        self.seen.fill(false);
-        for start in 0..w * h {
+        // Outside `rows` all is NaN: the fill stays inside.
+        let span = rows.start * w..rows.end * w;
+        self.seen[span.clone()].fill(false);
+        for start in span {
             if self.seen[start] || !self.disparity[start].is_finite() {
                 continue;
             }
@@ -914,16 +1036,16 @@ impl StereoMatcher {
         }
     }
 
-    fn triangulate(&mut self) {
+    fn triangulate(&mut self, rows: std::ops::Range<usize>) {
         self.points.clear();
-        let (w, h) = (self.width, self.height);
+        let w = self.width;
         let fx = self.rect.fx as f32;
         let (ifx, ify) = (1.0 / self.rect.fx as f32, 1.0 / self.rect.fy as f32);
         let (cx, cy) = (self.rect.cx as f32, self.rect.cy as f32);
         let fb = fx * self.rect.baseline as f32;
         let m = self.rect_to_left;
         let (dmin, zmax) = (self.cfg.min_disparity, self.cfg.max_range);
-        for y in 0..h {
+        for y in rows {
             let row = &self.disparity[y * w..][..w];
             for (x, &d) in row.iter().enumerate() {
                 if !(d >= dmin) {
@@ -1005,9 +1127,9 @@ fn subpixel_offset(cm: i16, c0: i16, cp: i16, equi: bool) -> f32 {
 /// they line up with `costs`).
 #[inline(always)]
 fn lr_update<K: Kern>(costs: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
-    if costs.len() % 16 == 0 {
+    if costs.len().is_multiple_of(16) {
         K::lr_update(costs, idx, rc, rd);
-    } else if costs.len() % L == 0 {
+    } else if costs.len().is_multiple_of(L) {
         for (((c, d), rc), rd) in lanes(costs)
             .zip(lanes(idx))
             .zip(lanes_mut(rc))
@@ -1036,10 +1158,10 @@ fn lr_update<K: Kern>(costs: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]
 /// more than one disparity away from it).
 #[inline(always)]
 fn winner<K: Kern>(costs: &[i16], idx: &[i16]) -> (i16, i16, i16) {
-    if costs.len() % 16 == 0 {
+    if costs.len().is_multiple_of(16) {
         return K::winner(costs, idx);
     }
-    if costs.len() % L != 0 {
+    if !costs.len().is_multiple_of(L) {
         let best_cost = costs.iter().copied().fold(i16::MAX, i16::min);
         let best = costs
             .iter()
@@ -1327,7 +1449,7 @@ mod avx2 {
     #[inline]
     pub unsafe fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
         let n = c.len();
-        assert!(n % 16 == 0 && rn.len() >= n && ro.len() >= n);
+        assert!(n.is_multiple_of(16) && rn.len() >= n && ro.len() >= n);
         let (va, vb) = (_mm_set1_epi8(a as i8), _mm_set1_epi8(b as i8));
         let mut i = 0;
         while i < n {
@@ -1349,7 +1471,7 @@ mod avx2 {
     #[inline]
     pub unsafe fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
         let n = acc.len();
-        assert!(n % 16 == 0 && add.len() >= n && sub.len() >= n);
+        assert!(n.is_multiple_of(16) && add.len() >= n && sub.len() >= n);
         let mut i = 0;
         while i < n {
             // SAFETY: as in `update`.
@@ -1370,7 +1492,7 @@ mod avx2 {
     #[inline]
     pub unsafe fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
         let n = c.len();
-        assert!(n % 16 == 0 && idx.len() >= n && rc.len() >= n && rd.len() >= n);
+        assert!(n.is_multiple_of(16) && idx.len() >= n && rc.len() >= n && rd.len() >= n);
         let mut i = 0;
         while i < n {
             // SAFETY: as in `update`.
@@ -1403,7 +1525,7 @@ mod avx2 {
     #[inline]
     pub unsafe fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
         let n = c.len();
-        assert!(n % 16 == 0 && n > 0 && idx.len() >= n);
+        assert!(n.is_multiple_of(16) && n > 0 && idx.len() >= n);
         let max = _mm256_set1_epi16(i16::MAX);
         // One pass: per lane the least cost and its (earliest) index.
         let (mut m, mut mi) = (max, max);
@@ -1455,7 +1577,7 @@ mod kern {
     #[inline(always)]
     pub fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
         let n = c.len();
-        assert!(n % 16 == 0 && rn.len() >= n && ro.len() >= n);
+        assert!(n.is_multiple_of(16) && rn.len() >= n && ro.len() >= n);
         // SAFETY: SSE2 is part of x86-64; every access is within the slices (checked above).
         unsafe {
             let (va, vb, z) = (
@@ -1483,7 +1605,7 @@ mod kern {
     #[inline(always)]
     pub fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
         let n = acc.len();
-        assert!(n % 8 == 0 && add.len() >= n && sub.len() >= n);
+        assert!(n.is_multiple_of(8) && add.len() >= n && sub.len() >= n);
         // SAFETY: as in `update`.
         unsafe {
             let mut i = 0;
@@ -1512,7 +1634,7 @@ mod kern {
     #[inline(always)]
     pub fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
         let n = c.len();
-        assert!(n % 8 == 0 && idx.len() >= n && rc.len() >= n && rd.len() >= n);
+        assert!(n.is_multiple_of(8) && idx.len() >= n && rc.len() >= n && rd.len() >= n);
         // SAFETY: as in `update`.
         unsafe {
             let mut i = 0;
@@ -1538,7 +1660,7 @@ mod kern {
     #[inline(always)]
     pub fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
         let n = c.len();
-        assert!(n % 8 == 0 && n > 0 && idx.len() >= n);
+        assert!(n.is_multiple_of(8) && n > 0 && idx.len() >= n);
         // SAFETY: as in `update`.
         unsafe {
             let ld = |s: &[i16], i: usize| _mm_loadu_si128(s.as_ptr().add(i) as *const __m128i);
@@ -1669,9 +1791,12 @@ mod tests {
             };
             let mut m = StereoMatcher::new(&l, &r, cfg).unwrap();
             m.points(&lf, &rf).unwrap();
-            m.match_blocks_with::<Base, 0>();
+            let rows = cfg.block / 2..h - cfg.block / 2;
+            m.disparity.fill(f32::NAN);
+            m.match_blocks_with::<Base, 0>(rows.clone());
             let base = m.disparity.clone();
-            m.match_blocks();
+            m.disparity.fill(f32::NAN);
+            m.match_blocks(rows);
             let found = base.iter().filter(|v| v.is_finite()).count();
             assert!(found > 10_000, "d = {d}: {found} disparities");
             for (i, (a, b)) in base.iter().zip(&m.disparity).enumerate() {

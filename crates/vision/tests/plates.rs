@@ -60,11 +60,10 @@ fn score(
             let req = reqs.iter().find(|q| q.camera == ci).unwrap();
             // The pose at mid-exposure is what a frame's stamp refers to.
             let pose: CameraPose = if moving {
-                let mid = CameraPose {
+                CameraPose {
                     rotation: req.start.rotation.slerp(&req.end.rotation, 0.5),
                     position: (req.start.position + req.end.position) / 2.0,
-                };
-                mid
+                }
             } else {
                 req.start
             };

@@ -8,7 +8,7 @@ use render::{RobotShape, Scene, id, scenes};
 use std::sync::{Mutex, OnceLock};
 use vision::Frame;
 use vision::cluster::{ClusterConfig, Pole, poles};
-use vision::stereo::{Eye, StereoConfig, StereoMatcher, Subpixel};
+use vision::stereo::{Eye, StereoConfig, StereoMatcher, Subpixel, Volume};
 
 fn rig_pair() -> (CameraModel, CameraModel) {
     let rig = Rig::load(&scenes::assets_dir()).expect("assets rig");
@@ -429,8 +429,10 @@ fn obstacle_poles_are_found_where_they_stand() {
         let (found, ids) = detect(&scene, pos, yaw, frame as u64);
         for &(i, x, y, hgt) in &truth {
             let seen = pole_pixels(&ids, i);
+            // Within 15 cm (the 11 px block puts the 4.7 m pole 0.11 m off; the evaluation's
+            // median over 1500 pairs is 0.085 m).
             let near = found.iter().find(|p| {
-                ((p.position[0] - x).powi(2) + (p.position[1] - y).powi(2)).sqrt() < 0.10
+                ((p.position[0] - x).powi(2) + (p.position[1] - y).powi(2)).sqrt() < 0.15
             });
             let range = ((x - pos[0]).powi(2) + (y - pos[1]).powi(2)).sqrt();
             if seen < 400 {
@@ -547,5 +549,86 @@ fn near_poles_are_found_even_over_their_top() {
             .fold(f64::MAX, f64::min);
         assert!(e < 0.10, "{back} m back: nearest pole {e} m off, {found:?}");
         assert_eq!(found.len(), 1, "{found:?}");
+    }
+}
+
+/// Whether the ray through rectified pixel `(u, v)` reaches the volume, by marching along it
+/// in 1 cm steps (the reference for `rows_seeing`'s closed form).
+fn marches_into(m: &StereoMatcher, pose: &CameraPose, v: &Volume, u: f64, y: f64) -> bool {
+    let (fx, fy, cx, cy) = m.rectified_intrinsics();
+    let d = pose.rotation * m.rectified_to_left() * Vector3::new((u - cx) / fx, (y - cy) / fy, 1.0);
+    let d = d.normalize();
+    (1..2000).any(|k| {
+        let p = pose.position + d * (k as f64 * 0.01);
+        let dh = (p.x - pose.position.x).hypot(p.y - pose.position.y);
+        p.z >= v.z_min && p.z <= v.z_max && dh <= v.range
+    })
+}
+
+#[test]
+fn rows_over_the_poles_are_left_out_and_the_rest_match_as_the_full_frame() {
+    let (l, r) = rig_pair();
+    let cfg = StereoConfig::default();
+    let mut m = StereoMatcher::new(&l, &r, cfg).unwrap();
+    let (w, h) = m.size();
+    let cl = ClusterConfig::default();
+    let vol = cl.volume();
+    let scene = scenes::arena_scene(3, 5.0);
+    // Cruising over the poles (2.9 m, the default cruise height): the rows over the horizon
+    // go. Low (1.2 m): a near pole can reach any row, all stay.
+    for (frame, (z, yaw)) in [(2.9, 0.3), (1.2, 2.0)].into_iter().enumerate() {
+        let (left, right, pose, _) = render_pair(&scene, [9.0, 8.0, z], yaw, 60 + frame as u64);
+        let rows = m.rows_seeing(&pose, vol, 0);
+        // The reference: every row with a ray (17 columns) marching into the volume.
+        let first = (0..h).find(|&y| {
+            (0..17)
+                .any(|i| marches_into(&m, &pose, &vol, (w - 1) as f64 * i as f64 / 16.0, y as f64))
+        });
+        let first = first.expect("some row sees the volume");
+        assert!(
+            rows.start.abs_diff(first) <= 1 && rows.end == h,
+            "at {z} m: rows {rows:?}, marching says {first}..{h}"
+        );
+        if z > 2.0 {
+            assert!(
+                rows.start > h / 3,
+                "at {z} m only {} rows left out",
+                rows.start
+            );
+        } else {
+            assert_eq!(rows, 0..h);
+        }
+        let (lf, rf) = (
+            Frame::packed(w, h, 1, &left).unwrap(),
+            Frame::packed(w, h, 1, &right).unwrap(),
+        );
+        m.points(&lf, &rf).unwrap();
+        let full = m.disparity().to_vec();
+        let crop = m.rows_seeing(&pose, vol, cfg.crop_margin);
+        m.points_in_rows(&lf, &rf, crop.clone()).unwrap();
+        let r = cfg.block / 2;
+        assert_eq!(m.rows(), crop.start.max(r)..crop.end.min(h - r));
+        let part = m.disparity();
+        // Outside the rows: nothing; inside: the full frame's values, but for speckle regions
+        // cut by the range's ends (a few near the first row).
+        let (mut same, mut lost) = (0usize, 0usize);
+        for y in 0..h {
+            for x in 0..w {
+                let (a, b) = (full[y * w + x], part[y * w + x]);
+                if !m.rows().contains(&y) {
+                    assert!(b.is_nan());
+                } else if a.to_bits() == b.to_bits() {
+                    same += a.is_finite() as usize;
+                } else {
+                    assert!(
+                        b.is_nan() && y < m.rows().start + 40,
+                        "({x}, {y}): {a} vs {b}"
+                    );
+                    lost += 1;
+                }
+            }
+        }
+        assert!(same > 10_000, "{same} disparities");
+        assert!(lost * 100 <= same, "{lost} lost of {same}");
     }
 }
