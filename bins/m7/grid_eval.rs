@@ -97,6 +97,10 @@ fn figures_json(s: &Scorer, reasons: &[u64]) -> Value {
         "filter_outlier".into(),
         json!(reasons.get(10).copied().unwrap_or(0)),
     );
+    why.insert(
+        "partial_fix".into(),
+        json!(reasons.get(11).copied().unwrap_or(0)),
+    );
     json!({
         "frames": f.frames,
         "frames_above_0_5m": f.frames_above,
@@ -122,7 +126,7 @@ pub fn grid(a: GridArgs) -> Result<()> {
     let (cfg, seeds, duration) = crate::eval::setup(&a.config, &a.seed, a.duration, |_| 60.0)?;
     let mut csv = crate::eval::csv_writer(
         &a.csv,
-        "seed,t,height_m,fixed,reason,error_m,yaw_error_deg,z_error_m,mahalanobis2,sigma_m",
+        "seed,t,height_m,fixed,reason,error_m,yaw_error_deg,z_error_m,mahalanobis2,sigma_m,fused_error_m,fused_sigma_m",
     )?;
     let (mut renderer, cams) = stack::cameras::renderer(&cfg)?;
     let down = cams
@@ -140,7 +144,7 @@ pub fn grid(a: GridArgs) -> Result<()> {
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let debug = std::env::var_os("M7_EVAL_DEBUG").is_some();
     let mut pooled = Scorer::default();
-    let mut pooled_reasons = [0u64; 11];
+    let mut pooled_reasons = [0u64; 12];
     let mut games = Vec::new();
     for &seed in &seeds {
         let mut pipe = grid_loc::pipeline::GridPipeline::new(
@@ -160,17 +164,21 @@ pub fn grid(a: GridArgs) -> Result<()> {
         acfg.drone = false;
         let mut arena = arena_sim::Arena::new(acfg);
         let mut scorer = Scorer::default();
-        let mut reasons = [0u64; 11];
+        let mut reasons = [0u64; 12];
         let wall = std::time::Instant::now();
         let ticks = (duration * PREDICT_HZ).floor() as u64;
         let dt = 1.0 / PREDICT_HZ;
         let att_noise = 0.3f64.to_radians();
+        let mut prev: Option<(Vector3<f64>, UnitQuaternion<f64>)> = None;
         for k in 0..=ticks {
             let t = k as f64 * dt;
             let t_ns = (t * 1e9).round() as u64;
             // The pose stream (the autopilot's IMU-based estimate, see the module notes).
-            let (pa, qa) = flight((t - dt).max(0.0));
+            // The previous tick's pose as it was (recomputing it from t − dt can land on the
+            // other side of a corner of the path in floating point).
             let (pb, qb) = flight(t);
+            let (pa, qa) = prev.unwrap_or((pb, qb));
+            prev = Some((pb, qb));
             let v = (pb - pa) / dt;
             // First-order Gauss-Markov bias: σ 0.02 m/s, 30 s correlation time.
             let decay = (-dt / BIAS_TAU).exp();
@@ -232,19 +240,36 @@ pub fn grid(a: GridArgs) -> Result<()> {
             let Some(msg) = pipe.on_frame(&header, &px) else {
                 continue;
             };
+            // A partial fix (one family of lines seen) fixes one axis: fused, not counted as a
+            // fix (reason 11 in the CSV).
+            let full = msg.valid == 1 && msg.covariance[0] < 1.0 && msg.covariance[4] < 1.0;
             let mut row = Row {
                 t,
                 height: pb.z,
-                fixed: msg.valid == 1,
+                fixed: full,
                 reason: msg.reason,
                 error: f64::NAN,
                 yaw_error_deg: f64::NAN,
                 z_error: f64::NAN,
                 mahalanobis2: f64::NAN,
                 sigma: f64::NAN,
+                fused_error: f64::NAN,
+                fused_sigma: f64::NAN,
             };
-            reasons[(msg.reason as usize).min(10)] += 1;
-            if msg.valid == 1 {
+            if let Some((x, p)) = pipe.fused() {
+                row.fused_error = (x[0] - pb.x).hypot(x[1] - pb.y);
+                row.fused_sigma =
+                    nalgebra::Matrix2::new(p[(0, 0)], p[(0, 1)], p[(1, 0)], p[(1, 1)])
+                        .symmetric_eigenvalues()
+                        .max()
+                        .max(0.0)
+                        .sqrt();
+            }
+            if msg.valid == 1 && !full {
+                row.reason = 11;
+            }
+            reasons[(row.reason as usize).min(11)] += 1;
+            if full {
                 let e = Vector2::new(msg.position[0] as f64 - pb.x, msg.position[1] as f64 - pb.y);
                 // Upper triangle of (x, y, z, yaw): [0] xx, [1] xy, [4] yy.
                 let cv = msg.covariance.map(|v| v as f64);
@@ -265,7 +290,13 @@ pub fn grid(a: GridArgs) -> Result<()> {
                         .copied()
                         .unwrap_or("?"),
                 };
-                eprintln!("t {t:.2} z {:.2}: no fix: {why}", pb.z);
+                eprintln!(
+                    "t {t:.2} z {:.2} at ({:.2}, {:.2}): no fix: {why} ({})",
+                    pb.z,
+                    pb.x,
+                    pb.y,
+                    pipe.last_error().unwrap_or("")
+                );
             }
             scorer.rows.push(row);
         }
@@ -296,7 +327,7 @@ pub fn grid(a: GridArgs) -> Result<()> {
             for r in &scorer.rows {
                 writeln!(
                     w,
-                    "{seed},{:.4},{:.3},{},{},{:.5},{:.4},{:.4},{:.3},{:.5}",
+                    "{seed},{:.4},{:.3},{},{},{:.5},{:.4},{:.4},{:.3},{:.5},{:.4},{:.4}",
                     r.t,
                     r.height,
                     r.fixed as u8,
@@ -305,7 +336,9 @@ pub fn grid(a: GridArgs) -> Result<()> {
                     r.yaw_error_deg,
                     r.z_error,
                     r.mahalanobis2,
-                    r.sigma
+                    r.sigma,
+                    r.fused_error,
+                    r.fused_sigma
                 )?;
             }
         }

@@ -36,6 +36,10 @@ pub struct Row {
     pub mahalanobis2: f64,
     /// The fix's horizontal standard deviation (largest axis) `[m]`.
     pub sigma: f64,
+    /// The filter's horizontal error after the frame `[m]`.
+    pub fused_error: f64,
+    /// The filter's horizontal standard deviation (largest axis) after it `[m]`.
+    pub fused_sigma: f64,
 }
 
 /// The scorer.
@@ -148,6 +152,8 @@ mod tests {
             z_error: 0.0,
             mahalanobis2: m2,
             sigma: 0.01,
+            fused_error: 0.0,
+            fused_sigma: 0.0,
         }
     }
 

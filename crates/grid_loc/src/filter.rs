@@ -116,9 +116,11 @@ impl GridFilter {
         nu0[2] = wrap(nu0[2]);
         let sp = self.cfg.spacing;
         let mut best = (f64::INFINITY, [0i32; 2], nu0);
-        let mut weights = Vec::with_capacity(9);
-        for i in -1..=1 {
-            for j in -1..=1 {
+        let mut weights: Vec<f64> = Vec::with_capacity(9);
+        // Cells are tried only along the axes the fix sees (a partial fix keeps the other).
+        let span = |seen: bool| if seen { -1..=1 } else { 0..=0 };
+        for i in span(fix.observed[0]) {
+            for j in span(fix.observed[1]) {
                 let nu = nu0 + Vector3::new(i as f64 * sp, j as f64 * sp, 0.0);
                 let d2 = (nu.transpose() * si * nu)[0];
                 weights.push(d2);
@@ -184,6 +186,7 @@ mod tests {
             residual_px: 0.5,
             correction: [0.0; 2],
             edge: None,
+            observed: [true; 2],
         }
     }
 

@@ -49,6 +49,11 @@ pub struct GridConfig {
     /// the fit's tilts (a tilt moves every floor point by about height × angle; the lines'
     /// perspective tells it apart from a shift only in part).
     pub attitude_sigma_deg: f64,
+    /// Fit the camera's roll and pitch too (from the lines' perspective, with the attitude's
+    /// prior; only with two lines or more of each family) `[-]`; off, they are the
+    /// attitude's and their uncertainty is added to the position's. Seed 2, 200 s of `m7 eval
+    /// grid_loc`: on, error median 0.7 mm, p99 15 mm, coverage 0.90; off, 15 mm, 59 mm, 0.86.
+    pub fit_tilt: bool,
     /// Factor on the fit's covariance for the correlation of points along one line (they
     /// share its rendering and lens-model error) `[-]` (≥ 1).
     pub covariance_inflation: f64,
@@ -80,7 +85,8 @@ impl Default for GridConfig {
             max_yaw_correction_deg: 15.0,
             height_sigma: 0.03,
             attitude_sigma_deg: 0.3,
-            covariance_inflation: 4.0,
+            fit_tilt: true,
+            covariance_inflation: 6.0,
             min_edge_points: 10,
             edge_reach: 2.0,
         }
@@ -202,6 +208,10 @@ pub struct Fix {
     /// The edge line seen (its y, world ENU `[m]`: 0 the red one, `size` the green one),
     /// which set the cell in y.
     pub edge: Option<f64>,
+    /// Whether x (lines x = i seen, at least `min_points`) and y are fixed; an axis that is
+    /// not keeps the prior's value with a variance of 25 m² (a partial fix: one family of
+    /// lines in view, as at 0.5-0.8 m).
+    pub observed: [bool; 2],
 }
 
 /// Why a frame gave no fix.
@@ -435,7 +445,10 @@ impl GridLocator {
         // 2. Onto the floor.
         let r = cam.rotation.matrix();
         self.floor.clear();
-        for p in &self.points {
+        // At most `MAX_FIT_POINTS` go into the fit, every n-th (from 4 m a frame has 2500:
+        // their information is far beyond what the pose needs, their cost is not).
+        let stride = self.points.len().div_ceil(MAX_FIT_POINTS).max(1);
+        for p in self.points.iter().step_by(stride) {
             let Some(ray) = self.ray(p.u, p.v) else {
                 continue;
             };
@@ -460,7 +473,7 @@ impl GridLocator {
                     [q[0] * q[1] / h, h + q[1] * q[1] / h],
                     [-h - q[0] * q[0] / h, -q[0] * q[1] / h],
                 ],
-                sigma: cfg.pixel_sigma * m_per_px,
+                sigma: (cfg.pixel_sigma * m_per_px).max(SIGMA_FLOOR),
                 m_per_px,
                 valley: p.valley,
             });
@@ -527,6 +540,11 @@ impl GridLocator {
                 }
             }
         }
+        let observed = [theta.2[0] >= cfg.min_points, theta.2[1] >= cfg.min_points];
+        if !observed[1] {
+            cell_y = 0.0;
+            edge = None;
+        }
         let (ddx, ddy) = (dx, dy + cell_y);
         // A fit in the wrong place (half a cell off) leaves half the evidence unexplained.
         let ridge_points = self.floor.iter().filter(|p| !p.valley).count();
@@ -534,7 +552,7 @@ impl GridLocator {
         if share < cfg.min_inlier_share {
             return Err(NoFix::PoorFit(share));
         }
-        let dxy = ddx.hypot(dy);
+        let dxy = (if observed[0] { ddx } else { 0.0 }).hypot(if observed[1] { dy } else { 0.0 });
         if dxy > cfg.max_correction || dpsi.abs().to_degrees() > cfg.max_yaw_correction_deg {
             return Err(NoFix::Ambiguous {
                 dxy,
@@ -553,7 +571,13 @@ impl GridLocator {
         jm[(1, 1)] = 1.0;
         jm[(2, 3)] = c.z;
         jm[(3, 2)] = 1.0;
-        let cov: Matrix4<f64> = jm * theta.1 * jm.transpose();
+        let mut cov: Matrix4<f64> = jm * theta.1 * jm.transpose();
+        if !cfg.fit_tilt {
+            // The tilts held at the attitude's: their uncertainty moves every floor point.
+            let att_var = (cfg.attitude_sigma_deg.to_radians() * c.z).powi(2);
+            cov[(0, 0)] += att_var;
+            cov[(1, 1)] += att_var;
+        }
         Ok(Fix {
             position: body,
             yaw,
@@ -563,6 +587,7 @@ impl GridLocator {
             residual_px: theta.4,
             correction: [ddx, ddy],
             edge,
+            observed,
         })
     }
 
@@ -578,10 +603,12 @@ impl GridLocator {
         let cfg = &self.cfg;
         let s = cfg.spacing;
         let mut theta = Vector6::zeros();
+        // Weak priors on the shifts and the yaw (never binding when their lines are seen; they
+        // keep the normal matrix regular when a family is not).
         let prior = Vector6::new(
-            0.0,
-            0.0,
-            0.0,
+            1.0 / UNSEEN_SIGMA.powi(2),
+            1.0 / UNSEEN_SIGMA.powi(2),
+            1.0 / 0.5f64.powi(2),
             1.0 / cfg.height_sigma.powi(2),
             1.0 / cfg.attitude_sigma_deg.to_radians().max(1e-6).powi(2),
             1.0 / cfg.attitude_sigma_deg.to_radians().max(1e-6).powi(2),
@@ -593,7 +620,8 @@ impl GridLocator {
             let mut hm = Matrix6::from_diagonal(&prior);
             let mut g = -prior.component_mul(&theta);
             let mut n = [0usize; 2];
-            let mut lines: [Vec<i64>; 2] = [Vec::new(), Vec::new()];
+            // (line index, points) per family.
+            let mut lines: [Vec<(i64, usize)>; 2] = [Vec::new(), Vec::new()];
             let mut ss_px = 0.0;
             for p in self.floor.iter().filter(|p| !p.valley) {
                 let w = transform(p, ch, &theta);
@@ -638,11 +666,28 @@ impl GridLocator {
                 g -= j * (wgt * r);
                 n[fam] += 1;
                 ss_px += (r / p.m_per_px).powi(2);
-                if !lines[fam].contains(&(idx as i64)) {
-                    lines[fam].push(idx as i64);
+                match lines[fam].iter_mut().find(|l| l.0 == idx as i64) {
+                    Some(l) => l.1 += 1,
+                    None => lines[fam].push((idx as i64, 1)),
                 }
             }
-            if n[0] < cfg.min_points || n[1] < cfg.min_points {
+            // Height scale and tilts are told apart from the shifts only by two lines or more
+            // of each family (their spacing, the perspective across them); with fewer they
+            // are held at the prior (the fit would bend them to the lens model's residuals).
+            let seen = |f: usize| lines[f].iter().filter(|l| l.1 >= cfg.min_points).count();
+            let held = if !cfg.fit_tilt { 4..6 } else { 6..6 };
+            let held = if seen(0) < 2 || seen(1) < 2 {
+                3..6
+            } else {
+                held
+            };
+            for i in held {
+                hm[(i, i)] += HELD;
+                g[i] -= HELD * theta[i];
+            }
+            // One family alone fixes its axis (and the yaw): the other axis stays at the
+            // prior's position with the weak prior's variance (a partial fix).
+            if n[0] < cfg.min_points && n[1] < cfg.min_points {
                 return Err(NoFix::FewPoints { x: n[0], y: n[1] });
             }
             let Some(inv) = hm.try_inverse() else {
@@ -654,7 +699,8 @@ impl GridLocator {
             }
             theta += step;
             let rms = (ss_px / (n[0] + n[1]) as f64).sqrt();
-            last = (inv, n, [lines[0].len(), lines[1].len()], rms);
+            let counted = |f: usize| lines[f].iter().filter(|l| l.1 >= cfg.min_points).count();
+            last = (inv, n, [counted(0), counted(1)], rms);
             let small = step[0].abs() < 1e-5 && step[1].abs() < 1e-5 && step[2].abs() < 1e-6;
             if small && gate <= cfg.gate {
                 break;
@@ -673,6 +719,20 @@ impl GridLocator {
         Ok((theta, cov, n, lines, rms))
     }
 }
+
+/// Standard deviation of the weak prior on a shift no line constrains `[m]`.
+const UNSEEN_SIGMA: f64 = 5.0;
+
+/// Most line points the fit takes `[-]` (`m7 eval grid_loc` seeds 1-5: error median 0.7 mm
+/// with all, 1.0 mm with 800; the 4 m bench frame 1.75 ms with all).
+const MAX_FIT_POINTS: usize = 800;
+
+/// Information added to hold a parameter at the prior `[1/unit²]`.
+const HELD: f64 = 1e12;
+
+/// Floor of a line point's sigma across its line: the paint's edges, the lens model's
+/// residual and the renderer's filtering, which pixel noise at low height understates `[m]`.
+const SIGMA_FLOOR: f64 = 0.002;
 
 /// A floor point's offset from the nadir after the tilts (ωx, ωy) of θ (to first order).
 fn tilted(p: &FloorPoint, theta: &Vector6<f64>) -> [f64; 2] {

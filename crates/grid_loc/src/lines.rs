@@ -7,7 +7,7 @@
 //! (from the height): a line crossing the scan at 30° or more has both samples on the floor;
 //! flatter lines are the other scan's. Smooth glare and the floor's blotches change `a`, `b`
 //! and `c` alike and do not fire; a robot body is wider than `2k` at the heights flown and
-//! gives no ridge inside it.
+//! gives no ridge inside it; a run shorter than half the line's width is the floor's grain.
 
 use vision::Frame;
 
@@ -99,8 +99,11 @@ fn runs(
     // (sum of d, sum of d·x, peak, length) of the open ridge and valley runs.
     let mut open = [(0f32, 0f32, 0f32, 0usize); 2];
     let thr = [cfg.min_contrast as i16, cfg.min_valley as i16];
+    // A line is about k − 2 px wide (the half-window is its width plus 2): runs under half
+    // that are the floor's grain (2 cm cells, 20 px at 0.35 m), not a line.
+    let min_run = (k.saturating_sub(2) / 2).max(1);
     let mut close = |i: usize, open: &mut (f32, f32, f32, usize)| {
-        if open.3 > 0 && (open.3 as f32) <= max_run && open.0 > 0.0 {
+        if open.3 >= min_run && (open.3 as f32) <= max_run && open.0 > 0.0 {
             emit(open.1 / open.0, open.2, i == 1);
         }
         *open = (0.0, 0.0, 0.0, 0);

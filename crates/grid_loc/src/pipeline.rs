@@ -42,6 +42,8 @@ pub struct GridPipeline {
     last_frame_ns: Option<u64>,
     /// Frames skipped by the rate, fixes fused, cells moved by the filter.
     counts: PipelineCounts,
+    /// The last frame's reason for no fix, in words.
+    last_error: Option<String>,
 }
 
 /// Counters of the pipeline.
@@ -84,12 +86,18 @@ impl GridPipeline {
             rate,
             last_frame_ns: None,
             counts: PipelineCounts::default(),
+            last_error: None,
         })
     }
 
     /// The locator (its counters, its last points).
     pub fn locator(&self) -> &GridLocator {
         &self.locator
+    }
+
+    /// Why the last frame without a fix from the locator had none, in words.
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
     }
 
     /// The counters.
@@ -205,7 +213,13 @@ impl GridPipeline {
             attitude,
         };
         match self.locator.locate(header, pixels, &prior) {
-            Err(e) => msg.reason = e.code(),
+            Err(e) => {
+                msg.reason = e.code();
+                self.last_error = Some(format!(
+                    "{e}; prior ({:.3}, {:.3}, {:.3}) yaw {:.3} rad",
+                    prior.position.x, prior.position.y, prior.position.z, s[2]
+                ));
+            }
             Ok(mut fix) => match filter.update(&fix) {
                 Update::Fused(cell) => {
                     self.counts.fused += 1;

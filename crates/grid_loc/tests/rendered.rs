@@ -175,3 +175,26 @@ fn bad_frames_and_priors_are_reasons_not_panics() {
     assert_eq!(c.iter().sum::<u64>(), 7);
     assert_eq!((c[0], c[1], c[2], c[3], c[4], c[5]), (1, 2, 1, 1, 1, 1));
 }
+
+#[test]
+fn low_over_the_floor_the_grain_is_no_line() {
+    // 0.45-0.75 m up (the camera 0.33-0.63 m): the floor's 2 cm grain is 20-40 px across and
+    // would give ridges everywhere; runs under half a line's width are left out, and one or
+    // two lines per family fix the pose (height and tilts held at the prior).
+    let scene = scenes::arena_scene(2, 8.0);
+    for (i, z) in [0.45, 0.55, 0.65, 0.75].into_iter().enumerate() {
+        let t = [4.3, 6.7, z];
+        let (px, mut loc) = render_down(&scene, t, [0.02, -0.03, 0.4], 40 + i as u64);
+        let k = loc.camera().intrinsics;
+        let prior = Prior {
+            position: Vector3::new(t[0] + 0.05, t[1] - 0.04, t[2]),
+            attitude: UnitQuaternion::from_euler_angles(0.02, -0.03, 0.4),
+        };
+        let fix = loc
+            .locate(&header(k.width, k.height), &px, &prior)
+            .unwrap_or_else(|e| panic!("{z} m: {e}"));
+        let err = (fix.position.x - t[0]).hypot(fix.position.y - t[1]);
+        assert!(err < 0.02, "{z} m: {err} m off ({fix:?})");
+        assert_eq!(fix.observed, [true, true], "{z} m");
+    }
+}
