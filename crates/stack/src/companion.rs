@@ -171,6 +171,7 @@ mod tests {
                 "range",
                 "odometry",
                 "mavlink/from_autopilot",
+                "camera/down",
                 "camera/front",
                 "camera/left",
                 "camera/right",
@@ -189,12 +190,15 @@ mod tests {
             "setpoint",
             "vehicle_status",
             "mavlink/to_autopilot",
+            "grid_fix",
         ] {
             assert!(o.contains(&t), "{t} not among {o:?}");
         }
-        // With the stand-in detector (no rendering), the detections are the boundary.
+        // Without rendering (the stand-in detector, grid_loc off, as `m7 sim --no-render`
+        // sets them), the detections are the boundary.
         let mut c = cfg();
         c.vision.detections = "model".into();
+        c.grid_loc.enabled = false;
         let stages = companion(&c, AutopilotLink::Bus).unwrap();
         let b: Vec<_> = boundary_inputs(&stages).iter().map(|t| t.name).collect();
         assert_eq!(

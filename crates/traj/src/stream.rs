@@ -61,6 +61,9 @@ pub struct StreamReport {
     pub planned_seconds: f64,
     /// Braking plans flown because the goal could not be reached from the state `[-]`.
     pub braking_plans: u32,
+    /// Plans replanned from rest acceleration and jerk because the first one wandered out of
+    /// the box of its start and goal (see [`wanders`]) `[-]`.
+    pub detours_avoided: u32,
     sum_sq: f64,
 }
 
@@ -112,6 +115,21 @@ const FOLLOW_DISTANCE: f64 = 0.6;
 
 /// Deceleration of a braking plan `[m/s^2]` (within the 4.2 m/s² the default force band gives).
 const BRAKE_ACCELERATION: f64 = 2.5;
+
+/// Whether `traj` leaves the box spanned by its start `from` and goal `to` `[m]`, widened by
+/// 1 m and by the braking distance of the start velocity `v` `[m/s]` (at
+/// `BRAKE_ACCELERATION`), on any axis (sampled every 50 ms).
+fn wanders(traj: &Trajectory, from: [f64; 3], to: [f64; 3], v: [f64; 3]) -> bool {
+    let speed2 = v.iter().map(|x| x * x).sum::<f64>();
+    let margin = 1.0 + speed2 / (2.0 * BRAKE_ACCELERATION);
+    let lo: Vec<f64> = (0..3).map(|i| from[i].min(to[i]) - margin).collect();
+    let hi: Vec<f64> = (0..3).map(|i| from[i].max(to[i]) + margin).collect();
+    let n = (traj.duration() / 0.05).ceil() as usize;
+    (0..=n).any(|k| {
+        let p = traj.sample(k as f64 * 0.05).position;
+        (0..3).any(|i| p[i] < lo[i] || p[i] > hi[i])
+    })
+}
 
 /// Goals to setpoints.
 pub struct Streamer {
@@ -271,6 +289,24 @@ impl Streamer {
             result
         };
         let mut goal = g.at(now, self.cfg.altitude);
+        // The acceleration and jerk carried over from the plan being flown keep the setpoints
+        // smooth, but a long minimum-time plan that must start with them can bulge far out:
+        // a 7 s plan to the field's centre that began accelerating east at 3 m/s² flew 10 m
+        // east first, 4.6 m/s over the field's edge into the geofence (m7 sim seed 1, 22 s,
+        // with vision in the loop). Such a plan is made again from zero acceleration and jerk.
+        let mut result = solve(problem(goal, g.velocity, a, j));
+        if let Ok(r) = &result
+            && wanders(&r.trajectory, p, goal, v)
+            && let Ok(r0) = solve(problem(goal, g.velocity, [0.0; 3], [0.0; 3]))
+            && !wanders(&r0.trajectory, p, goal, v)
+        {
+            tracing::debug!(
+                "traj: the plan wandered out of its box; replanned from rest acceleration"
+            );
+            self.report.detours_avoided += 1;
+            (a, j) = ([0.0; 3], [0.0; 3]);
+            result = Ok(r0);
+        }
         if g.moving() && dist(goal, p) < FOLLOW_DISTANCE && dist(g.velocity, v) < FOLLOW_DISTANCE {
             // Already on the moving goal: follow it with position and velocity setpoints (the
             // autopilot's controller tracks them); a plan would only chase its own end point.
@@ -278,7 +314,6 @@ impl Streamer {
             self.hold = Some(g);
             return None;
         }
-        let mut result = solve(problem(goal, g.velocity, a, j));
         if g.moving() {
             // Meet the goal where it will be when the plan ends: a few fixed-point steps on the
             // duration, averaged (one step aimed where the goal would be after the first plan's
@@ -518,6 +553,62 @@ mod tests {
             goal_yaw: f32::NAN,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_plan_that_must_start_with_the_old_acceleration_can_bulge_and_one_from_rest_does_not() {
+        // The state of m7 sim seed 1 at 19.4 s (vision in the loop): 3.1 m/s² east from the
+        // plan being flown when the goal switched to the field's centre, south-west of it.
+        let model = Model::new(&Vehicle::m7()).unwrap();
+        let (p, v, goal) = (
+            [10.6, 12.75, 3.07],
+            [1.25, 1.46, 0.02],
+            [10.16, 10.14, 3.05],
+        );
+        let plan = |a: [f64; 3], j: [f64; 3]| {
+            let problem = Problem {
+                waypoints: vec![
+                    Waypoint {
+                        position: p,
+                        yaw: Some(0.6),
+                    },
+                    Waypoint {
+                        position: goal,
+                        yaw: Some(0.6),
+                    },
+                ],
+                start: Boundary {
+                    velocity: Some(v),
+                    acceleration: Some(a),
+                    jerk: Some(j),
+                    yaw_rate: Some(0.0),
+                    yaw_acceleration: Some(0.0),
+                },
+                end: Boundary::rest(),
+                constraints: Constraints::default(),
+            };
+            let opts = MinTimeOptions {
+                force_limits: Some([2.0, 12.0]),
+                ..MinTimeOptions::default()
+            };
+            plan_min_time(&problem, &model, &opts).unwrap().trajectory
+        };
+        let carried = plan([3.17, -0.58, -0.02], [0.65, -0.66, -0.01]);
+        let reach = |t: &Trajectory| {
+            (0..=(t.duration() / 0.05) as usize)
+                .map(|k| t.sample(k as f64 * 0.05).position[0])
+                .fold(f64::MIN, f64::max)
+        };
+        let rest = plan([0.0; 3], [0.0; 3]);
+        eprintln!(
+            "carried: {:.2} s, east to x = {:.2}; from rest: {:.2} s, x = {:.2}",
+            carried.duration(),
+            reach(&carried),
+            rest.duration(),
+            reach(&rest)
+        );
+        assert!(wanders(&carried, p, goal, v), "east to {}", reach(&carried));
+        assert!(!wanders(&rest, p, goal, v), "east to {}", reach(&rest));
     }
 
     #[test]
