@@ -18,6 +18,7 @@ use crate::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use grid_loc::eval::{Row, Scorer};
+use grid_loc::fit::{wrap, yaw_of};
 use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -61,14 +62,6 @@ fn flight(t: f64) -> (Vector3<f64>, UnitQuaternion<f64>) {
         Vector3::new(p.x, p.y, z),
         UnitQuaternion::from_euler_angles(roll, pitch, yaw),
     )
-}
-
-fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
-    grid_loc::fit::yaw_of(q)
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
 fn figures_json(s: &Scorer, reasons: &[u64]) -> Value {

@@ -9,6 +9,7 @@
 //! held back ([`Update::Ambiguous`]): no commitment to a cell the odometry cannot tell apart.
 
 use crate::Fix;
+use crate::fit::wrap;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 /// Knobs of the filter.
@@ -160,10 +161,6 @@ impl GridFilter {
     pub fn position(&self) -> Vector2<f64> {
         Vector2::new(self.x[0], self.x[1])
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
 #[cfg(test)]

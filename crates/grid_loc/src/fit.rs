@@ -760,6 +760,7 @@ pub fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
     x.y.atan2(x.x)
 }
 
-fn wrap(a: f64) -> f64 {
+/// An angle in [−π, π) `[rad]`.
+pub fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }

@@ -7,6 +7,7 @@
 //! reading is fresh, else the pose stream's height.
 
 use crate::filter::{FilterConfig, GridFilter, Update};
+use crate::fit::wrap;
 use crate::{Fix, GridConfig, GridLocError, GridLocator, NoFix, Prior};
 use camera::CameraModel;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -264,8 +265,4 @@ fn fill(msg: &mut msgs::GridFix, fix: &Fix) {
     msg.residual_px = fix.residual_px as f32;
     msg.valid = 1;
     msg.reason = 0;
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
