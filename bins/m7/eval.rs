@@ -19,6 +19,8 @@ pub enum EvalCmd {
     /// Run grid localization on rendered down frames along a flight and score it.
     #[command(name = "grid_loc")]
     GridLoc(crate::grid_eval::GridArgs),
+    /// Run the VIO on rendered down frames along a flown flight and score it (drift, ATE, RPE).
+    Vio(crate::vio_eval::VioArgs),
 }
 
 #[derive(Args, Debug)]
@@ -59,6 +61,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         EvalCmd::Tracking(a) => tracking(a),
         EvalCmd::Vision(a) => crate::vision_eval::vision(a),
         EvalCmd::GridLoc(a) => crate::grid_eval::grid(a),
+        EvalCmd::Vio(a) => crate::vio_eval::vio(a),
     }
 }
 

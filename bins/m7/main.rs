@@ -10,6 +10,7 @@ mod run;
 mod sim;
 mod tools;
 mod traj_cmd;
+mod vio_eval;
 mod vision_eval;
 
 use stack::{config, traj_stage};

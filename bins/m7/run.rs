@@ -333,6 +333,13 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
         );
         cfg.grid_loc.enabled = false;
     }
+    if cfg.vio.enabled && !info.channels.iter().any(|c| c.topic == "camera/down") {
+        tracing::info!(
+            "{} has no down camera frames for vio: its recorded `odometry` is replayed instead",
+            log_file.display()
+        );
+        cfg.vio.enabled = false;
+    }
     let stop = stop_flag()?;
     let profile = info
         .profile()

@@ -86,6 +86,12 @@ fn world(
     // Grid localization needs the down camera's frames too.
     if sitl || !cfg.render.enabled || args.no_render {
         cfg.grid_loc.enabled = false;
+        cfg.vio.enabled = false;
+    }
+    // The autopilot flies on its estimator fed by the VIO when the VIO runs (recorded in the
+    // log's configuration, so `m7 replay` rebuilds the same graph).
+    if cfg.vio.enabled && cfg.vio.fly_on_estimate {
+        cfg.vehicle.autopilot.estimator = arena_sim::estimator::EstimatorKind::Ekf2;
     }
     let (profile, log_path) = log_identity(&args, &cfg, what)?;
     let mode = if args.realtime {

@@ -17,14 +17,23 @@
 //! - Geofence: more than `geofence_margin` outside the field → land.
 //! - Land detector; auto-disarm 2 s after landing (`COM_DISARM_LAND`) and 10 s after arming
 //!   without taking off (`COM_DISARM_PRFLT`).
-//! - Estimator: PX4's EKF2 is replaced by the simulator's true position, velocity and attitude
-//!   (valid `estimator_init` after boot); the rate loop closes on the simulated gyroscope
-//!   (noise and bias included). External-vision ODOMETRY is accepted and counted, not fused.
+//! - Estimator (`estimator` in `[autopilot]`): `"truth"` replaces PX4's EKF2 by the
+//!   simulator's true position, velocity and attitude (valid `estimator_init` after boot; the
+//!   rate loop closes on the simulated gyroscope, noise and bias included; ODOMETRY is only
+//!   counted). `"ekf2"`: everything that acts (controller, land detector, geofence, arming
+//!   checks, hold setpoints, LOCAL_POSITION_NED, ATTITUDE_QUATERNION) uses
+//!   [`crate::estimator::Ekf2`], which propagates on the IMU, fuses external-vision ODOMETRY
+//!   (converted at [`ev_from_odometry`], with its delay) and the rangefinder; the rate loop
+//!   closes on the bias-corrected gyroscope. Without a valid position estimate arming,
+//!   OFFBOARD, TAKEOFF, HOLD and POSCTL are refused; in the air, losing it (no EV fused for
+//!   `noaid_timeout`) is the `position_loss` failsafe: land, level, on the rangefinder and
+//!   the IMU.
 //! - Telemetry per link at PX4-like rates: HEARTBEAT, HIGHRES_IMU, ATTITUDE_QUATERNION,
 //!   LOCAL_POSITION_NED, DISTANCE_SENSOR, EXTENDED_SYS_STATE, SYS_STATUS (simulated battery),
 //!   STATUSTEXT on mode changes and refusals, AUTOPILOT_VERSION on request, TIMESYNC replies.
 
 use crate::control::{self, Controller, Target};
+use crate::estimator::{Ekf2, Estimate, EstimatorKind, EvSample, ImuSample};
 pub use crate::params::AutopilotParams;
 use crate::params::VehicleParams;
 use mavlink::dialects::common::*;
@@ -172,6 +181,9 @@ pub struct Sensors {
     pub accel: [f64; 3],
     /// A new rangefinder reading this tick `[m]` (NaN: no return).
     pub range: Option<f32>,
+    /// Sample time of a new IMU sample this tick (`accel` and `state.rates` are then that
+    /// sample) `[ns]`; `None`: no new sample.
+    pub imu_stamp_ns: Option<u64>,
 }
 
 impl Sensors {
@@ -193,6 +205,7 @@ impl Sensors {
             },
             accel: imu.map_or(previous.accel, |i| d(i.accel)),
             range: range.map(|r| r.distance),
+            imu_stamp_ns: imu.map(|i| i.header.stamp_ns),
         }
     }
 }
@@ -216,6 +229,29 @@ pub struct FlightLog {
     pub force_disarms: u32,
     /// ODOMETRY messages received (external vision).
     pub odometry_received: u64,
+    /// The estimator the autopilot acts on (`"truth"`, `"ekf2"`).
+    pub estimator: String,
+    /// EV samples fused (ekf2).
+    pub ev_fused: u64,
+    /// EV samples rejected: innovation gate, too old, before initialisation (ekf2).
+    pub ev_rejected: u64,
+    /// ODOMETRY messages skipped: NaN position, unsupported frame (ekf2).
+    pub ev_invalid: u64,
+    /// Rangefinder readings fused (ekf2).
+    pub range_fused: u64,
+    /// Rangefinder readings rejected by the gate or the tilt limit (ekf2).
+    pub range_rejected: u64,
+    /// IMU samples skipped for NaN or infinite values (ekf2).
+    pub imu_invalid: u64,
+    /// Estimator position / yaw resets (ekf2).
+    pub estimator_resets: u64,
+    /// Largest horizontal error of the estimated position against the truth in the air
+    /// (ekf2) `[m]`.
+    pub max_position_error_xy: f64,
+    /// RMS of that error in the air (ekf2) `[m]`.
+    pub rms_position_error_xy: f64,
+    /// RMS of the vertical error in the air (ekf2) `[m]`.
+    pub rms_position_error_z: f64,
 }
 
 /// The simulated autopilot.
@@ -247,6 +283,18 @@ pub struct Autopilot {
     last_output: control::Output,
     battery_used_ah: f64,
     log: FlightLog,
+    /// The EKF2-like estimator (`estimator = "ekf2"`).
+    ekf: Option<Ekf2>,
+    /// The state everything acts on: the truth or the estimate.
+    acting: control::State,
+    /// The estimator's last output (default with `"truth"`).
+    estimate: Estimate,
+    /// ODOMETRY messages in an unsupported frame.
+    ev_unsupported: u64,
+    /// The position-loss failsafe fired in this flight (cleared at arming).
+    position_lost: bool,
+    /// Sums of squared horizontal / vertical estimate errors in the air and their count.
+    err_sq: (f64, f64, u64),
 }
 
 /// An offboard setpoint, converted to ENU; `None` = ignored by the type mask.
@@ -273,7 +321,18 @@ impl Autopilot {
         links: &[LinkKind],
     ) -> Autopilot {
         let takeoff_altitude = params.takeoff_altitude;
+        let ekf = (params.estimator == EstimatorKind::Ekf2).then(|| Ekf2::new(params.ekf2.clone()));
+        let log = FlightLog {
+            estimator: params.estimator.name().to_string(),
+            ..Default::default()
+        };
         Autopilot {
+            ekf,
+            acting: control::State::default(),
+            estimate: Estimate::default(),
+            ev_unsupported: 0,
+            position_lost: false,
+            err_sq: (0.0, 0.0, 0),
             ctl: Controller::new(params.control.clone(), &vehicle.airframe),
             p: params,
             v: vehicle.clone(),
@@ -310,7 +369,7 @@ impl Autopilot {
             commands: [0.0; 4],
             last_output: control::Output::default(),
             battery_used_ah: 0.0,
-            log: FlightLog::default(),
+            log,
         }
     }
 
@@ -352,10 +411,29 @@ impl Autopilot {
             .unwrap_or_default()
     }
 
+    /// The estimator's last output (`None` with `estimator = "truth"`).
+    pub fn estimate(&self) -> Option<&Estimate> {
+        self.ekf.as_ref().map(|_| &self.estimate)
+    }
+
+    /// The state the controller and the checks act on (the truth or the estimate).
+    pub fn acting_state(&self) -> &control::State {
+        &self.acting
+    }
+
     fn estimate_valid(&self) -> bool {
         self.t_ns as f64 * 1e-9 >= self.p.estimator_init
-            && self.sensors.state.position.iter().all(|x| x.is_finite())
-            && self.sensors.state.rates.iter().all(|x| x.is_finite())
+            && self.acting.position.iter().all(|x| x.is_finite())
+            && self.acting.rates.iter().all(|x| x.is_finite())
+            && self.position_valid()
+    }
+
+    /// Horizontal position and height valid (always with `"truth"`).
+    fn position_valid(&self) -> bool {
+        self.ekf.is_none()
+            || (self.estimate.attitude_valid
+                && self.estimate.position_valid
+                && self.estimate.height_valid)
     }
 
     fn text(&mut self, severity: MavSeverity, text: &str) {
@@ -373,7 +451,7 @@ impl Autopilot {
         if mode == self.mode {
             return;
         }
-        let s = &self.sensors.state;
+        let s = &self.acting;
         match mode {
             Mode::Hold | Mode::Position => {
                 self.hold_sp = s.position;
@@ -512,7 +590,17 @@ impl Autopilot {
                     }));
                 }
             }
-            MavMessage::ODOMETRY(_) => self.log.odometry_received += 1,
+            MavMessage::ODOMETRY(o) => {
+                self.log.odometry_received += 1;
+                let now = self.ekf.as_ref().map_or(self.t_ns, |e| e.time_ns());
+                match (self.ekf.as_mut(), ev_from_odometry(o, now)) {
+                    (Some(ekf), Some(ev)) => {
+                        ekf.fuse_ev(&ev);
+                    }
+                    (Some(_), None) => self.ev_unsupported += 1,
+                    (None, _) => {}
+                }
+            }
             _ => {}
         }
     }
@@ -616,6 +704,18 @@ impl Autopilot {
                 );
                 (MAV_RESULT_TEMPORARILY_REJECTED, 0)
             }
+            Mode::Offboard | Mode::Takeoff | Mode::Hold | Mode::Position
+                if !self.position_valid() =>
+            {
+                self.text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    &format!(
+                        "Switching to {} is currently not available: no valid local position",
+                        mode.name()
+                    ),
+                );
+                (MAV_RESULT_TEMPORARILY_REJECTED, 0)
+            }
             Mode::Takeoff if !self.armed => {
                 self.text(
                     MavSeverity::MAV_SEVERITY_CRITICAL,
@@ -634,7 +734,7 @@ impl Autopilot {
         if self.armed {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
-        let s = self.sensors.state;
+        let s = self.acting;
         let refuse = if !self.estimate_valid() {
             Some("Arming denied: no valid state estimate")
         } else if control::tilt_of(s.orientation).to_degrees() > self.p.max_arm_tilt_deg {
@@ -651,6 +751,7 @@ impl Autopilot {
             return MavResult::MAV_RESULT_DENIED;
         }
         self.armed = true;
+        self.position_lost = false;
         self.armed_at_ns = self.t_ns;
         self.home = s.position;
         self.hold_sp = s.position;
@@ -676,7 +777,7 @@ impl Autopilot {
             self.last_range = r;
             self.range_new = true;
         }
-        let s = sensors.state;
+        let s = self.update_estimate(sensors);
         if !self.armed {
             self.landed = true;
             self.home = s.position;
@@ -726,7 +827,19 @@ impl Autopilot {
                     "Failsafe: no offboard setpoints, landing",
                 );
             }
-            if !self.landed && !self.inside_fence(&s.position) && self.mode != Mode::Land {
+            if self.ekf.is_some() && !self.landed && !self.position_valid() && !self.position_lost {
+                self.position_lost = true;
+                self.failsafe(
+                    "position_loss",
+                    Mode::Land,
+                    "Failsafe: no local position, landing",
+                );
+            }
+            if !self.landed
+                && self.position_valid()
+                && !self.inside_fence(&s.position)
+                && self.mode != Mode::Land
+            {
                 self.failsafe("geofence", Mode::Land, "Geofence violated: landing");
             }
             if self.mode == Mode::Takeoff && height >= self.takeoff_altitude - 0.1 {
@@ -771,8 +884,57 @@ impl Autopilot {
         (self.commands, self.armed)
     }
 
+    /// Runs the estimator on this tick's measurements (ekf2) and returns the state to act on.
+    fn update_estimate(&mut self, sensors: &Sensors) -> control::State {
+        let Some(ekf) = self.ekf.as_mut() else {
+            self.acting = sensors.state;
+            return self.acting;
+        };
+        ekf.set_in_air(self.armed && !self.landed);
+        if let Some(t) = sensors.imu_stamp_ns {
+            ekf.predict(&ImuSample {
+                t_ns: t,
+                accel: sensors.accel,
+                gyro: sensors.state.rates,
+            });
+        }
+        if let Some(r) = sensors.range {
+            ekf.fuse_range(f64::from(r));
+        }
+        let e = ekf.estimate();
+        let st = ekf.stats();
+        self.estimate = e;
+        self.acting = control::State {
+            position: e.position,
+            velocity: e.velocity,
+            orientation: e.orientation,
+            rates: e.rates,
+        };
+        let l = &mut self.log;
+        l.ev_fused = st.ev_fused;
+        l.ev_rejected = st.ev_rejected;
+        l.ev_invalid = st.ev_invalid + self.ev_unsupported;
+        l.range_fused = st.range_fused;
+        l.range_rejected = st.range_rejected;
+        l.imu_invalid = st.imu_invalid;
+        l.estimator_resets = st.resets;
+        let truth = sensors.state.position;
+        if self.armed && !self.landed && truth.iter().all(|x| x.is_finite()) {
+            let exy = (e.position[0] - truth[0]).hypot(e.position[1] - truth[1]);
+            let ez = e.position[2] - truth[2];
+            self.err_sq.0 += exy * exy;
+            self.err_sq.1 += ez * ez;
+            self.err_sq.2 += 1;
+            let n = self.err_sq.2 as f64;
+            l.max_position_error_xy = l.max_position_error_xy.max(exy);
+            l.rms_position_error_xy = (self.err_sq.0 / n).sqrt();
+            l.rms_position_error_z = (self.err_sq.1 / n).sqrt();
+        }
+        self.acting
+    }
+
     fn target(&mut self) -> Target {
-        let s = self.sensors.state;
+        let s = self.acting;
         let hold = |p: [f64; 3], yaw: f64| Target {
             position: p.map(Some),
             yaw,
@@ -780,6 +942,13 @@ impl Autopilot {
         };
         match self.mode {
             Mode::Hold | Mode::Position | Mode::Takeoff => hold(self.hold_sp, self.yaw_sp),
+            // Without a position: descend level (no horizontal position or velocity loop).
+            Mode::Land if !self.position_valid() => Target {
+                acceleration: [Some(0.0), Some(0.0), None],
+                velocity: [None, None, Some(-self.p.land_speed)],
+                yaw: self.yaw_sp,
+                ..Default::default()
+            },
             Mode::Land => Target {
                 position: [Some(self.land_xy[0]), Some(self.land_xy[1]), None],
                 velocity: [None, None, Some(-self.p.land_speed)],
@@ -824,7 +993,7 @@ impl Autopilot {
     /// Builds the message with MAVLink id `id` from the current state, if this autopilot
     /// produces it.
     pub fn build(&self, id: u32) -> Option<MavMessage> {
-        let s = &self.sensors.state;
+        let s = &self.acting;
         let boot_ms = (self.t_ns / 1_000_000) as u32;
         let f = |a: [f64; 3]| a.map(|x| x as f32);
         Some(match id {
@@ -858,7 +1027,7 @@ impl Autopilot {
             }
             105 => {
                 let a = frames::flu_to_frd(f(self.sensors.accel));
-                let g = frames::flu_to_frd(f(s.rates));
+                let g = frames::flu_to_frd(f(self.sensors.state.rates));
                 use HighresImuUpdatedFlags as H;
                 MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
                     time_usec: self.t_ns / 1000,
@@ -1021,4 +1190,86 @@ impl Autopilot {
         }
         self.range_new = false;
     }
+}
+
+/// The frame boundary of external vision: a MAVLink ODOMETRY (frame MAV_FRAME_LOCAL_NED or
+/// MAV_FRAME_LOCAL_FRD, child MAV_FRAME_BODY_FRD or the local frame, as
+/// `mavlink_link::odometry_to_mavlink` writes it) as an [`EvSample`] in world ENU / body FLU.
+/// The inverse of the companion's conversion (`mavlink_link::boundary::to_px4`; this crate
+/// stays free of the bus, so it is repeated here on [`msgs::frames`] and tested against it).
+///
+/// `now_ns`: the autopilot's time. The sample's time is the message's `time_usec` when it
+/// lies within the last second before `now_ns` (a shared clock, as in `m7 sim`), else
+/// `now_ns` (the receive time, as PX4 does before its time sync has converged). `None`: an
+/// unsupported frame. NaN fields stay NaN (the estimator counts and skips them).
+pub fn ev_from_odometry(o: &ODOMETRY_DATA, now_ns: u64) -> Option<EvSample> {
+    use MavFrame::*;
+    if !matches!(o.frame_id, MAV_FRAME_LOCAL_NED | MAV_FRAME_LOCAL_FRD) {
+        return None;
+    }
+    let stamp = o.time_usec.saturating_mul(1000);
+    let t_ns = if stamp <= now_ns && now_ns - stamp <= 1_000_000_000 {
+        stamp
+    } else {
+        now_ns
+    };
+    let d = |a: [f32; 3]| a.map(f64::from);
+    let position = d(frames::ned_to_enu([o.x, o.y, o.z]));
+    let [w, x, y, z] = o.q;
+    let q_ok = o.q.iter().all(|c| c.is_finite()) && (w * w + x * x + y * y + z * z) > 0.5;
+    let q_enu = frames::attitude_ned_frd_to_enu_flu([x, y, z, w]).map(f64::from);
+    let yaw = if q_ok {
+        control::yaw_of(q_enu)
+    } else {
+        f64::NAN
+    };
+    // Pose covariance: upper triangle of (x, y, z, roll, pitch, yaw) NED, row-major; the
+    // diagonal is at 0, 6, 11, 15, 18, 20. NED → ENU swaps x and y.
+    let pc = &o.pose_covariance;
+    let (position_var, yaw_var) = if pc[0].is_finite() {
+        ([pc[6], pc[0], pc[11]].map(f64::from), f64::from(pc[20]))
+    } else {
+        ([f64::NAN; 3], f64::NAN)
+    };
+    let v_body = [o.vx, o.vy, o.vz];
+    let vc = &o.velocity_covariance;
+    let v_var_local = if vc[0].is_finite() {
+        [vc[0], vc[6], vc[11]].map(f64::from)
+    } else {
+        [f64::NAN; 3]
+    };
+    let (velocity, velocity_var) = match o.child_frame_id {
+        MAV_FRAME_BODY_FRD if q_ok => {
+            // v_enu = R_enu_flu · v_flu.
+            let v_flu = d(frames::frd_to_flu(v_body));
+            let var_flu = [v_var_local[0], v_var_local[1], v_var_local[2]];
+            let v = control::qrot(q_enu, v_flu);
+            // Diagonal of R Σ Rᵀ for a diagonal Σ.
+            let mut var = [0.0; 3];
+            for (k, &sk) in var_flu.iter().enumerate() {
+                let mut e = [0.0; 3];
+                e[k] = 1.0;
+                let col = control::qrot(q_enu, e);
+                for i in 0..3 {
+                    var[i] += col[i] * col[i] * sk;
+                }
+            }
+            (v, var)
+        }
+        MAV_FRAME_LOCAL_NED | MAV_FRAME_LOCAL_FRD if o.child_frame_id == o.frame_id => (
+            d(frames::ned_to_enu(v_body)),
+            [v_var_local[1], v_var_local[0], v_var_local[2]],
+        ),
+        _ => ([f64::NAN; 3], [f64::NAN; 3]),
+    };
+    Some(EvSample {
+        t_ns,
+        position,
+        position_var,
+        yaw,
+        yaw_var,
+        velocity,
+        velocity_var,
+        reset_counter: o.reset_counter,
+    })
 }

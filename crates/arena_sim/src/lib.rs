@@ -7,14 +7,16 @@
 //!   drag), top touches, blocks, crashes, the IMU and the rangefinder ([`sensors`]), `truth`
 //!   and `events`.
 //! - [`autopilot`] and [`control`]: a PX4-like simulated autopilot speaking MAVLink (modes,
-//!   arming checks, failsafes, telemetry) with a cascaded controller in PX4's structure. Its
-//!   estimator is the simulator's truth (no EKF2).
+//!   arming checks, failsafes, telemetry) with a cascaded controller in PX4's structure; it
+//!   acts on the simulator's truth (`estimator = "truth"`) or on [`estimator`], an EKF2-like
+//!   error-state Kalman filter fusing the IMU, external vision and the rangefinder.
 //!
 //! Not yet (issue 3 stays open): 1000× real time (the physics runs at about 600×).
 #![warn(missing_docs)]
 
 pub mod autopilot;
 pub mod control;
+pub mod estimator;
 pub mod firmware;
 pub mod layout;
 pub mod params;

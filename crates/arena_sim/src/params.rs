@@ -4,6 +4,7 @@
 //! controller all read it without depending on each other.
 
 use crate::control::ControlParams;
+use crate::estimator::{EkfParams, EstimatorKind};
 use crate::sensors::{ImuParams, RangefinderParams};
 
 /// The vehicle's parameters: exactly `vehicle.toml` (unknown keys are rejected).
@@ -77,8 +78,15 @@ pub struct AutopilotParams {
     pub battery_capacity: f64,
     /// Battery current per newton of total thrust `[A/N]`.
     pub battery_current_per_newton: f64,
+    /// Which state estimate the autopilot acts on: `"truth"` (the simulator's true state)
+    /// or `"ekf2"` (IMU + external-vision ODOMETRY + rangefinder, [`crate::estimator`]);
+    /// default `"truth"`.
+    pub estimator: EstimatorKind,
     /// The cascaded controller.
     pub control: ControlParams,
+    /// The EKF2-like estimator's parameters (`[autopilot.ekf2]`), used when `estimator` is
+    /// `"ekf2"`.
+    pub ekf2: EkfParams,
 }
 
 impl AutopilotParams {
@@ -100,7 +108,9 @@ impl AutopilotParams {
             battery_cells: 6,
             battery_capacity: 10.0,
             battery_current_per_newton: 0.6,
+            estimator: EstimatorKind::Truth,
             control: ControlParams::default_m7(),
+            ekf2: EkfParams::default_m7(),
         }
     }
 }
@@ -321,6 +331,9 @@ impl VehicleParams {
             10.0,
             "A/N",
         );
+        for (key, value, min, max, unit) in ap.ekf2.ranges() {
+            c.range(&format!("autopilot.ekf2.{key}"), value, min, max, unit);
+        }
         let g = &ap.control;
         for (name, vals, hi) in [
             ("position_p", &g.position_p[..], 20.0),
@@ -414,6 +427,14 @@ mod tests {
             ("airframe.mass", -1.0, 0.1, 50.0, "kg")
         );
         assert_eq!(e[1].key, "autopilot.control.max_tilt_deg");
+        let mut bad = v.clone();
+        bad.autopilot.ekf2.ev_gate = 0.5;
+        let e = bad.check(200.0);
+        assert_eq!(e.len(), 1, "{e:?}");
+        assert_eq!(
+            (e[0].key.as_str(), e[0].min, e[0].max, e[0].unit),
+            ("autopilot.ekf2.ev_gate", 1.0, 100.0, "sigma")
+        );
         // The IMU cannot sample faster than the simulation ticks.
         assert!(v.check(100.0).iter().any(|e| e.key == "imu.rate"));
     }

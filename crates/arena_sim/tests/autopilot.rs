@@ -13,10 +13,23 @@ const COMPANION: MavHeader = MavHeader {
     sequence: 0,
 };
 
+/// External vision as the companion sends it: truth + noise, in ODOMETRY messages built by
+/// `mavlink_link::link::odometry_to_mavlink`, delivered after a latency.
+struct EvFeed {
+    on: bool,
+    rate: f64,
+    sigma: f64,
+    latency_ns: (u64, u64),
+    next_ns: u64,
+    queue: std::collections::VecDeque<(u64, MavMessage)>,
+    rng: rand_pcg::Pcg64Mcg,
+}
+
 struct Sim {
     arena: Arena,
     ap: Autopilot,
     sensors: Sensors,
+    ev: Option<EvFeed>,
     /// Max and min thrust the mixer asked for over the run [N].
     thrust_range: (f64, f64),
     commands_ok: bool,
@@ -24,8 +37,14 @@ struct Sim {
 
 impl Sim {
     fn new(seed: u64) -> Sim {
+        Sim::with(seed, |_| {})
+    }
+
+    /// With the autopilot's parameters changed by `f`.
+    fn with(seed: u64, f: impl FnOnce(&mut arena_sim::AutopilotParams)) -> Sim {
         // No ground robots: these tests are about the vehicle.
-        let cfg = ArenaConfig::mission7(seed);
+        let mut cfg = ArenaConfig::mission7(seed);
+        f(&mut cfg.vehicle.autopilot);
         let ap = Autopilot::new(
             cfg.vehicle.autopilot.clone(),
             &cfg.vehicle,
@@ -37,6 +56,7 @@ impl Sim {
             arena,
             ap,
             sensors: Sensors::default(),
+            ev: None,
             thrust_range: (f64::MAX, f64::MIN),
             commands_ok: true,
         }
@@ -46,7 +66,76 @@ impl Sim {
         self.arena.time_ns() as f64 * 1e-9
     }
 
+    /// EV at 30 Hz, σ 2 cm, 20–40 ms latency.
+    fn with_ev(mut self, seed: u64) -> Sim {
+        use rand::SeedableRng;
+        self.ev = Some(EvFeed {
+            on: true,
+            rate: 30.0,
+            sigma: 0.02,
+            latency_ns: (20_000_000, 40_000_000),
+            next_ns: 0,
+            queue: Default::default(),
+            rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed),
+        });
+        self
+    }
+
+    fn feed_ev(&mut self) {
+        use rand::RngExt;
+        let now = self.arena.time_ns();
+        let Some(ev) = self.ev.as_mut() else {
+            return;
+        };
+        if ev.on && now >= ev.next_ns {
+            ev.next_ns = now + (1e9 / ev.rate) as u64;
+            let t = self.arena.drone_truth().unwrap();
+            let n = |rng: &mut rand_pcg::Pcg64Mcg, s: f64| {
+                let z: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
+                (z * s) as f32
+            };
+            let mut pose_cov = [0.0f32; 21];
+            let mut vel_cov = [0.0f32; 21];
+            let s2 = (ev.sigma * ev.sigma) as f32;
+            for i in [0usize, 6, 11] {
+                pose_cov[i] = s2;
+                vel_cov[i] = 0.05 * 0.05;
+            }
+            for i in [15usize, 18, 20] {
+                pose_cov[i] = 0.01 * 0.01;
+                vel_cov[i] = 0.01;
+            }
+            let o = msgs::Odometry {
+                header: msgs::Header {
+                    stamp_ns: now,
+                    ..Default::default()
+                },
+                position: [0, 1, 2].map(|i| t.position[i] + n(&mut ev.rng, ev.sigma)),
+                orientation: t.orientation,
+                velocity: [0, 1, 2].map(|i| t.velocity[i] + n(&mut ev.rng, 0.05)),
+                angular_velocity: t.angular_velocity,
+                pose_covariance: pose_cov,
+                velocity_covariance: vel_cov,
+                ..Default::default()
+            };
+            let lat = ev.rng.random_range(ev.latency_ns.0..=ev.latency_ns.1);
+            ev.queue
+                .push_back((now + lat, mavlink_link::link::odometry_to_mavlink(&o)));
+        }
+        let mut due = Vec::new();
+        while let Some((t, _)) = ev.queue.front() {
+            if *t > now {
+                break;
+            }
+            due.push(ev.queue.pop_front().unwrap().1);
+        }
+        for m in due {
+            self.ap.handle_message(0, &COMPANION, &m);
+        }
+    }
+
     fn tick(&mut self) {
+        self.feed_ev();
         let out = self.arena.step();
         let truth = self.arena.drone_truth().unwrap();
         self.sensors =
@@ -381,4 +470,140 @@ fn takeoff_climbs_to_param7_or_the_configured_altitude_then_holds() {
             "param7 {p7}: {h:.2} m above home"
         );
     }
+}
+
+fn ekf2(seed: u64) -> Sim {
+    Sim::with(seed, |p| {
+        p.estimator = arena_sim::estimator::EstimatorKind::Ekf2;
+    })
+    .with_ev(seed)
+}
+
+#[test]
+fn ekf2_without_ev_refuses_to_arm_and_to_fly() {
+    let mut s = Sim::with(20, |p| {
+        p.estimator = arena_sim::estimator::EstimatorKind::Ekf2
+    });
+    s.run(2.0, None, |_| {});
+    assert!(s.ap.estimate().unwrap().attitude_valid);
+    assert!(!s.ap.estimate().unwrap().position_valid);
+    assert_eq!(
+        s.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0]),
+        MavResult::MAV_RESULT_DENIED
+    );
+    let here = s.position().map(|x| x as f32);
+    s.run(0.3, Some(here), |_| {});
+    assert_eq!(
+        s.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0]),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(!s.ap.armed());
+    assert_eq!(s.ap.flight_log().estimator, "ekf2");
+}
+
+#[test]
+fn ekf2_on_vision_flies_an_offboard_square_within_15_cm() {
+    let mut s = ekf2(21);
+    s.take_off_to([10.0, 10.0, 2.0]);
+    let corners = [
+        [12.0, 10.0, 2.0],
+        [12.0, 12.0, 2.0],
+        [10.0, 12.0, 2.0],
+        [10.0, 10.0, 2.0],
+    ];
+    let mut max_dev: f64 = 0.0;
+    let mut est_sq = 0.0;
+    let mut n = 0.0;
+    let mut from = [10.0f32, 10.0, 2.0];
+    for c in corners {
+        let c = c.map(|x| x as f32);
+        // Setpoints along the edge at 0.5 m/s, then 2 s at the corner.
+        let t0 = s.t();
+        let len = dist(from.map(f64::from), c);
+        let dur = len / 0.5;
+        let end = t0 + dur + 2.0;
+        let mut k = 0u64;
+        while s.t() < end {
+            let a = ((s.t() - t0) / dur).clamp(0.0, 1.0) as f32;
+            let sp = [0, 1, 2].map(|i| from[i] + a * (c[i] - from[i]));
+            if k.is_multiple_of(4) {
+                s.setpoint(sp);
+            }
+            s.tick();
+            k += 1;
+            // Distance from the straight path between the corners.
+            let p = s.position();
+            let d = point_segment(p, from, c);
+            max_dev = max_dev.max(d);
+            let e = s.ap.estimate().unwrap().position;
+            est_sq += (0..3).map(|i| (e[i] - p[i]).powi(2)).sum::<f64>();
+            n += 1.0;
+        }
+        from = c;
+    }
+    let rms = (est_sq / n).sqrt();
+    let log = s.ap.flight_log().clone();
+    eprintln!(
+        "ekf2 square: max deviation from the path {max_dev:.3} m, estimate error RMS {rms:.4} m; \
+         log: ev fused {} rejected {}, range fused {} rejected {}, xy error max {:.3} RMS {:.4} m, z RMS {:.4} m",
+        log.ev_fused,
+        log.ev_rejected,
+        log.range_fused,
+        log.range_rejected,
+        log.max_position_error_xy,
+        log.rms_position_error_xy,
+        log.rms_position_error_z
+    );
+    assert!(max_dev <= 0.15, "max deviation {max_dev:.3} m");
+    assert!(rms < 0.05, "estimate error RMS {rms:.4} m");
+    assert_eq!(s.ap.mode(), Mode::Offboard);
+    assert!(log.failsafes.is_empty(), "{:?}", log.failsafes);
+    assert!(log.ev_fused > 500 && log.range_fused > 500);
+}
+
+fn point_segment(p: [f64; 3], a: [f32; 3], b: [f32; 3]) -> f64 {
+    let a = a.map(f64::from);
+    let b = b.map(f64::from);
+    let ab = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let l2: f64 = ab.iter().map(|x| x * x).sum();
+    let t = if l2 > 0.0 {
+        ((0..3).map(|i| (p[i] - a[i]) * ab[i]).sum::<f64>() / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (0..3)
+        .map(|i| (p[i] - a[i] - t * ab[i]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+#[test]
+fn ekf2_vision_loss_in_flight_triggers_position_loss_and_lands() {
+    let mut s = ekf2(22);
+    let z_ground = s.position()[2];
+    s.take_off_to([10.0, 10.0, 2.0]);
+    s.ev.as_mut().unwrap().on = false;
+    let t_loss = s.t();
+    let mut land_at = None;
+    s.run(20.0, Some([10.0, 10.0, 2.0]), |s| {
+        if land_at.is_none() && s.ap.mode() == Mode::Land {
+            land_at = Some(s.t());
+        }
+    });
+    let log = s.ap.flight_log().clone();
+    let land = land_at.expect("position-loss failsafe") - t_loss;
+    eprintln!(
+        "ekf2 EV loss: land after {land:.2} s, end at {:?}, log {:?}",
+        s.position(),
+        log
+    );
+    assert_eq!(log.failsafes, vec!["position_loss"]);
+    // Counted from the last sample's capture time (up to 33 ms + latency before the loss).
+    assert!((4.9..5.1).contains(&land), "land after {land:.3} s");
+    assert!(!s.ap.armed(), "disarmed after landing");
+    assert!(log.landed);
+    assert!((s.position()[2] - z_ground).abs() < 0.02);
+    let v = s.arena.drone_state().unwrap().1;
+    assert!(v.iter().all(|x| x.abs() < 0.1), "at rest {v:?}");
+    assert!(s.arena.score().crashes == 0);
 }

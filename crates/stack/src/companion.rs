@@ -10,6 +10,7 @@
 //! | `traj` | `decision`, `vehicle_local_position` | `trajectory`, `setpoint` |
 //! | `vision` (`vision.detections = "vision"`, not with `tracking.perfect_info`) | `vehicle_local_position`, `camera/front`, `camera/left`, `camera/right`, `camera/back`, `camera/stereo_left`, `camera/stereo_right` (as `vision.toml` names them) | `targets`, `obstacles` |
 //! | `grid_loc` (`grid_loc.enabled`, when rendering) | `vehicle_local_position`, `range`, `camera/down` | `grid_fix` |
+//! | `vio` (`vio.enabled`, when rendering) | `imu`, `range`, `camera/down`, `grid_fix` | `odometry` |
 //! | `ukf` (not with `tracking.perfect_info`: the simulator publishes `tracks`) | `targets`, `obstacles`, `vehicle_local_position`, `maneuver` | `tracks` |
 //!
 //! No companion stage reads the simulator's `truth` or `events` (a test checks it). The
@@ -22,6 +23,7 @@ use crate::grid_stage::GridStage;
 use crate::mission_stage::MissionStage;
 use crate::tracking::UkfStage;
 use crate::traj_stage::TrajStage;
+use crate::vio_stage::VioStage;
 use crate::vision_stage::VisionStage;
 use anyhow::Result;
 use bus::Stage;
@@ -97,6 +99,9 @@ pub fn companion(cfg: &Config, link: AutopilotLink) -> Result<Vec<Box<dyn Stage>
     }
     if cfg.grid_loc.enabled {
         stages.push(Box::new(GridStage::new(cfg)?));
+    }
+    if cfg.vio.enabled {
+        stages.push(Box::new(VioStage::new(cfg)?));
     }
     if !cfg.mission.tracking.perfect_info {
         if cfg.vision.runs() {
@@ -191,6 +196,7 @@ mod tests {
             "vehicle_status",
             "mavlink/to_autopilot",
             "grid_fix",
+            "odometry",
         ] {
             assert!(o.contains(&t), "{t} not among {o:?}");
         }
@@ -199,6 +205,7 @@ mod tests {
         let mut c = cfg();
         c.vision.detections = "model".into();
         c.grid_loc.enabled = false;
+        c.vio.enabled = false;
         let stages = companion(&c, AutopilotLink::Bus).unwrap();
         let b: Vec<_> = boundary_inputs(&stages).iter().map(|t| t.name).collect();
         assert_eq!(

@@ -292,6 +292,7 @@ pub struct Config {
     pub mavlink: Mavlink,
     pub vision: VisionSettings,
     pub grid_loc: GridLocSettings,
+    pub vio: VioSettings,
     #[serde(skip)]
     pub dir: PathBuf,
 }
@@ -322,8 +323,24 @@ impl GridLocSettings {
     }
 }
 
-const FILES: [&str; 7] = [
-    "arena", "vehicle", "cameras", "mission", "mavlink", "vision", "grid_loc",
+/// Visual-inertial odometry (`vio.toml`): whether the stage runs and the autopilot flies on
+/// it, and the pipeline's settings (validated by the `vio` crate).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VioSettings {
+    /// Run the vio stage on the `down` camera when rendering, and fly the autopilot on its
+    /// estimator (EKF2 fusing the VIO's odometry) instead of the truth `[-]`.
+    pub enabled: bool,
+    /// With the stage running, the simulated autopilot flies on its EKF2-like estimator fed
+    /// by the VIO's odometry (`vehicle.autopilot.estimator = "ekf2"`); false: on the truth,
+    /// the VIO running beside it (A/B) `[-]`.
+    pub fly_on_estimate: bool,
+    /// The pipeline.
+    pub pipeline: vio::VioConfig,
+}
+
+const FILES: [&str; 8] = [
+    "arena", "vehicle", "cameras", "mission", "mavlink", "vision", "grid_loc", "vio",
 ];
 
 /// The folder holding the TOML files: `--config-dir`, else `./assets`, else the source tree's.
@@ -461,7 +478,7 @@ impl Config {
                     tables.insert(f, t);
                 }
                 // Logs from before vision.toml (grid_loc.toml) existed: today's defaults.
-                None if f == "vision" || f == "grid_loc" => {
+                None if f == "vision" || f == "grid_loc" || f == "vio" => {
                     let p = default_dir().join(format!("{f}.toml"));
                     let text = std::fs::read_to_string(&p)
                         .with_context(|| format!("cannot read {}", p.display()))?;
@@ -539,6 +556,7 @@ impl Config {
             mavlink: typed(dir, "mavlink", &tables["mavlink"])?,
             vision: typed(dir, "vision", &tables["vision"])?,
             grid_loc: typed(dir, "grid_loc", &tables["grid_loc"])?,
+            vio: typed(dir, "vio", &tables["vio"])?,
             dir: dir.to_path_buf(),
         };
         cfg.validate()?;
@@ -886,6 +904,12 @@ impl Config {
             c.errors
                 .push(format!("{}: {e}", self.dir.join("vision.toml").display()));
         }
+        if let Err(e) = self.vio.pipeline.validate() {
+            c.errors.push(format!(
+                "{}: [pipeline] {e}",
+                self.dir.join("vio.toml").display()
+            ));
+        }
         let g = &self.grid_loc;
         c.range("grid_loc", "rate", g.rate, 0.0, 1000.0, "Hz");
         if let Err(e) = g.locator.validate() {
@@ -949,6 +973,7 @@ impl Config {
         all.insert("mavlink".into(), toml::Value::try_from(&self.mavlink)?);
         all.insert("vision".into(), toml::Value::try_from(&self.vision)?);
         all.insert("grid_loc".into(), toml::Value::try_from(&self.grid_loc)?);
+        all.insert("vio".into(), toml::Value::try_from(&self.vio)?);
         Ok(toml::to_string_pretty(&all)?)
     }
 }

@@ -1,7 +1,7 @@
 //! The `grid_loc` stage: `grid_loc::pipeline::GridPipeline` on the bus.
 //!
-//! Reads `vehicle_local_position` (the pose stream predicting the filter: until `vio` exists,
-//! the autopilot's IMU-based estimate), `range` (the height) and `camera/down` at
+//! Reads the pose stream predicting the filter: `odometry` (the VIO's) when the vio stage runs,
+//! else `vehicle_local_position` (the autopilot's estimate), `range` (the height) and `camera/down` at
 //! `grid_loc.rate`; publishes one `grid_fix` per frame taken, valid or with its reason. The
 //! first bad frame is logged as a warning; every outcome is counted in the report.
 
@@ -17,6 +17,9 @@ use serde_json::{Value, json};
 pub struct GridStage {
     core: GridPipeline,
     warned: bool,
+    /// The pose stream: `odometry` (the VIO's) when the vio stage runs, else
+    /// `vehicle_local_position`.
+    on_vio: bool,
 }
 
 impl GridStage {
@@ -32,6 +35,7 @@ impl GridStage {
         Ok(GridStage {
             core,
             warned: false,
+            on_vio: cfg.vio.enabled,
         })
     }
 
@@ -47,7 +51,12 @@ impl Stage for GridStage {
     }
 
     fn inputs(&self) -> Vec<&'static TopicInfo> {
-        vec![VEHICLE_LOCAL_POSITION.info, RANGE.info, CAMERA_DOWN.info]
+        let pose = if self.on_vio {
+            ODOMETRY.info
+        } else {
+            VEHICLE_LOCAL_POSITION.info
+        };
+        vec![pose, RANGE.info, CAMERA_DOWN.info]
     }
 
     fn outputs(&self) -> Vec<&'static TopicInfo> {
@@ -56,14 +65,36 @@ impl Stage for GridStage {
 
     fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
         for r in inbox.iter() {
-            if let Some(p) = r.get(VEHICLE_LOCAL_POSITION) {
+            let pose = r
+                .get(VEHICLE_LOCAL_POSITION)
+                .map(|p| {
+                    (
+                        p.header.stamp_ns,
+                        p.position,
+                        p.orientation,
+                        p.velocity,
+                        p.angular_velocity,
+                    )
+                })
+                .or_else(|| {
+                    r.get(ODOMETRY).map(|p| {
+                        (
+                            p.header.stamp_ns,
+                            p.position,
+                            p.orientation,
+                            p.velocity,
+                            p.angular_velocity,
+                        )
+                    })
+                });
+            if let Some((stamp, position, orientation, velocity, rates)) = pose {
                 // The one conversion from the message's arrays (non-finite poses dropped).
                 if let Some(b) = vision::pipeline::BodyPose::from_arrays(
-                    p.header.stamp_ns,
-                    p.position,
-                    p.orientation,
-                    p.velocity,
-                    p.angular_velocity,
+                    stamp,
+                    position,
+                    orientation,
+                    velocity,
+                    rates,
                 ) {
                     self.core
                         .on_pose(b.stamp_ns, b.position, b.attitude, b.velocity);

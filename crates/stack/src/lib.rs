@@ -21,6 +21,7 @@ pub mod replay;
 pub mod sim;
 pub mod tracking;
 pub mod traj_stage;
+pub mod vio_stage;
 pub mod vision_stage;
 
 pub use companion::{AutopilotLink, boundary_inputs, companion};
