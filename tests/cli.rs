@@ -722,10 +722,11 @@ fn sim_renders_every_camera_into_the_bus_and_the_log() {
 #[test]
 fn sim_renders_only_what_is_taken() {
     // The default profile keeps 2 Hz thumbnails; vision takes the four obliques and the stereo
-    // pair at `vision.rate` (10 Hz), grid_loc takes `down` at `grid_loc.rate` (10 Hz): each
-    // camera renders 11 frames in a second (0, 0.1, ..., 1 s). With the stand-in detector and
-    // grid_loc off every camera renders only the thumbnails' 3 (0, 0.5 and 1 s), and
-    // `rates = "configured"` renders every frame anyway.
+    // pair at `vision.rate` (10 Hz), grid_loc takes `down` at `grid_loc.rate` (10 Hz): with
+    // vio off each camera renders 11 frames in a second (0, 0.1, ..., 1 s); vio takes every
+    // `down` frame (151). With the stand-in detector, grid_loc and vio off every camera renders
+    // only the thumbnails' 3 (0, 0.5 and 1 s), and `rates = "configured"` renders every frame
+    // anyway.
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, extra: &[&str]| -> serde_json::Value {
         let summary = dir.path().join(format!("{name}.json"));
@@ -738,7 +739,26 @@ fn sim_renders_only_what_is_taken() {
         );
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap()
     };
-    let v = run("vision", &["--duration", "1"]);
+    let v = run("vio", &["--duration", "1"]);
+    assert_eq!(v["camera_frames"]["camera/down"], 151, "{v}");
+    assert_eq!(v["camera_frames"]["camera/front"], 11, "{v}");
+    let vio = v["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "vio")
+        .expect("a vio stage");
+    // Initialised on the pad after 0.5 s still: the frames before are counted, the ones after
+    // each give an odometry.
+    let p = &vio["detail"]["pipeline"];
+    assert_eq!(p["inits"], 1, "{vio}");
+    assert_eq!(
+        p["frames"].as_u64().unwrap() + p["frames_rejected"].as_u64().unwrap(),
+        151,
+        "{vio}"
+    );
+    assert_eq!(vio["published"], p["frames"], "{vio}");
+    let v = run("vision", &["--duration", "1", "--set", "vio.enabled=false"]);
     assert_eq!(v["rendered"], true, "{v}");
     for cam in camera::CAMERA_NAMES {
         assert_eq!(
@@ -776,6 +796,8 @@ fn sim_renders_only_what_is_taken() {
             "vision.detections=model",
             "--set",
             "grid_loc.enabled=false",
+            "--set",
+            "vio.enabled=false",
         ],
     );
     for cam in camera::CAMERA_NAMES {

@@ -4,20 +4,29 @@
 //!
 //! Nominal state: position `p` and velocity `v` (world ENU `[m]`, `[m/s]`), attitude `q` (body
 //! FLU → world ENU), accelerometer bias `ba` (body `[m/s²]`), gyroscope bias `bg` (body
-//! `[rad/s]`). Error state (15): `δp, δv, δθ, δba, δbg`, with the attitude error a rotation
-//! vector in the body frame: `q_true = q ⊗ Exp(δθ)`.
+//! `[rad/s]`), and a clone of the body pose at the current keyframe (`kp`, `kq`: stochastic
+//! cloning, as the MSCKF does with its window, here one pose). Error state (21):
+//! `δp, δv, δθ, δba, δbg, δkp, δkθ`, with the attitude errors rotation vectors in the body
+//! frame: `q_true = q ⊗ Exp(δθ)`.
+//!
+//! The features are anchored in the keyframe, so an image update relates the current pose to
+//! the clone: it measures motion since the keyframe, never the absolute pose again and again
+//! (which would make the filter overconfident and lock the rangefinder out); the keyframe's
+//! own uncertainty stays in the clone, corrected with the current pose through their
+//! correlation (the rangefinder's height fixes the keyframe's height, hence the scale).
 //!
 //! Updates take a residual, its Jacobian with respect to the error state and the measurement
-//! covariance. The image update is a weighted least-squares problem over all features at once
-//! ([`Eskf::update_information`]): iterated Gauss–Newton in the information form, so its cost
-//! grows with the features only through `Hᵀ R⁻¹ H` (15 × 15), never with an `m × m` inverse.
+//! covariance ([`Eskf::update`]). The image update (in `pipeline`) is the weighted
+//! least-squares pose problem over all features solved as a sequential EKF: one 2 × 2 update
+//! per feature, each linearised where the previous ones left the state, so its cost grows
+//! linearly with the features and never needs an `m × m` inverse.
 
 use nalgebra::{
     DMatrix, DVector, Matrix3, SMatrix, SVector, UnitQuaternion, Vector3, convert as nconvert,
 };
 
 /// Error-state dimension.
-pub const N: usize = 15;
+pub const N: usize = 21;
 /// Error-state vector.
 pub type ErrVec = SVector<f64, N>;
 /// Error-state covariance.
@@ -35,6 +44,10 @@ pub mod idx {
     pub const BA: usize = 9;
     /// Gyroscope bias `[rad/s]`.
     pub const BG: usize = 12;
+    /// Keyframe clone: position `[m]`.
+    pub const KP: usize = 15;
+    /// Keyframe clone: attitude (body rotation vector) `[rad]`.
+    pub const KT: usize = 18;
 }
 
 /// World gravity, ENU `[m/s²]`.
@@ -87,6 +100,10 @@ pub struct Eskf {
     pub ba: Vector3<f64>,
     /// Gyroscope bias, body `[rad/s]`.
     pub bg: Vector3<f64>,
+    /// The keyframe's body position, world ENU `[m]`.
+    pub kp: Vector3<f64>,
+    /// The keyframe's attitude, body FLU → world ENU.
+    pub kq: UnitQuaternion<f64>,
     /// Error-state covariance.
     pub cov: ErrMat,
     /// The IMU's noise.
@@ -127,14 +144,47 @@ impl Eskf {
         let r = q.to_rotation_matrix().into_inner();
         let rb = r.transpose() * rw * r;
         cov.fixed_view_mut::<3, 3>(idx::TH, idx::TH).copy_from(&rb);
-        Eskf {
+        let mut f = Eskf {
             p,
             v,
             q,
             ba: Vector3::zeros(),
             bg,
+            kp: p,
+            kq: q,
             cov,
             noise,
+        };
+        f.clone_pose();
+        f
+    }
+
+    /// Makes the current pose the keyframe: the clone takes its value, its covariance and
+    /// its correlations.
+    pub fn clone_pose(&mut self) {
+        self.kp = self.p;
+        self.kq = self.q;
+        for (dst, src) in [(idx::KP, idx::P), (idx::KT, idx::TH)] {
+            for i in 0..3 {
+                for j in 0..N {
+                    self.cov[(dst + i, j)] = self.cov[(src + i, j)];
+                }
+            }
+            for i in 0..N {
+                for j in 0..3 {
+                    self.cov[(i, dst + j)] = self.cov[(i, src + j)];
+                }
+            }
+        }
+        // The clone's own block and its cross block with the other clone part.
+        for (a, sa) in [(idx::KP, idx::P), (idx::KT, idx::TH)] {
+            for (b, sb) in [(idx::KP, idx::P), (idx::KT, idx::TH)] {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        self.cov[(a + i, b + j)] = self.cov[(sa + i, sb + j)];
+                    }
+                }
+            }
         }
     }
 
@@ -190,6 +240,11 @@ impl Eskf {
         );
         self.ba += dx.fixed_rows::<3>(idx::BA);
         self.bg += dx.fixed_rows::<3>(idx::BG);
+        self.kp += dx.fixed_rows::<3>(idx::KP);
+        let kt: Vector3<f64> = dx.fixed_rows::<3>(idx::KT).into();
+        self.kq = UnitQuaternion::new_normalize(
+            (self.kq * UnitQuaternion::from_scaled_axis(kt)).into_inner(),
+        );
     }
 
     /// The error between `self` and `reference` (`self ⊖ reference`).
@@ -205,6 +260,10 @@ impl Eskf {
             .copy_from(&(self.ba - reference.ba));
         d.fixed_rows_mut::<3>(idx::BG)
             .copy_from(&(self.bg - reference.bg));
+        d.fixed_rows_mut::<3>(idx::KP)
+            .copy_from(&(self.kp - reference.kp));
+        d.fixed_rows_mut::<3>(idx::KT)
+            .copy_from(&(reference.kq.inverse() * self.kq).scaled_axis());
         d
     }
 
@@ -241,26 +300,6 @@ impl Eskf {
         self.symmetrise();
         self.inject(&ErrVec::from_iterator(dx.iter().copied()));
         UpdateStats { nis, applied: true }
-    }
-
-    /// One Gauss–Newton solve of the information-form update: the prior (this filter's
-    /// state `prior` and covariance) and the stacked measurements given as `Hᵀ W H` and
-    /// `Hᵀ W r`, linearised at `self` (whose offset from `prior` is `self ⊖ prior`). Returns
-    /// the new state's offset from the prior and the posterior covariance, or `None` when the
-    /// system is singular.
-    pub fn information_step(
-        prior: &Eskf,
-        at: &Eskf,
-        hth: &ErrMat,
-        htr: &ErrVec,
-    ) -> Option<(ErrVec, ErrMat)> {
-        let pinv = prior.cov.cholesky()?.inverse();
-        let d = at.difference(prior);
-        let a = pinv + hth;
-        let chol = a.cholesky()?;
-        // (P⁻¹ + HᵀWH) δ = HᵀW (r + H d)  ⇔  δ = d + A⁻¹ (HᵀW r − P⁻¹ d).
-        let delta = d + chol.solve(&(htr - pinv * d));
-        Some((delta, chol.inverse()))
     }
 
     /// The world-frame covariance of position (3 × 3) `[m²]`.
@@ -379,29 +418,5 @@ mod tests {
         let mut g = filter();
         let r = DVector::from_vec(vec![1.0, 0.0, 0.0]);
         assert!(!g.update(&r, &h, &rc, 1.0).applied);
-    }
-
-    #[test]
-    fn the_information_form_equals_the_kalman_form_for_a_linear_measurement() {
-        let prior = filter();
-        let mut h = DMatrix::zeros(2, N);
-        h[(0, idx::P)] = 1.0;
-        h[(0, idx::TH + 2)] = 0.5;
-        h[(1, idx::V + 1)] = 2.0;
-        let r = DVector::from_vec(vec![0.03, -0.02]);
-        let w = 1.0 / 0.01f64.powi(2);
-        let rc = DMatrix::from_diagonal_element(2, 2, 1.0 / w);
-        let mut k = prior.clone();
-        k.update(&r, &h, &rc, f64::INFINITY);
-        let hs: SMatrix<f64, 2, N> = SMatrix::from_iterator(h.iter().copied());
-        let rs = SVector::<f64, 2>::from_iterator(r.iter().copied());
-        let hth = hs.transpose() * hs * w;
-        let htr = hs.transpose() * rs * w;
-        let (delta, cov) = Eskf::information_step(&prior, &prior, &hth, &htr).unwrap();
-        let mut i = prior.clone();
-        i.inject(&delta);
-        assert!((i.p - k.p).norm() < 1e-12);
-        assert!((i.v - k.v).norm() < 1e-12);
-        assert!((cov - k.cov).abs().max() < 1e-10);
     }
 }

@@ -7,14 +7,17 @@
 //! Pure: messages in, odometry out; no threads, no IO. The stage around it is
 //! `stack::vio_stage`.
 //!
-//! - [`ekf`]: the back end, a tangent-space error-state EKF over position, velocity, attitude
-//!   and both IMU biases, propagated by every IMU sample; the image update is a weighted
-//!   least-squares pose optimisation (iterated Gauss–Newton in information form, each feature
-//!   weighted by its pixel covariance and a Huber weight).
+//! - [`ekf`]: the back end, a tangent-space error-state EKF over position, velocity, attitude,
+//!   both IMU biases and a clone of the keyframe's pose, propagated by every IMU sample; the
+//!   image update is a weighted least-squares pose optimisation (a sequential EKF over the
+//!   features, each weighted by its pixel covariance and a Huber weight, gated on its
+//!   innovation).
 //! - [`frontend`]: Shi–Tomasi corners, and their alignment in each frame against the patch
 //!   their first frame saw, warped by the floor's homography (SVO's feature alignment).
-//! - [`pipeline`]: what the stage runs. Features are anchored on the floor plane (z = 0) where
-//!   the ray of their first observation meets it; a depth filter per feature checks that
+//! - [`pipeline`]: what the stage runs. Features are anchored in a keyframe, on the floor
+//!   plane (z = 0) where their keyframe ray meets it, so each image update measures the motion
+//!   since the keyframe (whose pose is a clone in the filter's state); a depth filter per
+//!   feature checks that
 //!   prior by triangulation as the view moves, and a feature whose depth disagrees (a
 //!   robot's top, a pole) is dropped. The rangefinder fixes the height (metric scale);
 //!   gravity the tilt. The VIO runs in its own odometry frame, which drifts; `grid_fix`

@@ -13,12 +13,14 @@
 //! late, or a recovery), from the first accepted grid fix (position, yaw) with the tilt from
 //! the mean specific force.
 //!
-//! Tracking failure: fewer than `min_features` features in an update. The filter then runs on
-//! the IMU, the rangefinder and the grid's offset alone, detects new features every frame,
-//! and is back as soon as they are tracked; each failure is counted.
+//! Tracking failure: no image update (fewer than `min_features` features agreeing with the
+//! prediction) for 0.2 s with the camera at 0.5 m or more. The filter then runs on the IMU,
+//! the rangefinder and the grid's offset alone, makes a new keyframe with new features, and
+//! is back as soon as they are tracked; each failure is counted. Standing on the floor (no
+//! rangefinder return below its minimum while low) it holds its height and zero velocity.
 
 use crate::VioError;
-use crate::ekf::{ErrMat, ErrVec, Eskf, ImuNoise, idx, skew};
+use crate::ekf::{Eskf, ImuNoise, idx, skew};
 use crate::frontend::{self, DetectConfig, GrayImage, Template};
 use camera::{CameraModel, CameraPose};
 use nalgebra::{
@@ -106,7 +108,7 @@ impl Default for VioConfig {
             max_shift: 6.0,
             iterations: 3,
             min_features: 8,
-            min_height: 0.12,
+            min_height: 0.25,
             depth_parallax_deg: 4.0,
             depth_tolerance: 0.08,
             range_gate: 9.0,
@@ -229,11 +231,14 @@ pub struct VioCounts {
     pub lost_texture: u64,
     /// Grid offset re-acquisitions (fixes agreeing with each other, not with the offset).
     pub grid_resets: u64,
+    /// Keyframes made (the pose cloned, the features anchored again).
+    pub keyframes: u64,
     /// Features dropped by their depth filter (not on the floor, or moving).
     pub features_off_plane: u64,
     /// Feature observations gated out as outliers.
     pub feature_outliers: u64,
-    /// Tracking failures (updates with fewer than `min_features`), counted at their start.
+    /// Tracking failures: 0.2 s without an image update with the camera at 0.5 m or more,
+    /// counted at their start.
     pub tracking_failures: u64,
     /// Rangefinder readings fused.
     pub range_fused: u64,
@@ -251,26 +256,44 @@ pub struct VioCounts {
     pub inits: u64,
 }
 
-/// A tracked feature.
+/// A tracked feature, anchored in the keyframe.
 #[derive(Debug, Clone)]
 struct Feature {
     template: Template,
-    /// The anchor frame's camera pose (odometry frame).
-    anchor: CameraPose,
-    /// Unit ray of the anchor observation, world (odometry frame).
-    ray: Vector3<f64>,
-    /// Depth along the ray to its point `[m]` (the floor's, until triangulated otherwise).
-    depth: f64,
-    /// The point, odometry frame `[m]`.
-    point: Vector3<f64>,
-    /// Its covariance from the anchor pose's (position, attitude) `[m²]`.
-    point_cov: Matrix3<f64>,
+    /// Unit ray of the keyframe's observation, camera optical frame.
+    ray_cam: Vector3<f64>,
     /// Last measured position `[px]`.
     px: [f32; 2],
     /// Consecutive outlier frames.
     outliers: u32,
     /// The depth filter agreed with the floor.
     checked: bool,
+}
+
+/// A feature's floor point, its Jacobians over the clone's position and attitude, its depth.
+type FloorPoint = (Vector3<f64>, Matrix3<f64>, Matrix3<f64>, f64);
+
+/// A feature's point on the floor from the keyframe clone: where its keyframe ray meets
+/// z = 0, with the point's Jacobians over the clone's position and attitude (3 × 3 each), and
+/// the depth along the ray `[m]`; `None` if the ray does not point down.
+fn feature_point(
+    ekf: &Eskf,
+    cam: &CameraModel,
+    ray_cam: &Vector3<f64>,
+) -> Option<FloorPoint> {
+    let rk = ekf.kq.to_rotation_matrix().into_inner();
+    let r_bc = cam.mount.rotation.into_inner();
+    let m = cam.mount.position;
+    let c = ekf.kp + rk * m;
+    let rb = r_bc * ray_cam;
+    let d = rk * rb;
+    if d.z > -0.05 || c.z <= 0.0 {
+        return None;
+    }
+    let s = -c.z / d.z;
+    let jc = Matrix3::identity() - d * Vector3::z().transpose() / d.z;
+    let j_kt = jc * (-rk * skew(&m)) + s * jc * (-rk * skew(&rb));
+    Some((c + s * d, jc, j_kt, s))
 }
 
 /// The offset of the odometry frame in the arena's: `p_map = Rz(yaw) p_odom + t`.
@@ -335,6 +358,8 @@ pub struct VioPipeline {
     pending_ranges: VecDeque<(u64, f64, f64)>,
     last_frame_ns: Option<u64>,
     failing: bool,
+    /// Since when no image update was made `[ns]`.
+    no_update_since: Option<u64>,
     reset_counter: u32,
     used_last: u32,
     counts: VioCounts,
@@ -376,12 +401,25 @@ fn project_with_jacobian(
     Some(([k.fx * xd + k.cx, k.fy * yd + k.cy], h))
 }
 
-/// A feature's measurement covariance in pixels `[px²]`: the alignment's noise plus `share`
-/// times its point's anchor covariance seen through the projection (`h`'s position block is
-/// minus the Jacobian over the point).
-fn meas_cov(h: &SMatrix<f64, 2, 6>, f: &Feature, share: f64, sigma: f64) -> Matrix2<f64> {
-    let jp = h.fixed_view::<2, 3>(0, 0);
-    Matrix2::identity() * sigma * sigma + jp * f.point_cov * jp.transpose() * share
+/// A feature's 2 × 21 Jacobian: the projection's over the current pose (`h`, 2 × 6) and, through
+/// the point, over the keyframe clone (`j_kp`, `j_kt`: the point's Jacobians).
+fn jacobian21(
+    h: &SMatrix<f64, 2, 6>,
+    j_kp: &Matrix3<f64>,
+    j_kt: &Matrix3<f64>,
+) -> SMatrix<f64, 2, { crate::ekf::N }> {
+    let mut h21 = SMatrix::<f64, 2, { crate::ekf::N }>::zeros();
+    h21.fixed_view_mut::<2, 3>(0, idx::P)
+        .copy_from(&h.fixed_view::<2, 3>(0, 0));
+    h21.fixed_view_mut::<2, 3>(0, idx::TH)
+        .copy_from(&h.fixed_view::<2, 3>(0, 3));
+    // ∂u/∂point = −∂u/∂p.
+    let du_dp = -h.fixed_view::<2, 3>(0, 0);
+    h21.fixed_view_mut::<2, 3>(0, idx::KP)
+        .copy_from(&(du_dp * j_kp));
+    h21.fixed_view_mut::<2, 3>(0, idx::KT)
+        .copy_from(&(du_dp * j_kt));
+    h21
 }
 
 /// Pixel of a world point in a camera pose; `None` behind it.
@@ -436,6 +474,7 @@ impl VioPipeline {
             pending_ranges: VecDeque::new(),
             last_frame_ns: None,
             failing: false,
+            no_update_since: None,
             reset_counter: 0,
             used_last: 0,
             counts: VioCounts::default(),
@@ -667,7 +706,7 @@ impl VioPipeline {
         };
         let nis = (innov.transpose() * si * innov)[0];
         let mut si = si;
-        if !(nis <= self.cfg.grid_gate) {
+        if nis.is_nan() || nis > self.cfg.grid_gate {
             self.counts.grid_rejected += 1;
             // Fixes that agree with each other but not with the offset: the odometry frame
             // drifted faster than modelled. After five in a row within 5 cm and 1° of their
@@ -936,13 +975,15 @@ impl VioPipeline {
         o.applied.z = wrap(o.applied.z);
     }
 
-    /// Aligns the features, updates the filter with them, checks their depths.
+    /// Aligns the features, updates the filter with them, checks their depths; makes a new
+    /// keyframe when half the features are gone.
     fn track(&mut self, img: &GrayImage) {
         let cfg = self.cfg;
         let cam = self.camera.clone();
         let k = cam.intrinsics;
         let ekf = self.ekf.as_ref().expect("initialised").clone();
         let pose = camera_pose(&ekf, &cam);
+        let kf_pose = camera::world_from_camera(ekf.kp, ekf.kq, &cam.mount);
         let height = pose.position.z;
         let margin = cfg.margin as f64;
         let inside = |u: &Vector2<f64>| {
@@ -955,25 +996,29 @@ impl VioPipeline {
         let mut obs: Vec<(usize, Vector2<f64>)> = Vec::with_capacity(self.features.len());
         let mut keep = vec![true; self.features.len()];
         for (i, f) in self.features.iter_mut().enumerate() {
-            let Some(u) = project(&cam, &pose, &f.point).filter(|u| inside(u)) else {
+            let Some((point, _, _, depth)) = feature_point(&ekf, &cam, &f.ray_cam) else {
                 keep[i] = false;
                 self.counts.lost_view += 1;
                 continue;
             };
-            // The affine map new-frame offsets → anchor-patch offsets, from the plane the
-            // feature lies on (horizontal through its point): two in-plane steps projected
-            // into both views.
-            let step = 0.01 * f.depth.max(0.2);
+            let Some(u) = project(&cam, &pose, &point).filter(|u| inside(u)) else {
+                keep[i] = false;
+                self.counts.lost_view += 1;
+                continue;
+            };
+            // The affine map new-frame offsets → anchor-patch offsets, from the floor: two
+            // steps along it projected into both views.
+            let step = 0.01 * depth.max(0.2);
             let mut ja = Matrix2::zeros();
             let mut jc = Matrix2::zeros();
-            let Some(ua) = project(&cam, &f.anchor, &f.point) else {
+            let Some(ua) = project(&cam, &kf_pose, &point) else {
                 keep[i] = false;
                 continue;
             };
             let mut ok = true;
             for (col, e) in [Vector3::x(), Vector3::y()].iter().enumerate() {
-                let q = f.point + e * step;
-                match (project(&cam, &f.anchor, &q), project(&cam, &pose, &q)) {
+                let q = point + e * step;
+                match (project(&cam, &kf_pose, &q), project(&cam, &pose, &q)) {
                     (Some(a), Some(c)) => {
                         ja.set_column(col, &(a - ua));
                         jc.set_column(col, &(c - u));
@@ -983,6 +1028,7 @@ impl VioPipeline {
             }
             let Some(a) = jc.try_inverse().map(|ji| ja * ji).filter(|_| ok) else {
                 keep[i] = false;
+                self.counts.lost_align += 1;
                 continue;
             };
             let a32: Matrix2<f32> = a.cast();
@@ -1015,29 +1061,72 @@ impl VioPipeline {
                 }
             }
         }
-        // 2. The weighted least-squares pose update (iterated, Huber-weighted), gated per
-        // feature on the prediction.
+        // 2. The weighted least-squares update, feature by feature (a sequential EKF: each
+        // feature linearised at the state the ones before it left, gated on its normalised
+        // innovation, Huber-weighted by inflating its covariance).
         let sigma = cfg.pixel_sigma;
-        let mut inlier = vec![true; obs.len()];
-        let pd = ekf.cov;
-        for (n, (i, z)) in obs.iter().enumerate() {
-            let Some((u, h)) = project_with_jacobian(&ekf, &cam, &self.features[*i].point) else {
-                inlier[n] = false;
-                continue;
-            };
-            let r = z - Vector2::new(u[0], u[1]);
-            let mut h15 = SMatrix::<f64, 2, 15>::zeros();
-            h15.fixed_view_mut::<2, 3>(0, idx::P)
-                .copy_from(&h.fixed_view::<2, 3>(0, 0));
-            h15.fixed_view_mut::<2, 3>(0, idx::TH)
-                .copy_from(&h.fixed_view::<2, 3>(0, 3));
-            let s = h15 * pd * h15.transpose() + meas_cov(&h, &self.features[*i], 1.0, sigma);
-            let nis = s
-                .try_inverse()
-                .map_or(f64::INFINITY, |si| (r.transpose() * si * r)[0]);
-            if !(nis <= cfg.feature_gate) {
-                inlier[n] = false;
+        let mut at = ekf;
+        let mut used = 0usize;
+        let mut inlier = vec![false; obs.len()];
+        // Too few features agreeing with the prediction to outvote one bad one: no update
+        // this frame (the IMU, the rangefinder and the grid carry it).
+        let agreeing = obs
+            .iter()
+            .filter(|(i, z)| {
+                let f = &self.features[*i];
+                let Some((point, j_kp, j_kt, _)) = feature_point(&at, &cam, &f.ray_cam) else {
+                    return false;
+                };
+                let Some((u, h)) = project_with_jacobian(&at, &cam, &point) else {
+                    return false;
+                };
+                let h21 = jacobian21(&h, &j_kp, &j_kt);
+                let s = h21 * at.cov * h21.transpose() + Matrix2::identity() * sigma * sigma;
+                let r = z - Vector2::new(u[0], u[1]);
+                s.try_inverse()
+                    .is_some_and(|si| (r.transpose() * si * r)[0] <= cfg.feature_gate)
+            })
+            .count();
+        if height >= cfg.min_height && agreeing >= cfg.min_features {
+            for (n, (i, z)) in obs.iter().enumerate() {
+                let f = &self.features[*i];
+                let Some((point, j_kp, j_kt, _)) = feature_point(&at, &cam, &f.ray_cam) else {
+                    continue;
+                };
+                let Some((u, h)) = project_with_jacobian(&at, &cam, &point) else {
+                    continue;
+                };
+                let r = z - Vector2::new(u[0], u[1]);
+                let h21 = jacobian21(&h, &j_kp, &j_kt);
+                let ph = at.cov * h21.transpose();
+                let r0 = Matrix2::identity() * sigma * sigma;
+                let s0 = h21 * ph + r0;
+                let Some(si0) = s0.try_inverse() else {
+                    continue;
+                };
+                let nis = (r.transpose() * si0 * r)[0];
+                if nis.is_nan() || nis > cfg.feature_gate {
+                    continue;
+                }
+                inlier[n] = true;
+                used += 1;
+                let e = r.norm() / sigma;
+                let (s, si) = if e > cfg.huber {
+                    let rr = r0 * (e / cfg.huber);
+                    let s = h21 * ph + rr;
+                    match s.try_inverse() {
+                        Some(si) => (s, si),
+                        None => continue,
+                    }
+                } else {
+                    (s0, si0)
+                };
+                let kg = ph * si;
+                let dx = kg * r;
+                at.cov -= kg * s * kg.transpose();
+                at.inject(&dx);
             }
+            at.cov = 0.5 * (at.cov + at.cov.transpose());
         }
         for (n, (i, _)) in obs.iter().enumerate() {
             let f = &mut self.features[*i];
@@ -1051,81 +1140,23 @@ impl VioPipeline {
                 }
             }
         }
-        let used = inlier.iter().filter(|b| **b).count();
         self.used_last = used as u32;
-        let failing = used < cfg.min_features || height < cfg.min_height;
-        if failing && !self.failing && self.counts.frames > 1 && height >= cfg.min_height {
-            self.counts.tracking_failures += 1;
+        // A tracking failure: no image update for 0.2 s with the camera at working height
+        // (0.5 m and up), counted once until the next update.
+        let now = self.last_frame_ns.unwrap_or(0);
+        if used > 0 {
+            self.no_update_since = None;
+            self.failing = false;
+        } else {
+            let since = *self.no_update_since.get_or_insert(now);
+            if !self.failing && height >= 0.5 && now.saturating_sub(since) >= 200_000_000 {
+                self.failing = true;
+                self.counts.tracking_failures += 1;
+            }
         }
-        self.failing = failing;
-        // The anchors of the features are errors shared between them (features anchored in
-        // the same frame share all of it): each feature's share of its anchor's covariance is
-        // counted `used` times over, so that together they carry no more position
-        // information than one anchor.
-        let share = used.max(1) as f64;
-        if used >= 3 && height >= cfg.min_height {
-            let mut at = ekf.clone();
-            let mut post = None;
-            for _ in 0..cfg.iterations {
-                let mut hth = ErrMat::zeros();
-                let mut htr = ErrVec::zeros();
-                for (n, (i, z)) in obs.iter().enumerate() {
-                    if !inlier[n] {
-                        continue;
-                    }
-                    let Some((u, h)) = project_with_jacobian(&at, &cam, &self.features[*i].point)
-                    else {
-                        continue;
-                    };
-                    let r = z - Vector2::new(u[0], u[1]);
-                    let Some(rinv) = meas_cov(&h, &self.features[*i], share, sigma).try_inverse()
-                    else {
-                        continue;
-                    };
-                    let e = (r.transpose() * rinv * r)[0].max(0.0).sqrt();
-                    let w = if e <= cfg.huber {
-                        rinv
-                    } else {
-                        rinv * (cfg.huber / e)
-                    };
-                    let mut h15 = SMatrix::<f64, 2, 15>::zeros();
-                    h15.fixed_view_mut::<2, 3>(0, idx::P)
-                        .copy_from(&h.fixed_view::<2, 3>(0, 0));
-                    h15.fixed_view_mut::<2, 3>(0, idx::TH)
-                        .copy_from(&h.fixed_view::<2, 3>(0, 3));
-                    hth += h15.transpose() * w * h15;
-                    htr += h15.transpose() * w * r;
-                }
-                let Some((delta, cov)) = Eskf::information_step(&ekf, &at, &hth, &htr) else {
-                    break;
-                };
-                let mut next = ekf.clone();
-                next.inject(&delta);
-                next.cov = cov;
-                at = next;
-                post = Some(cov);
-            }
-            if let Some(cov) = post {
-                at.cov = 0.5 * (cov + cov.transpose());
-                // The features' anchors are not in the state, so repeated updates against
-                // them overstate what is known: the pose's variance is floored (position 1 %
-                // of the height and 5 mm, attitude 0.05°), which keeps the rangefinder and the
-                // gates honest.
-                let fz = (0.01 * height).max(0.005).powi(2);
-                let fa = 0.05f64.to_radians().powi(2);
-                for i in 0..3 {
-                    let (pp, tt) = (idx::P + i, idx::TH + i);
-                    if at.cov[(pp, pp)] < fz {
-                        at.cov[(pp, pp)] = fz;
-                    }
-                    if at.cov[(tt, tt)] < fa {
-                        at.cov[(tt, tt)] = fa;
-                    }
-                }
-                self.ekf = Some(at);
-                self.counts.updates += 1;
-                self.last_error = None;
-            }
+        if used > 0 {
+            self.counts.updates += 1;
+            self.last_error = None;
         } else {
             self.last_error = Some(if height < cfg.min_height {
                 "too low for the camera"
@@ -1133,36 +1164,42 @@ impl VioPipeline {
                 "too few features"
             });
         }
+        self.ekf = Some(at);
         // 3. Depth filters: once the view has moved enough, triangulate each feature along
-        // its anchor ray and drop it if the depth is not the floor's.
+        // its keyframe ray and drop it if the depth is not the floor's.
         let ekf = self.ekf.as_ref().expect("initialised");
         let pose = camera_pose(ekf, &cam);
+        let kf_pose = camera::world_from_camera(ekf.kp, ekf.kq, &cam.mount);
         let min_par = cfg.depth_parallax_deg.to_radians();
         for (n, (i, z)) in obs.iter().enumerate() {
             let f = &mut self.features[*i];
             if f.checked || !inlier[n] || !keep[*i] {
                 continue;
             }
+            let Some((_, _, _, depth)) = feature_point(ekf, &cam, &f.ray_cam) else {
+                continue;
+            };
             let Some(rc) = k.pixel_ray(z.x, z.y) else {
                 continue;
             };
+            let ray = (kf_pose.rotation * f.ray_cam).normalize();
             let dc = (pose.rotation * rc).normalize();
-            let parallax = f.ray.dot(&dc).clamp(-1.0, 1.0).acos();
+            let parallax = ray.dot(&dc).clamp(-1.0, 1.0).acos();
             if parallax < min_par {
                 continue;
             }
             let tri = |dc: &Vector3<f64>| -> Option<f64> {
-                // Closest approach of c_a + s·ray and c + t·dc.
-                let w0 = f.anchor.position - pose.position;
-                let (a, b, c) = (1.0, f.ray.dot(dc), 1.0);
-                let (d, e) = (f.ray.dot(&w0), dc.dot(&w0));
-                let den = a * c - b * b;
-                (den > 1e-9).then(|| (b * e - c * d) / den)
+                // Closest approach of c_k + s·ray and c + t·dc.
+                let w0 = kf_pose.position - pose.position;
+                let b = ray.dot(dc);
+                let (d, e) = (ray.dot(&w0), dc.dot(&w0));
+                let den = 1.0 - b * b;
+                (den > 1e-9).then(|| (b * e - d) / den)
             };
             let Some(s) = tri(&dc) else {
                 continue;
             };
-            // One pixel along the image's x changes the depth by about this much.
+            // One pixel along the image's x and y changes the depth by about this much.
             let s1 = k
                 .pixel_ray(z.x + 1.0, z.y)
                 .and_then(|r| tri(&(pose.rotation * r).normalize()))
@@ -1172,7 +1209,7 @@ impl VioPipeline {
                 .and_then(|r| tri(&(pose.rotation * r).normalize()))
                 .unwrap_or(s);
             let sig = (s1 - s).abs().max((s2 - s).abs()) * sigma.max(0.5);
-            if (s - f.depth).abs() > 3.0 * sig + cfg.depth_tolerance {
+            if (s - depth).abs() > 3.0 * sig + cfg.depth_tolerance {
                 keep[*i] = false;
                 self.counts.features_off_plane += 1;
             } else if sig < cfg.depth_tolerance {
@@ -1182,24 +1219,43 @@ impl VioPipeline {
         let before = self.features.len();
         let mut it = keep.iter();
         self.features.retain(|_| *it.next().unwrap_or(&false));
-        let lost_by_filter = before - self.features.len();
-        self.counts.features_lost += lost_by_filter as u64;
+        self.counts.features_lost += (before - self.features.len()) as u64;
     }
 
-    /// Detects new corners in the cells without features and anchors them on the floor.
+    /// A new keyframe when half the features are gone (or there is none): the current pose
+    /// is cloned, the tracked features are anchored again in this frame (its patch, its ray),
+    /// and new corners fill the cells without a feature.
     fn replenish(&mut self, img: &GrayImage) {
         let cfg = self.cfg;
-        if self.features.len() >= cfg.max_features {
+        if self.features.len() * 2 > cfg.max_features {
             return;
         }
-        let ekf = self.ekf.as_ref().expect("initialised");
-        let pose = camera_pose(ekf, &self.camera);
+        let cam = self.camera.clone();
+        let k = cam.intrinsics;
+        let ekf = self.ekf.as_mut().expect("initialised");
+        let pose = camera_pose(ekf, &cam);
         if pose.position.z < cfg.min_height.max(0.05) {
             return;
         }
-        let pos_cov = ekf.position_cov();
-        let att_cov = ekf.attitude_cov_world();
-        let k = self.camera.intrinsics;
+        ekf.clone_pose();
+        self.counts.keyframes += 1;
+        let mut kept = Vec::with_capacity(self.features.len());
+        for mut f in std::mem::take(&mut self.features) {
+            let (x, y) = (f.px[0], f.px[1]);
+            let (Some(rc), Some(t)) = (
+                k.pixel_ray(f64::from(x), f64::from(y)),
+                Template::grab(img, x, y),
+            ) else {
+                self.counts.features_lost += 1;
+                continue;
+            };
+            f.ray_cam = rc.normalize();
+            f.template = t;
+            f.checked = false;
+            f.outliers = 0;
+            kept.push(f);
+        }
+        self.features = kept;
         let [cols, rows] = cfg.cells;
         let cell_of = |x: f32, y: f32| {
             let c = ((x / k.width as f32) * cols as f32) as usize;
@@ -1229,22 +1285,12 @@ impl VioPipeline {
             if ray.z > -0.2 {
                 continue;
             }
-            let depth = -pose.position.z / ray.z;
             let Some(template) = Template::grab(img, x, y) else {
                 continue;
             };
-            // δP = J_c δc + J_φ δφ: the plane intersection moved by the camera's position and
-            // (world) rotation errors.
-            let jc = Matrix3::identity() - ray * Vector3::z().transpose() / ray.z;
-            let jphi = -depth * jc * skew(&ray);
-            let point_cov = jc * pos_cov * jc.transpose() + jphi * att_cov * jphi.transpose();
             self.features.push(Feature {
                 template,
-                anchor: pose,
-                ray,
-                depth,
-                point: pose.position + ray * depth,
-                point_cov,
+                ray_cam: rc.normalize(),
                 px: [x, y],
                 outliers: 0,
                 checked: false,
@@ -1363,7 +1409,7 @@ mod tests {
         let (u0, h) = project_with_jacobian(&ekf, &cam, &p).unwrap();
         for (col, block) in [(0usize, idx::P), (3, idx::TH)] {
             for i in 0..3 {
-                let mut dx = ErrVec::zeros();
+                let mut dx = crate::ekf::ErrVec::zeros();
                 dx[block + i] = 1e-6;
                 let mut e = ekf.clone();
                 e.inject(&dx);
@@ -1375,6 +1421,42 @@ mod tests {
                         "row {r} col {}: {} vs {fd}",
                         col + i,
                         h[(r, col + i)]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_keyframe_point_jacobians_match_finite_differences() {
+        let cam = down_camera();
+        let mut ekf = Eskf::new(
+            Vector3::new(3.0, 4.0, 2.5),
+            Vector3::zeros(),
+            UnitQuaternion::from_euler_angles(0.08, -0.05, 0.9),
+            Vector3::zeros(),
+            [0.1; 6],
+            ImuNoise::default(),
+        );
+        ekf.kp = Vector3::new(2.5, 4.2, 2.2);
+        ekf.kq = UnitQuaternion::from_euler_angles(-0.04, 0.06, 0.7);
+        let ray = Vector3::new(0.3, -0.2, 1.0).normalize();
+        let (p0, jp, jt, depth) = feature_point(&ekf, &cam, &ray).unwrap();
+        assert!(p0.z.abs() < 1e-12 && depth > 2.0);
+        for (block, j) in [(idx::KP, jp), (idx::KT, jt)] {
+            for i in 0..3 {
+                let mut dx = crate::ekf::ErrVec::zeros();
+                dx[block + i] = 1e-6;
+                let mut e = ekf.clone();
+                e.inject(&dx);
+                let (p1, ..) = feature_point(&e, &cam, &ray).unwrap();
+                let fd = (p1 - p0) / 1e-6;
+                for r in 0..3 {
+                    assert!(
+                        (fd[r] - j[(r, i)]).abs() < 1e-4 * (1.0 + fd[r].abs()),
+                        "block {block} row {r} col {i}: {} vs {}",
+                        j[(r, i)],
+                        fd[r]
                     );
                 }
             }

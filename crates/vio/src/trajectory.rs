@@ -2,9 +2,10 @@
 //!
 //! - ATE: the RMSE of the position error, no alignment (the VIO starts at the known launch
 //!   pose; `evo_ape tum truth est` without `-a`).
-//! - RPE over `delta` metres: evo's `evo_rpe --delta D --delta_unit m` (translation part):
-//!   pose pairs (i, j) with j the first pose at least `delta` metres of path after i, i
-//!   stepping through every pose; the error of each pair is the translation of
+//! - RPE over `delta` metres: evo's `evo_rpe --delta D --delta_unit m --pairs_from_reference`
+//!   (translation part):
+//!   consecutive pose pairs (i, j) with j the first pose at least `delta` metres of true path
+//!   after i, the next pair starting at j; the error of each pair is the translation of
 //!   `(Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j)` (Q truth, P estimate).
 //! - Drift: the final position error over the path length, and the RPE's mean over `delta`.
 
@@ -43,28 +44,31 @@ pub fn ate_rmse(truth: &[Pose], est: &[Pose]) -> f64 {
     (s / n as f64).sqrt()
 }
 
-/// RPE translation errors over `delta` metres of path (evo's pairs) `[m]`.
+/// RPE translation errors over `delta` metres of path `[m]`, with evo's pairs
+/// (`evo_rpe --delta D --delta_unit m --pairs_from_reference`): consecutive segments of the true path, each starting
+/// where the last ended once it is at least `delta` long.
 pub fn rpe(truth: &[Pose], est: &[Pose], delta: f64) -> Vec<f64> {
     let n = truth.len().min(est.len());
-    let mut cum = vec![0.0; n];
+    let mut ids = Vec::new();
+    if n > 0 {
+        ids.push(0);
+    }
+    let mut path = 0.0;
     for i in 1..n {
-        cum[i] = cum[i - 1] + (truth[i].p - truth[i - 1].p).norm();
-    }
-    let mut out = Vec::new();
-    let mut j = 0;
-    for i in 0..n {
-        j = j.max(i);
-        while j < n && cum[j] - cum[i] < delta {
-            j += 1;
+        path += (truth[i].p - truth[i - 1].p).norm();
+        if path >= delta {
+            ids.push(i);
+            path = 0.0;
         }
-        if j >= n {
-            break;
-        }
-        let dq = truth[i].iso().inverse() * truth[j].iso();
-        let dp = est[i].iso().inverse() * est[j].iso();
-        out.push((dq.inverse() * dp).translation.vector.norm());
     }
-    out
+    ids.windows(2)
+        .map(|w| {
+            let (i, j) = (w[0], w[1]);
+            let dq = truth[i].iso().inverse() * truth[j].iso();
+            let dp = est[i].iso().inverse() * est[j].iso();
+            (dq.inverse() * dp).translation.vector.norm()
+        })
+        .collect()
 }
 
 /// Writes poses in TUM format (`t x y z qx qy qz qw`).
@@ -109,7 +113,8 @@ mod tests {
         // scales too, but only differences count in the RPE).
         let (t, e) = line(50, 0.01);
         let r = rpe(&t, &e, 10.0);
-        assert_eq!(r.len(), 40);
+        // Poses 0, 10, 20, 30, 40: four segments.
+        assert_eq!(r.len(), 4);
         assert!(r.iter().all(|x| (x - 0.1).abs() < 1e-9), "{r:?}");
         assert!((path_length(&t) - 49.0).abs() < 1e-12);
         let ate = ate_rmse(&t, &e);
