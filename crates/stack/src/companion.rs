@@ -167,6 +167,7 @@ mod tests {
 
     #[test]
     fn the_boundary_is_the_sensors_the_cameras_and_the_autopilot() {
+        // `odometry` is the vio stage's (it runs when rendering).
         let stages = companion(&cfg(), AutopilotLink::Bus).unwrap();
         let b: Vec<_> = boundary_inputs(&stages).iter().map(|t| t.name).collect();
         assert_eq!(
@@ -174,7 +175,6 @@ mod tests {
             [
                 "imu",
                 "range",
-                "odometry",
                 "mavlink/from_autopilot",
                 "camera/down",
                 "camera/front",

@@ -276,11 +276,7 @@ type FloorPoint = (Vector3<f64>, Matrix3<f64>, Matrix3<f64>, f64);
 /// A feature's point on the floor from the keyframe clone: where its keyframe ray meets
 /// z = 0, with the point's Jacobians over the clone's position and attitude (3 × 3 each), and
 /// the depth along the ray `[m]`; `None` if the ray does not point down.
-fn feature_point(
-    ekf: &Eskf,
-    cam: &CameraModel,
-    ray_cam: &Vector3<f64>,
-) -> Option<FloorPoint> {
+fn feature_point(ekf: &Eskf, cam: &CameraModel, ray_cam: &Vector3<f64>) -> Option<FloorPoint> {
     let rk = ekf.kq.to_rotation_matrix().into_inner();
     let r_bc = cam.mount.rotation.into_inner();
     let m = cam.mount.position;
