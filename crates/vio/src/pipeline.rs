@@ -939,7 +939,8 @@ impl VioPipeline {
         self.counts.frames += 1;
         if let Some(prev) = self.last_frame_ns {
             let dt = t.saturating_sub(prev) as f64 * 1e-9;
-            if dt > 1.5 / 150.0 * 1.5 {
+            // 1.6 periods of the 150 Hz camera: one frame or more missing.
+            if dt > 1.6 / 150.0 {
                 self.counts.frame_gaps += 1;
             }
         }
