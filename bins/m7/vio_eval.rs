@@ -5,7 +5,9 @@
 //! noise and turn-on biases) under the simulated autopilot, on the truth estimate (the flight
 //! is the test bench, the VIO is what is judged): 1.5 s still on the launch pad, take-off to
 //! 2 m, then a Lissajous sweep of the field (amplitude 7.5 m, periods 60 s and 43 s: 0.8–1.1
-//! m/s) with the height swept 1.0–3.4 m (37 s) and yaw ±40° (13 s) plus a turn every 90 s.
+//! m/s) with the height swept 1.0–3.4 m (37 s), at least 2.5 m over the obstacles' circle
+//! (their poles stand up to 2 m), and yaw ±40° (13 s) plus a turn every 90 s. A crash into a
+//! robot or pole is counted (`crashes`).
 //! Ground robots move as the simulator plays them. The `down` camera renders at 150 Hz on
 //! the simulator's 200 Hz ticks (each frame stamped at its tick).
 //!
@@ -82,13 +84,15 @@ fn flight(t: f64, launch: [f64; 2]) -> (Vector3<f64>, f64) {
     let tau = t - t_sweep;
     let x = 10.0 - 7.5 * (TAU * tau / 60.0).cos();
     let y = 10.0 - 7.5 * (TAU * tau / 43.0).cos();
-    let z = 2.2 - 0.2 * (TAU * tau / 37.0).cos() - 1.0 * (TAU * tau / 37.0).sin().powi(2);
     let ramp = smooth(tau / 10.0);
+    // 2.0 m at the start of the sweep, then 1.0–3.4 m; at least 2.5 m over the obstacles'
+    // circle (5 m about the centre, poles up to 2 m), blended in over 0.6 m.
+    let z = 2.0 + ramp * (0.2 + 1.2 * (TAU * tau / 37.0).sin());
+    let r = ((x - 10.0f64).powi(2) + (y - 10.0f64).powi(2)).sqrt();
+    let band = 1.0 - smooth(((r - 5.0).abs() - 1.0) / 0.6);
+    let z = z + (z.max(2.5) - z) * band;
     let yaw = ramp * (40f64.to_radians() * (TAU * tau / 13.0).sin() + TAU * tau / 90.0);
-    (
-        Vector3::new(x, y, z + 1.2 * ramp * (TAU * tau / 37.0).sin()),
-        yaw,
-    )
+    (Vector3::new(x, y, z), yaw)
 }
 
 fn setpoint_msg(p: Vector3<f64>, v: Vector3<f64>, yaw: f64) -> MavMessage {
@@ -144,6 +148,7 @@ struct Run {
     counts_alone: vio::pipeline::VioCounts,
     counts_fused: vio::pipeline::VioCounts,
     grid_fixes: u64,
+    crashes: u32,
 }
 
 fn figures(r: &Run) -> Value {
@@ -182,6 +187,7 @@ fn figures(r: &Run) -> Value {
         "frame_ms_p99": nan(percentile(&mut ms, 0.99)),
         "tracking_failures": r.counts_alone.tracking_failures + r.counts_fused.tracking_failures,
         "grid_fixes": r.grid_fixes,
+        "crashes": r.crashes,
         "vio_alone": serde_json::to_value(r.counts_alone).unwrap_or(Value::Null),
         "vio_fused": serde_json::to_value(r.counts_fused).unwrap_or(Value::Null),
     })
@@ -223,6 +229,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
         counts_alone: Default::default(),
         counts_fused: Default::default(),
         grid_fixes: 0,
+        crashes: 0,
     };
     let mut drift_pct = Vec::new();
     let mut rpe_pct = Vec::new();
@@ -256,6 +263,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
             counts_alone: Default::default(),
             counts_fused: Default::default(),
             grid_fixes: 0,
+            crashes: 0,
         };
         let wall = std::time::Instant::now();
         let mut next_frame = 0.0f64;
@@ -398,13 +406,14 @@ pub fn vio(a: VioArgs) -> Result<()> {
                 )?;
             }
         }
+        run.crashes = arena.score().crashes;
         run.counts_alone = *alone.counts();
         run.counts_fused = *fused.counts();
         let wall = wall.elapsed().as_secs_f64();
         let mut g = figures(&run);
         println!(
             "seed {seed}: {:.0} m flown; VIO alone drift {:.3} % (final {:.3} m), RPE {:.3} % over {} m, ATE {:.3} m; \
-             fused RMSE {:.4} m, yaw {:.3} deg; frame median {:.3} ms p99 {:.3} ms; {} tracking failures ({:.0} s wall)",
+             fused RMSE {:.4} m, yaw {:.3} deg; frame median {:.3} ms p99 {:.3} ms; {} tracking failures, {} crashes ({:.0} s wall)",
             g["distance_m"].as_f64().unwrap_or(f64::NAN),
             g["vio_drift_percent"].as_f64().unwrap_or(f64::NAN),
             g["vio_final_error_m"].as_f64().unwrap_or(f64::NAN),
@@ -416,6 +425,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
             g["frame_ms_median"].as_f64().unwrap_or(f64::NAN),
             g["frame_ms_p99"].as_f64().unwrap_or(f64::NAN),
             g["tracking_failures"],
+            run.crashes,
             wall
         );
         if let Some(d) = &a.tum_dir {
@@ -443,6 +453,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
         pooled.alone.extend(run.alone);
         pooled.fused.extend(run.fused);
         pooled.grid_fixes += run.grid_fixes;
+        pooled.crashes += run.crashes;
         pooled.counts_alone.tracking_failures += run.counts_alone.tracking_failures;
         pooled.counts_fused.tracking_failures += run.counts_fused.tracking_failures;
     }
@@ -464,6 +475,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
             "frame_ms_median": percentile(&mut ms, 0.5),
             "frame_ms_p99": percentile(&mut ms, 0.99),
             "tracking_failures": pooled.counts_alone.tracking_failures + pooled.counts_fused.tracking_failures,
+            "crashes": pooled.crashes,
             "games": games,
         });
         std::fs::write(p, serde_json::to_string_pretty(&summary)? + "\n")

@@ -254,6 +254,8 @@ pub struct VioCounts {
     pub grid_rejected: u64,
     /// Initialisations (1 after the pad; more after recoveries).
     pub inits: u64,
+    /// Restarts after a divergence (see the watchdog).
+    pub divergences: u64,
 }
 
 /// A tracked feature, anchored in the keyframe.
@@ -633,6 +635,22 @@ impl VioPipeline {
                 ekf.cov[(idx::P + 2, idx::P + 2)] = want;
                 ekf.cov[(idx::V + 2, idx::V + 2)] += 0.25;
                 self.counts.range_resets += 1;
+            } else if self.range_rejects.iter().all(|r| r.abs() > 0.3) {
+                // Further off than any robot's top for half a second, and moving: the height
+                // is lost. It is set from this reading, the vertical velocity left free.
+                ekf.p.z = (d + self.cfg.range_offset) * r33;
+                ekf.v.z = 0.0;
+                for a in [idx::P + 2, idx::V + 2] {
+                    for j in 0..crate::ekf::N {
+                        ekf.cov[(a, j)] = 0.0;
+                        ekf.cov[(j, a)] = 0.0;
+                    }
+                }
+                ekf.cov[(idx::P + 2, idx::P + 2)] = sigma * sigma;
+                ekf.cov[(idx::V + 2, idx::V + 2)] = 1.0;
+                self.counts.range_resets += 1;
+                self.range_rejects.clear();
+                return;
             }
             self.range_rejects.clear();
         }
@@ -936,6 +954,7 @@ impl VioPipeline {
             self.fuse_range(tr, d, s);
         }
         self.propagate_to(t);
+        self.watchdog(t);
         self.counts.frames += 1;
         if let Some(prev) = self.last_frame_ns {
             let dt = t.saturating_sub(prev) as f64 * 1e-9;
@@ -957,6 +976,55 @@ impl VioPipeline {
         }
         self.slew(dt_frame);
         Some(self.odometry(t))
+    }
+
+    /// Divergence (faster than 10 m/s, or more than 5 m outside a 20 m field, or more than
+    /// 20 m up or down): the filter restarts from its pose of half a second or more ago
+    /// (height from the rangefinder), at rest with a wide covariance, the same biases, no
+    /// features; the reset is counted and the odometry's reset counter moves.
+    fn watchdog(&mut self, t: u64) {
+        let Some(ekf) = self.ekf.as_mut() else {
+            return;
+        };
+        let p = ekf.p;
+        let bad = !(ekf.v.norm() < 10.0
+            && p.x > -5.0
+            && p.x < 25.0
+            && p.y > -5.0
+            && p.y < 25.0
+            && p.z.abs() < 20.0
+            && p.iter().all(|v| v.is_finite()));
+        if !bad {
+            return;
+        }
+        let back = self
+            .history
+            .iter()
+            .rev()
+            .find(|h| h.0 + 500_000_000 <= t)
+            .map(|h| h.1)
+            .unwrap_or(self.launch.position);
+        let mut z = back.z.clamp(self.cfg.range_offset, 10.0);
+        if let Some((_, d)) = self.range {
+            z = d + self.cfg.range_offset;
+        }
+        let q = ekf.q;
+        let (ba, bg) = (ekf.ba, ekf.bg);
+        let mut fresh = Eskf::new(
+            Vector3::new(back.x, back.y, z),
+            Vector3::zeros(),
+            q,
+            bg,
+            [1.0, 2.0, 2f64.to_radians(), 2f64.to_radians(), 0.3, 0.01],
+            self.cfg.imu,
+        );
+        fresh.ba = ba;
+        *ekf = fresh;
+        self.features.clear();
+        self.history.clear();
+        self.counts.inits += 1;
+        self.counts.divergences += 1;
+        self.reset_counter += 1;
     }
 
     fn slew(&mut self, dt: f64) {
