@@ -105,6 +105,45 @@ pub(crate) fn csv_writer(
     Ok(Some(w))
 }
 
+/// Renders the `down` camera (`index` in the renderer's rig, `cam` its entry; `model` with the
+/// intrinsics the renderer reports) at a body pose at `t_ns` `[ns]`: the frame's header and
+/// its mono8 pixels.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn render_down(
+    renderer: &mut render::Renderer,
+    scene: &render::Scene,
+    (index, cam): (usize, &render::RenderCamera),
+    model: &camera::CameraModel,
+    position: nalgebra::Vector3<f64>,
+    attitude: nalgebra::UnitQuaternion<f64>,
+    frame: u64,
+    t_ns: u64,
+) -> Result<(msgs::FrameHeader, Vec<u8>)> {
+    let pose = camera::world_from_camera(position, attitude, &cam.model.mount);
+    let req = render::Request {
+        camera: index,
+        start: pose,
+        end: pose,
+        frame,
+    };
+    let mut px = Vec::new();
+    renderer.render(scene, &[req], false, |f| px = f.pixels.to_vec())?;
+    let kk = &model.intrinsics;
+    let header = msgs::FrameHeader {
+        header: msgs::Header {
+            stamp_ns: t_ns,
+            ..Default::default()
+        },
+        camera_id: model.id,
+        width: kk.width,
+        height: kk.height,
+        stride: kk.width,
+        pixel_format: msgs::pixel_format::MONO8,
+        ..Default::default()
+    };
+    Ok((header, px))
+}
+
 /// Steps `arena` to `t_ns` and returns its truth and the scene at exactly `t_ns` (a frame's
 /// instant lies between ticks: the robots are carried to it).
 pub(crate) fn scene_at(arena: &mut arena_sim::Arena, t_ns: u64) -> (msgs::Truth, render::Scene) {

@@ -208,28 +208,16 @@ pub fn grid(a: GridArgs) -> Result<()> {
             }
             // A down frame.
             let (_, scene) = crate::eval::scene_at(&mut arena, t_ns);
-            let pose = camera::world_from_camera(pb, qb, &cams[down].model.mount);
-            let req = render::Request {
-                camera: down,
-                start: pose,
-                end: pose,
-                frame: k,
-            };
-            let mut px = Vec::new();
-            renderer.render(&scene, &[req], false, |f| px = f.pixels.to_vec())?;
-            let kk = &model.intrinsics;
-            let header = msgs::FrameHeader {
-                header: msgs::Header {
-                    stamp_ns: t_ns,
-                    ..Default::default()
-                },
-                camera_id: model.id,
-                width: kk.width,
-                height: kk.height,
-                stride: kk.width,
-                pixel_format: msgs::pixel_format::MONO8,
-                ..Default::default()
-            };
+            let (header, px) = crate::eval::render_down(
+                &mut renderer,
+                &scene,
+                (down, &cams[down]),
+                &model,
+                pb,
+                qb,
+                k,
+                t_ns,
+            )?;
             let Some(msg) = pipe.on_frame(&header, &px) else {
                 continue;
             };

@@ -140,6 +140,7 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 }
 
 /// What one flight gave.
+#[derive(Default)]
 struct Run {
     truth: Vec<Pose>,
     alone: Vec<Pose>,
@@ -159,7 +160,12 @@ fn figures(r: &Run) -> Value {
         _ => f64::NAN,
     };
     let seg = rpe(&r.truth, &r.alone, SEGMENT);
-    let rpe_mean = seg.iter().sum::<f64>() / seg.len().max(1) as f64;
+    // No segment (a path shorter than SEGMENT): no RPE.
+    let rpe_mean = if seg.is_empty() {
+        f64::NAN
+    } else {
+        seg.iter().sum::<f64>() / seg.len() as f64
+    };
     let fused_rmse = ate_rmse(&r.truth, &r.fused);
     let yaw_rmse = {
         let n = r.truth.len().min(r.fused.len()).max(1);
@@ -221,16 +227,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
         yaw: 0.0,
     };
     let mut games = Vec::new();
-    let mut pooled = Run {
-        truth: vec![],
-        alone: vec![],
-        fused: vec![],
-        frame_ms: vec![],
-        counts_alone: Default::default(),
-        counts_fused: Default::default(),
-        grid_fixes: 0,
-        crashes: 0,
-    };
+    let mut pooled = Run::default();
     let mut drift_pct = Vec::new();
     let mut rpe_pct = Vec::new();
     for &seed in &seeds {
@@ -255,16 +252,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
             cfg.grid_loc.rate,
         )
         .context("grid_loc.toml")?;
-        let mut run = Run {
-            truth: vec![],
-            alone: vec![],
-            fused: vec![],
-            frame_ms: vec![],
-            counts_alone: Default::default(),
-            counts_fused: Default::default(),
-            grid_fixes: 0,
-            crashes: 0,
-        };
+        let mut run = Run::default();
         let wall = std::time::Instant::now();
         let mut next_frame = 0.0f64;
         let mut k = 0u64;
@@ -285,7 +273,7 @@ pub fn vio(a: VioArgs) -> Result<()> {
                 &sensors,
             );
             // Setpoints at 50 Hz from 1 s; arm and offboard at 1.5 s.
-            if k % 4 == 0 && t >= 1.0 {
+            if k.is_multiple_of(4) && t >= 1.0 {
                 let (p, yaw) = flight(t, launch_xy);
                 let (p1, _) = flight(t + 0.01, launch_xy);
                 let (p0, _) = flight(t - 0.01, launch_xy);
@@ -330,28 +318,16 @@ pub fn vio(a: VioArgs) -> Result<()> {
             let q = truth.orientation.map(f64::from);
             let qb =
                 UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
-            let pose = camera::world_from_camera(pb, qb, &cams[down].model.mount);
-            let req = render::Request {
-                camera: down,
-                start: pose,
-                end: pose,
-                frame: k,
-            };
-            let mut px = Vec::new();
-            renderer.render(&scene, &[req], false, |f| px = f.pixels.to_vec())?;
-            let kk = &model.intrinsics;
-            let header = msgs::FrameHeader {
-                header: msgs::Header {
-                    stamp_ns: t_ns,
-                    ..Default::default()
-                },
-                camera_id: model.id,
-                width: kk.width,
-                height: kk.height,
-                stride: kk.width,
-                pixel_format: msgs::pixel_format::MONO8,
-                ..Default::default()
-            };
+            let (header, px) = crate::eval::render_down(
+                &mut renderer,
+                &scene,
+                (down, &cams[down]),
+                &model,
+                pb,
+                qb,
+                k,
+                t_ns,
+            )?;
             let c0 = std::time::Instant::now();
             let oa = alone.on_frame(&header, &px);
             let ms = c0.elapsed().as_secs_f64() * 1e3;
