@@ -599,9 +599,6 @@ impl VioPipeline {
             }
             return;
         }
-        if t < self.t_ns {
-            // Older than the filter (a late reading): fused at the filter's time.
-        }
         self.propagate_to(t);
         let ekf = self.ekf.as_mut().expect("initialised");
         let r = ekf.q.to_rotation_matrix().into_inner();
@@ -796,7 +793,6 @@ impl VioPipeline {
             let r33 = (q * Vector3::z()).z;
             p.z = (d + self.cfg.range_offset) * r33;
         }
-        let s = self.cfg.launch_sigma;
         let ekf = Eskf::new(
             p,
             Vector3::zeros(),
@@ -812,9 +808,8 @@ impl VioPipeline {
             ],
             self.cfg.imu,
         );
-        // The launch pose's own uncertainty goes into the grid offset (its prior), not into
-        // the odometry frame, which starts exactly at the launch pose by definition.
-        let _ = s;
+        // The launch pose's own uncertainty is the grid offset's prior (`launch_sigma`), not
+        // the odometry frame's, which starts exactly at the launch pose by definition.
         self.start(ekf, last.0, (last.0, last.1, last.2));
     }
 
@@ -877,7 +872,6 @@ impl VioPipeline {
         let Some(ekf) = self.ekf.as_mut() else {
             return;
         };
-        let dt_total = t.saturating_sub(self.t_ns) as f64 * 1e-9;
         let mut offset_dt = 0.0;
         while self.t_ns < t {
             let (end, a, g, pop) = match self.imu.front() {
@@ -910,7 +904,6 @@ impl VioPipeline {
                 }
             }
         }
-        let _ = dt_total;
         // The odometry frame's drift grows the offset's uncertainty.
         let [dxy, dyaw] = self.cfg.drift;
         self.offset.cov[(0, 0)] += dxy * dxy * offset_dt;
