@@ -27,6 +27,11 @@ pub struct FilterConfig {
     pub gate: f64,
     /// Grid spacing `[m]` (> 0).
     pub spacing: f64,
+    /// Consecutive gated-out fixes that agree with each other (within 5 cm and 1° of their
+    /// mean innovation) after which the filter is re-acquired from them `[-]` (≥ 2; the
+    /// filter's yaw or position went off faster than its walks allow, and the fixes, located
+    /// from its own prior and so in its cell, all say by how much).
+    pub reacquire: usize,
 }
 
 impl Default for FilterConfig {
@@ -37,6 +42,7 @@ impl Default for FilterConfig {
             commit: 0.99,
             gate: 5.0,
             spacing: 1.0,
+            reacquire: 5,
         }
     }
 }
@@ -50,6 +56,9 @@ pub enum Update {
     Ambiguous(f64),
     /// The best cell is farther than `gate` (Mahalanobis).
     Outlier(f64),
+    /// Gated out, but the last `reacquire` fixes agreed with each other: the state was set
+    /// from this one (in its own cell).
+    Reacquired,
 }
 
 /// The filter's state.
@@ -59,6 +68,8 @@ pub struct GridFilter {
     /// (x, y `[m]`, yaw `[rad]`), world ENU.
     x: Vector3<f64>,
     p: Matrix3<f64>,
+    /// Innovations (fix − state, the fix's own cell) of the consecutive gated-out fixes.
+    rejected: Vec<Vector3<f64>>,
 }
 
 impl GridFilter {
@@ -68,6 +79,7 @@ impl GridFilter {
             cfg,
             x,
             p: Matrix3::from_diagonal(&sigma.component_mul(&sigma)),
+            rejected: Vec::new(),
         }
     }
 
@@ -92,6 +104,18 @@ impl GridFilter {
         let qp = self.cfg.position_walk.powi(2) * dt;
         let qy = self.cfg.yaw_walk_deg.to_radians().powi(2) * dt;
         self.p += Matrix3::from_diagonal(&Vector3::new(qp, qp, qy));
+    }
+
+    /// Turns the yaw by `dyaw` `[rad]` (a measured turn of the vehicle) over `dt` `[s]`,
+    /// growing its variance by the yaw walk over `dt`.
+    pub fn turn(&mut self, dyaw: f64, dt: f64) {
+        if !dyaw.is_finite() {
+            return;
+        }
+        self.x[2] = wrap(self.x[2] + dyaw);
+        if dt > 0.0 && dt.is_finite() {
+            self.p[(2, 2)] += self.cfg.yaw_walk_deg.to_radians().powi(2) * dt;
+        }
     }
 
     /// Fuses a fix, choosing its cell (see the module's notes).
@@ -133,8 +157,28 @@ impl GridFilter {
         let total: f64 = weights.iter().map(|d| (-0.5 * (d - best.0)).exp()).sum();
         let share = 1.0 / total;
         if best.0.sqrt() > self.cfg.gate {
+            self.rejected.push(nu0);
+            if self.rejected.len() > self.cfg.reacquire {
+                self.rejected.remove(0);
+            }
+            let n = self.rejected.len();
+            let mean = self.rejected.iter().sum::<Vector3<f64>>() / n as f64;
+            let agree = n == self.cfg.reacquire
+                && self.rejected.iter().all(|r| {
+                    (r.xy() - mean.xy()).norm() < 0.05
+                        && wrap(r[2] - mean[2]).abs() < 1f64.to_radians()
+                });
+            if agree {
+                self.rejected.clear();
+                self.x = z;
+                self.x[2] = wrap(self.x[2]);
+                // The fix's own covariance, and the spread a cell's position has in it.
+                self.p = r + Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-6));
+                return Update::Reacquired;
+            }
             return Update::Outlier(best.0.sqrt());
         }
+        self.rejected.clear();
         if share < self.cfg.commit {
             return Update::Ambiguous(share);
         }
@@ -232,5 +276,64 @@ mod tests {
         f.predict(2.0, [0.5, -0.25], 0.1);
         assert!((f.state() - Vector3::new(2.0, 1.5, 0.2)).norm() < 1e-12);
         assert!((f.covariance()[(0, 0)] - (1e-4 + 0.06f64.powi(2) * 2.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn agreeing_outliers_reacquire_and_scattered_ones_do_not() {
+        let start = || {
+            GridFilter::new(
+                FilterConfig::default(),
+                Vector3::new(5.0, 5.0, 0.0),
+                Vector3::new(0.01, 0.01, 0.1f64.to_radians()),
+            )
+        };
+        // The filter's yaw went 6° off (a turn it missed): every fix says so, each one far
+        // outside the gate (σ 0.1° + the fix's 0.06°).
+        let mut f = start();
+        let yaw = 6f64.to_radians();
+        for k in 0..4 {
+            assert!(
+                matches!(f.update(&fix(5.0, 5.0, yaw, 0.01)), Update::Outlier(_)),
+                "fix {k}"
+            );
+        }
+        assert_eq!(f.update(&fix(5.0, 5.0, yaw, 0.01)), Update::Reacquired);
+        assert!((f.state() - Vector3::new(5.0, 5.0, yaw)).norm() < 1e-12);
+        // Then the next one is fused as usual.
+        assert_eq!(f.update(&fix(5.0, 5.0, yaw, 0.01)), Update::Fused([0, 0]));
+        // Outliers that do not agree with each other (10 cm apart) never reacquire it.
+        let mut f = start();
+        for k in 0..20 {
+            let dx = if k % 2 == 0 { 0.3 } else { 0.4 };
+            assert!(
+                matches!(f.update(&fix(5.0 + dx, 5.0, 0.0, 0.01)), Update::Outlier(_)),
+                "fix {k}"
+            );
+        }
+        // A fused fix in between breaks the run of outliers.
+        let mut f = start();
+        for k in 0..12 {
+            let u = if k % 4 == 3 {
+                f.update(&fix(5.0, 5.0, 0.0, 0.01))
+            } else {
+                f.update(&fix(5.0, 5.0, yaw, 0.01))
+            };
+            assert_ne!(u, Update::Reacquired, "fix {k}");
+        }
+    }
+
+    #[test]
+    fn a_turn_moves_the_yaw_and_grows_its_variance_by_the_walk() {
+        let mut f = GridFilter::new(
+            FilterConfig::default(),
+            Vector3::new(1.0, 1.0, 3.0),
+            Vector3::new(0.01, 0.01, 0.01),
+        );
+        f.turn(0.5, 2.0);
+        assert!((f.state()[2] - wrap(3.5)).abs() < 1e-12);
+        let want = 1e-4 + 0.3f64.to_radians().powi(2) * 2.0;
+        assert!((f.covariance()[(2, 2)] - want).abs() < 1e-15);
+        f.turn(f64::NAN, 1.0);
+        assert!((f.state()[2] - wrap(3.5)).abs() < 1e-12);
     }
 }

@@ -37,6 +37,12 @@ pub struct GridPipeline {
     /// Stamp the filter is predicted to `[ns]`.
     filter_ns: u64,
     pose: Option<PoseSample>,
+    /// Yaw rate of the pose stream between its last two samples `[rad/s]`.
+    yaw_rate: f64,
+    /// Yaw the filter was carried by extrapolation (at `yaw_rate`, to a frame's stamp) since
+    /// the last pose `[rad]`: the next pose's yaw change is applied less this, so no turn is
+    /// lost or counted twice whichever of a frame and the pose of its time comes first.
+    yaw_extrapolated: f64,
     range: Option<(u64, f64)>,
     /// Frames per second taken (0: all) `[Hz]`.
     rate: f64,
@@ -62,6 +68,9 @@ pub struct PipelineCounts {
     pub ambiguous: u64,
     /// Fixes gated out.
     pub outliers: u64,
+    /// Fixes the filter was re-acquired from (after `reacquire` agreeing outliers; published
+    /// as valid).
+    pub reacquired: u64,
 }
 
 impl GridPipeline {
@@ -83,6 +92,8 @@ impl GridPipeline {
             filter: None,
             filter_ns: 0,
             pose: None,
+            yaw_rate: 0.0,
+            yaw_extrapolated: 0.0,
             range: None,
             rate,
             last_frame_ns: None,
@@ -143,16 +154,18 @@ impl GridPipeline {
                 ));
                 self.filter_ns = stamp_ns;
             }
-            (Some(f), Some(last)) if stamp_ns > self.filter_ns => {
-                let dt = (stamp_ns - self.filter_ns) as f64 * 1e-9;
-                let span = (stamp_ns.saturating_sub(last.stamp_ns)) as f64 * 1e-9;
-                let rate = if span > 0.0 {
-                    wrap(crate::fit::yaw_of(&attitude) - crate::fit::yaw_of(&last.attitude)) / span
-                } else {
-                    0.0
-                };
-                f.predict(dt, [last.velocity.x, last.velocity.y], rate);
-                self.filter_ns = stamp_ns;
+            (Some(f), Some(last)) if stamp_ns > last.stamp_ns => {
+                // Position: by the last velocity over the time not yet predicted (a frame may
+                // have carried the filter past this pose's stamp already). Yaw: the stream's
+                // whole turn since the last pose, less what a frame's extrapolation applied.
+                let span = (stamp_ns - last.stamp_ns) as f64 * 1e-9;
+                let turn = wrap(crate::fit::yaw_of(&attitude) - crate::fit::yaw_of(&last.attitude));
+                let dt = stamp_ns.saturating_sub(self.filter_ns) as f64 * 1e-9;
+                f.predict(dt, [last.velocity.x, last.velocity.y], 0.0);
+                f.turn(turn - self.yaw_extrapolated, span);
+                self.yaw_extrapolated = 0.0;
+                self.yaw_rate = turn / span;
+                self.filter_ns = self.filter_ns.max(stamp_ns);
             }
             _ => {}
         }
@@ -171,9 +184,10 @@ impl GridPipeline {
         if self.rate > 0.0
             && let Some(last) = self.last_frame_ns
         {
-            // Half a period of slack: frames at exactly the rate are all taken.
+            // A tenth of a period of slack, at most 1 ms (frames at exactly the rate are
+            // all taken; of a faster camera's, the first at least a period after the last).
             let period = (1e9 / self.rate) as u64;
-            if stamp < last + period - period / 2 {
+            if stamp + (period / 10).min(1_000_000) < last + period {
                 self.counts.rate_skipped += 1;
                 return None;
             }
@@ -198,6 +212,9 @@ impl GridPipeline {
         if stamp > self.filter_ns {
             let dt = (stamp - self.filter_ns) as f64 * 1e-9;
             filter.predict(dt, [pose.velocity.x, pose.velocity.y], 0.0);
+            let turn = self.yaw_rate * dt;
+            filter.turn(turn, 0.0);
+            self.yaw_extrapolated += turn;
             self.filter_ns = stamp;
         }
         let s = filter.state();
@@ -240,6 +257,10 @@ impl GridPipeline {
                     self.counts.outliers += 1;
                     msg.reason = REASON_OUTLIER;
                 }
+                Update::Reacquired => {
+                    self.counts.reacquired += 1;
+                    fill(&mut msg, &fix);
+                }
             },
         }
         Some(msg)
@@ -265,4 +286,98 @@ fn fill(msg: &mut msgs::GridFix, fix: &Fix) {
     msg.residual_px = fix.residual_px as f32;
     msg.valid = 1;
     msg.reason = 0;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use camera::{Intrinsics, Mount};
+
+    fn pipeline(rate: f64) -> GridPipeline {
+        let cam = CameraModel {
+            name: "down".into(),
+            id: msgs::camera_id::DOWN,
+            intrinsics: Intrinsics {
+                width: 64,
+                height: 48,
+                fx: 36.0,
+                fy: 36.0,
+                cx: 31.5,
+                cy: 23.5,
+                distortion: [0.0; 5],
+            },
+            mount: Mount::from_yaw_pitch(Vector3::new(0.0, 0.0, -0.12), 0.0, 90f64.to_radians()),
+        };
+        GridPipeline::new(cam, GridConfig::default(), FilterConfig::default(), rate).unwrap()
+    }
+
+    fn frame(t: u64) -> msgs::FrameHeader {
+        msgs::FrameHeader {
+            header: msgs::Header {
+                stamp_ns: t,
+                ..Default::default()
+            },
+            camera_id: msgs::camera_id::DOWN,
+            width: 64,
+            height: 48,
+            stride: 64,
+            pixel_format: msgs::pixel_format::MONO8,
+            ..Default::default()
+        }
+    }
+
+    /// A pose stream turning at `rate` `[rad/s]` and moving east at 1 m/s, 150 Hz, with a
+    /// (blank: no fix) frame at every pose's stamp, taken before or after that pose.
+    fn spin(frame_first: bool, rate: f64) -> (GridPipeline, f64, f64) {
+        let mut g = pipeline(10.0);
+        let px = vec![128u8; 64 * 48];
+        let (mut yaw, mut x) = (0.0, 5.0);
+        for k in 0..300u64 {
+            let t = k * 1_000_000_000 / 150;
+            yaw = rate * t as f64 * 1e-9;
+            x = 5.0 + t as f64 * 1e-9;
+            let att = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+            let v = Vector3::new(1.0, 0.0, 0.0);
+            if frame_first {
+                g.on_frame(&frame(t), &px);
+                g.on_pose(t, Vector3::new(x, 5.0, 2.0), att, v);
+            } else {
+                g.on_pose(t, Vector3::new(x, 5.0, 2.0), att, v);
+                g.on_frame(&frame(t), &px);
+            }
+        }
+        (g, wrap(yaw), x)
+    }
+
+    #[test]
+    fn the_filter_turns_with_the_pose_stream_whatever_comes_first() {
+        // 2 s at 0.8 rad/s: before the fix, a frame taken before the pose of its stamp lost
+        // that pose's turn (one 150 Hz step per frame taken: 4.5° over these 2 s).
+        for first in [true, false] {
+            let (g, yaw, x) = spin(first, 0.8);
+            let (s, _) = g.fused().unwrap();
+            assert!(
+                wrap(s[2] - yaw).abs() < 1e-9,
+                "frame first {first}: filter yaw {} vs the stream's {yaw}",
+                s[2]
+            );
+            // Position integrates the last velocity: exact for a constant one.
+            assert!(
+                (s[0] - x).abs() < 1e-9,
+                "frame first {first}: x {} vs {x}",
+                s[0]
+            );
+            // No fix from a blank frame: every taken frame has a reason, none fused.
+            assert_eq!(g.counts().fused, 0);
+        }
+    }
+
+    #[test]
+    fn frames_are_taken_at_the_rate_not_twice_it() {
+        // 150 Hz frames for 2 s at rate 10: one every 15 frames (before the fix, half a
+        // period of slack took one every 8, 19 a second).
+        let (g, _, _) = spin(false, 0.0);
+        assert_eq!(g.counts().frames, 20);
+        assert_eq!(g.counts().rate_skipped, 280);
+    }
 }

@@ -935,6 +935,7 @@ impl Config {
             ("filter.commit", f.commit, 0.5, 0.999999, ""),
             ("filter.gate", f.gate, 0.1, 100.0, ""),
             ("filter.spacing", f.spacing, 0.1, 10.0, "m"),
+            ("filter.reacquire", f.reacquire as f64, 2.0, 1000.0, ""),
         ] {
             c.range("grid_loc", k, x, lo, hi, u);
         }

@@ -17,7 +17,9 @@
 //! prediction) for 0.2 s with the camera at 0.5 m or more. The filter then runs on the IMU,
 //! the rangefinder and the grid's offset alone, makes a new keyframe with new features, and
 //! is back as soon as they are tracked; each failure is counted. Standing on the floor (no
-//! rangefinder return below its minimum while low) it holds its height and zero velocity.
+//! rangefinder return below its minimum while low) it holds its height and vertical velocity,
+//! and its horizontal velocity at zero only while the IMU says it stands still
+//! (`still_sigma`, PX4's land detector's role): skimming the floor it keeps moving.
 
 use crate::VioError;
 use crate::ekf::{Eskf, ImuNoise, idx, skew};
@@ -91,6 +93,12 @@ pub struct VioConfig {
     /// Grid offset: largest rate at which a correction is applied to the published pose,
     /// position `[m/s]` and yaw `[deg/s]` (> 0).
     pub slew: [f64; 2],
+    /// Landed (zero-velocity) detection: the largest standard deviation of the angular rate
+    /// `[rad/s]` and of the specific force `[m/s²]` over the last 0.25 s (> 0). Low with no
+    /// rangefinder return and this still, the vehicle stands on the floor and its
+    /// horizontal velocity is held at zero; low and moving (skimming the floor, pushed),
+    /// only its height and vertical velocity are.
+    pub still_sigma: [f64; 2],
 }
 
 impl Default for VioConfig {
@@ -118,6 +126,7 @@ impl Default for VioConfig {
             accel_spike: 160.0,
             gyro_spike: 20.0,
             init_seconds: 0.5,
+            still_sigma: [0.006, 0.05],
             launch_sigma: [0.3, 5.0],
             drift: [0.03, 0.2],
             grid_gate: 16.0,
@@ -188,6 +197,8 @@ impl VioConfig {
         within("accel_spike", c.accel_spike, 20.0, 1e4)?;
         within("gyro_spike", c.gyro_spike, 5.0, 1e4)?;
         within("init_seconds", c.init_seconds, 0.05, 10.0)?;
+        within("still_sigma[0]", c.still_sigma[0], 1e-5, 1.0)?;
+        within("still_sigma[1]", c.still_sigma[1], 1e-4, 10.0)?;
         within("grid_gate", c.grid_gate, 1.0, 1e6)?;
         Ok(())
     }
@@ -248,6 +259,8 @@ pub struct VioCounts {
     pub range_resets: u64,
     /// Updates standing on the floor (no rangefinder return below its minimum, low).
     pub ground_updates: u64,
+    /// Of those, standing still (the horizontal velocity held at zero too).
+    pub still_updates: u64,
     /// Grid fixes fused into the offset.
     pub grid_fused: u64,
     /// Grid fixes gated out.
@@ -343,6 +356,8 @@ pub struct VioPipeline {
     last_imu: Option<(u64, Vector3<f64>, Vector3<f64>)>,
     /// Samples seen before initialisation (stillness test).
     still: VecDeque<(u64, Vector3<f64>, Vector3<f64>)>,
+    /// The accepted samples of the last 0.5 s (the landed test).
+    recent: VecDeque<(u64, Vector3<f64>, Vector3<f64>)>,
     range: Option<(u64, f64)>,
     features: Vec<Feature>,
     offset: GridOffset,
@@ -455,6 +470,7 @@ impl VioPipeline {
             imu: VecDeque::new(),
             last_imu: None,
             still: VecDeque::new(),
+            recent: VecDeque::new(),
             range: None,
             features: Vec::new(),
             offset: GridOffset {
@@ -531,6 +547,32 @@ impl VioPipeline {
             return;
         }
         self.imu.push_back((t, a, g));
+        self.recent.push_back((t, a, g));
+        while self.recent.front().is_some_and(|s| s.0 + 500_000_000 < t) {
+            self.recent.pop_front();
+        }
+    }
+
+    /// Whether the IMU was still over the 0.25 s up to `t` (`still_sigma`): standing on the
+    /// floor, not skimming it. At least 0.2 s of samples are needed.
+    fn still_at(&self, t: u64) -> bool {
+        let w: Vec<_> = self
+            .recent
+            .iter()
+            .filter(|s| s.0 <= t && s.0 + 250_000_000 > t)
+            .collect();
+        let (Some(first), Some(last)) = (w.first(), w.last()) else {
+            return false;
+        };
+        if last.0 - first.0 < 200_000_000 || w.len() < 10 {
+            return false;
+        }
+        let n = w.len() as f64;
+        let ma = w.iter().map(|s| s.1).sum::<Vector3<f64>>() / n;
+        let mg = w.iter().map(|s| s.2).sum::<Vector3<f64>>() / n;
+        let sa = (w.iter().map(|s| (s.1 - ma).norm_squared()).sum::<f64>() / n).sqrt();
+        let sg = (w.iter().map(|s| (s.2 - mg).norm_squared()).sum::<f64>() / n).sqrt();
+        sg < self.cfg.still_sigma[0] && sa < self.cfg.still_sigma[1]
     }
 
     /// A rangefinder reading.
@@ -549,6 +591,7 @@ impl VioPipeline {
             if low && m.distance.is_nan() {
                 self.pending_ranges
                     .push_back((m.header.stamp_ns, f64::NAN, 0.0));
+                self.flush_ranges_if_stale(m.header.stamp_ns);
             }
             return;
         }
@@ -558,7 +601,11 @@ impl VioPipeline {
         // readings of their time), so the filter moves forward in stamp order; without frames
         // for 0.1 s, fused as they come.
         self.pending_ranges.push_back((m.header.stamp_ns, d, sigma));
-        let newest = m.header.stamp_ns;
+        self.flush_ranges_if_stale(m.header.stamp_ns);
+    }
+
+    /// Without frames for 0.1 s before `newest`, the held readings are fused as they come.
+    fn flush_ranges_if_stale(&mut self, newest: u64) {
         let stale = self.last_frame_ns.is_none_or(|f| newest > f + 100_000_000);
         if stale {
             while let Some((t, d, s)) = self.pending_ranges.pop_front() {
@@ -572,28 +619,28 @@ impl VioPipeline {
             return;
         };
         if d.is_nan() {
-            // On the floor: height and vertical velocity.
+            // On the floor: its height and vertical velocity; standing still on it (the IMU
+            // says so), no horizontal velocity either (the camera is too close to the floor
+            // for features: without this the position would drift on the IMU). Skimming
+            // the floor or pushed along it, the horizontal velocity is the IMU's.
+            let still = self.still_at(t);
             self.propagate_to(t);
             let ekf = self.ekf.as_mut().expect("initialised");
-            // Standing on the floor: the height, and no velocity (the camera is too close to
-            // the floor for features, so without this the position would drift on the IMU).
-            let mut h = DMatrix::zeros(4, crate::ekf::N);
+            let rows = if still { 4 } else { 2 };
+            let mut h = DMatrix::zeros(rows, crate::ekf::N);
             h[(0, idx::P + 2)] = 1.0;
-            for i in 0..3 {
-                h[(1 + i, idx::V + i)] = 1.0;
+            h[(1, idx::V + 2)] = 1.0;
+            let mut res = vec![self.cfg.range_offset - ekf.p.z, -ekf.v.z];
+            let mut var = vec![0.02f64.powi(2), 0.05f64.powi(2)];
+            if still {
+                h[(2, idx::V)] = 1.0;
+                h[(3, idx::V + 1)] = 1.0;
+                res.extend([-ekf.v.x, -ekf.v.y]);
+                var.extend([0.05f64.powi(2); 2]);
+                self.counts.still_updates += 1;
             }
-            let res = DVector::from_vec(vec![
-                self.cfg.range_offset - ekf.p.z,
-                -ekf.v.x,
-                -ekf.v.y,
-                -ekf.v.z,
-            ]);
-            let rc = DMatrix::from_diagonal(&DVector::from_vec(vec![
-                0.02f64.powi(2),
-                0.05f64.powi(2),
-                0.05f64.powi(2),
-                0.05f64.powi(2),
-            ]));
+            let res = DVector::from_vec(res);
+            let rc = DMatrix::from_diagonal(&DVector::from_vec(var));
             if ekf.update(&res, &h, &rc, f64::INFINITY).applied {
                 self.counts.ground_updates += 1;
             }
@@ -1530,5 +1577,78 @@ mod tests {
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("pixel_sigma"), "{e}");
         assert!(VioConfig::default().validate().is_ok());
+    }
+
+    /// A pipeline initialised still on the pad (0.6 s of IMU at rest, no rangefinder
+    /// return), then `secs` more of IMU samples from `imu(t)` (body FLU specific force and
+    /// rate, `t` from the end of the rest) with no rangefinder return at 50 Hz.
+    fn on_the_floor(secs: f64, imu: impl Fn(f64) -> (Vector3<f64>, Vector3<f64>)) -> VioPipeline {
+        let launch = LaunchPose {
+            position: Vector3::new(2.0, 2.0, 0.0),
+            yaw: 0.0,
+        };
+        let mut v = VioPipeline::new(down_camera(), VioConfig::default(), launch).unwrap();
+        let rest = 0.6;
+        for k in 0..((rest + secs) * 200.0) as u64 {
+            let t = k * 5_000_000;
+            let ts = t as f64 * 1e-9 - rest;
+            let (a, g) = if ts < 0.0 {
+                (Vector3::new(0.0, 0.0, msgs::GRAVITY), Vector3::zeros())
+            } else {
+                imu(ts)
+            };
+            let mut m = msgs::Imu::default();
+            m.header.stamp_ns = t;
+            m.accel = [a.x as f32, a.y as f32, a.z as f32];
+            m.gyro = [g.x as f32, g.y as f32, g.z as f32];
+            v.on_imu(&m);
+            if k % 4 == 0 {
+                let mut r = msgs::Range::default();
+                r.header.stamp_ns = t;
+                r.distance = f32::NAN;
+                r.min_distance = 0.05;
+                r.max_distance = 40.0;
+                r.sigma = 0.025;
+                v.on_range(&r);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn standing_on_the_floor_holds_still_and_skimming_it_keeps_moving() {
+        // Standing: the rate and force quiet (a little noise): zero velocity held.
+        let noise = |t: f64| 0.004 * (t * 377.0).sin();
+        let still = on_the_floor(2.0, |t| {
+            (
+                Vector3::new(noise(t), -noise(t), msgs::GRAVITY + noise(t)),
+                Vector3::new(0.001 * (t * 311.0).sin(), 0.0, 0.0),
+            )
+        });
+        let c = still.counts();
+        assert_eq!(c.inits, 1, "{c:?}");
+        assert!(c.still_updates > 80, "{c:?}");
+        let e = still.filter().unwrap();
+        assert!(e.v.norm() < 0.01, "standing: velocity {:?}", e.v);
+        // Skimming (pushed or flying low): 1 m/s² east for 1 s, the controller's wobble in
+        // the rates (0.05 rad/s at 5 Hz, 1.6 mrad of tilt). The velocity is the IMU's, 1 m/s
+        // (the on-floor update held it at zero before the landed test).
+        let skim = on_the_floor(1.0, |t| {
+            (
+                Vector3::new(1.0, 0.0, msgs::GRAVITY),
+                Vector3::new(0.05 * (t * std::f64::consts::TAU * 5.0).sin(), 0.0, 0.0),
+            )
+        });
+        let c = skim.counts();
+        assert!(c.ground_updates > 40, "{c:?}");
+        assert_eq!(c.still_updates, 0, "{c:?}");
+        let e = skim.filter().unwrap();
+        assert!((e.v.x - 1.0).abs() < 0.1, "skimming: velocity {:?}", e.v);
+        assert!(e.v.z.abs() < 0.05, "skimming: velocity {:?}", e.v);
+        assert!(
+            (e.p.z - VioConfig::default().range_offset).abs() < 0.03,
+            "{:?}",
+            e.p
+        );
     }
 }
