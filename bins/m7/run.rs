@@ -14,7 +14,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// Installs the Ctrl-C / SIGTERM handler; the returned flag turns true on a request to stop.
-pub(crate) fn stop_flag() -> Result<Arc<AtomicBool>> {
+/// Installed once per process (runs after the first, in-process from Python, share it; each
+/// run starts with it cleared).
+pub fn stop_flag() -> Result<Arc<AtomicBool>> {
+    static STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    if let Some(stop) = STOP.get() {
+        stop.store(false, Ordering::SeqCst);
+        return Ok(stop.clone());
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     ctrlc::set_handler(move || {
@@ -24,10 +31,10 @@ pub(crate) fn stop_flag() -> Result<Arc<AtomicBool>> {
         }
     })
     .context("cannot install the Ctrl-C/SIGTERM handler")?;
-    Ok(stop)
+    Ok(STOP.get_or_init(|| stop).clone())
 }
 
-pub(crate) fn load_config(args: &RunArgs) -> Result<Config> {
+pub fn load_config(args: &RunArgs) -> Result<Config> {
     let dir = args
         .config
         .config_dir
@@ -46,7 +53,7 @@ pub(crate) fn load_config(args: &RunArgs) -> Result<Config> {
     Config::load(&dir, &overrides)
 }
 
-pub(crate) fn default_log_path(seed: u64, what: &str) -> PathBuf {
+pub fn default_log_path(seed: u64, what: &str) -> PathBuf {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
@@ -68,7 +75,7 @@ pub(crate) fn default_log_path(seed: u64, what: &str) -> PathBuf {
     ))
 }
 
-pub(crate) fn progress(total_ns: u64) -> indicatif::ProgressBar {
+pub fn progress(total_ns: u64) -> indicatif::ProgressBar {
     let pb = indicatif::ProgressBar::with_draw_target(
         Some(total_ns / 1_000_000),
         indicatif::ProgressDrawTarget::stderr(),
@@ -83,7 +90,7 @@ pub(crate) fn progress(total_ns: u64) -> indicatif::ProgressBar {
 }
 
 /// A run in progress: its identity, its graph with the recorder, and its wall-clock start.
-pub(crate) struct Run {
+pub struct Run {
     pub instance: String,
     pub mode: Mode,
     pub log_path: PathBuf,
@@ -103,10 +110,14 @@ impl Run {
         compression: log::Compression,
         metadata: Vec<(&str, String)>,
     ) -> Result<Run> {
-        let instance = args
-            .instance
-            .clone()
-            .unwrap_or_else(|| format!("m7-{}", std::process::id()));
+        // One instance per run: a second run in the same process (Python's `m7.sim`) gets
+        // `m7-<pid>-2`, and so on.
+        static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = RUNS.fetch_add(1, Ordering::SeqCst);
+        let instance = args.instance.clone().unwrap_or_else(|| match n {
+            0 => format!("m7-{}", std::process::id()),
+            n => format!("m7-{}-{}", std::process::id(), n + 1),
+        });
         let mut graph = Graph::new(&instance, mode, clock)?;
         let mut rcfg = RecorderConfig::new(&log_path, profile);
         rcfg.compression = compression;
@@ -176,7 +187,9 @@ impl Run {
             .unwrap_or_else(|p| p.into_inner())
             .take();
         summary["logged_messages"] = json!(recording.as_ref().map(|r| r.messages));
-        print_summary(&summary);
+        if !args.quiet {
+            print_summary(&summary);
+        }
         if let Some(p) = &args.summary_json {
             if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)
@@ -191,13 +204,15 @@ impl Run {
                 sim_ns as f64 * 1e-9
             );
         }
-        println!("log: {}", self.log_path.display());
+        if !args.quiet {
+            println!("log: {}", self.log_path.display());
+        }
         Ok(summary)
     }
 }
 
 /// The stage a graph error names.
-pub(crate) fn stage_of(e: &bus::StageError) -> Option<&str> {
+pub fn stage_of(e: &bus::StageError) -> Option<&str> {
     match e {
         bus::StageError::InStage { stage, .. } | bus::StageError::Panicked(stage) => Some(stage),
         _ => None,

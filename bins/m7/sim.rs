@@ -33,6 +33,22 @@ fn log_identity(args: &RunArgs, cfg: &Config, what: &str) -> Result<(Profile, Pa
 /// `m7 sim`: lockstep (or `--realtime`), with the companion graph talking MAVLink to the
 /// simulated autopilot over the bus; with `--realtime` a ground station can watch on UDP 14550.
 pub fn sim(args: RunArgs) -> Result<()> {
+    let (_, crash) = play(args)?;
+    if let Some(c) = crash {
+        bail!("the run failed: {c}; the log is complete up to the crash");
+    }
+    Ok(())
+}
+
+/// `m7 sim`'s game in this process (the Python bindings' `m7.sim`): the summary that
+/// `--summary-json` writes. The drone crashing ends the game, not the call: the summary says
+/// so (`crash`); a configuration, log or stage error is an error.
+pub fn game(args: RunArgs) -> Result<Value> {
+    play(args).map(|(summary, _)| summary)
+}
+
+/// The summary and the crash, if the drone crashed.
+fn play(args: RunArgs) -> Result<(Value, Option<String>)> {
     let cfg = load_config(&args)?;
     let gcs = if args.realtime {
         let l = &cfg.mavlink;
@@ -61,13 +77,17 @@ pub fn sim(args: RunArgs) -> Result<()> {
 pub fn sitl(mut args: RunArgs) -> Result<()> {
     let cfg = load_config(&args)?;
     args.realtime = true;
-    world(args, cfg, "sitl", |cfg| {
+    let (_, crash) = world(args, cfg, "sitl", |cfg| {
         let l = &cfg.mavlink;
         Ok(AutopilotLinks::Udp {
             onboard: udp_link(&l.sitl_onboard_bind, &l.sitl_onboard_remote, "onboard")?,
             gcs: udp_link(&l.sitl_gcs_bind, &l.sitl_gcs_remote, "gcs")?,
         })
-    })
+    })?;
+    if let Some(c) = crash {
+        bail!("the run failed: {c}; the log is complete up to the crash");
+    }
+    Ok(())
 }
 
 fn world(
@@ -75,7 +95,7 @@ fn world(
     mut cfg: Config,
     what: &str,
     links: impl FnOnce(&Config) -> Result<AutopilotLinks>,
-) -> Result<()> {
+) -> Result<(Value, Option<String>)> {
     let stop = stop_flag()?;
     let sitl = what == "sitl";
     // Vision needs frames: without rendering the stand-in detector makes the detections (the
@@ -182,7 +202,7 @@ fn world(
     }
     let total_ns = (cfg.mission.duration * 1e9).round() as u64;
     let pb = progress(total_ns);
-    if sitl {
+    if sitl || args.quiet {
         pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let wall = Instant::now();
@@ -237,7 +257,7 @@ fn world(
     let mut outcome = world.outcome();
     outcome["seed"] = json!(cfg.arena.seed);
     let crash = world.crash().map(str::to_string);
-    run.finish(
+    let summary = run.finish(
         &args,
         Some(source),
         sim_ns,
@@ -248,10 +268,7 @@ fn world(
     if let Some(e) = failed {
         return Err(anyhow::Error::from(e).context("the run stopped"));
     }
-    if let Some(c) = crash {
-        bail!("the run failed: {c}; the log is complete up to the crash");
-    }
-    Ok(())
+    Ok((summary, crash))
 }
 
 /// `m7 fly --mavlink URL`: the companion graph against an autopilot (PX4 on the vehicle, PX4

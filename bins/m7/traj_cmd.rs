@@ -1,9 +1,9 @@
 //! `m7 traj`: the minimum-time planner from the shell (issue 7), on `vehicle.toml`'s vehicle.
 
 use crate::ConfigArgs;
-use crate::config::{self, Config};
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use stack::config::{self, Config};
 use std::io::Write;
 use std::path::PathBuf;
 use traj::{Boundary, Column, MinTimeOptions, Model, Problem, Waypoint, plan_min_time};
@@ -181,15 +181,26 @@ pub fn problem(a: &TrajArgs, cfg: &Config) -> Result<Problem> {
     Ok(p)
 }
 
-pub fn run(a: TrajArgs) -> Result<()> {
+/// A planned trajectory: what `m7 traj --json` prints and the samples its `--csv` writes.
+pub struct Solved {
+    /// The `--json` object.
+    pub summary: serde_json::Value,
+    /// The trajectory.
+    pub trajectory: traj::Trajectory,
+    /// The planner's model of the vehicle.
+    pub model: Model,
+}
+
+/// Plans as `m7 traj` does (the Python bindings' `m7.traj.plan`).
+pub fn solve(a: &TrajArgs) -> Result<Solved> {
     let dir = a
         .config
         .config_dir
         .clone()
         .unwrap_or_else(config::default_dir);
     let cfg = Config::load(&dir, &a.config.overrides)?;
-    let problem = problem(&a, &cfg)?;
-    let model = Model::new(&crate::traj_stage::planner_vehicle(&cfg.vehicle))
+    let problem = problem(a, &cfg)?;
+    let model = Model::new(&stack::traj_stage::planner_vehicle(&cfg.vehicle))
         .map_err(|e| anyhow::anyhow!("vehicle.toml: {e}"))?;
     let mut opts = MinTimeOptions::default();
     if let Some(s) = &a.force_limits {
@@ -213,44 +224,97 @@ pub fn run(a: TrajArgs) -> Result<()> {
     let wall = std::time::Instant::now();
     let r = plan_min_time(&problem, &model, &opts).context("planning failed")?;
     let solve_ms = wall.elapsed().as_secs_f64() * 1e3;
+    let summary = serde_json::json!({
+        "segments": r.trajectory.segments(),
+        "duration_s": r.total_time,
+        "segment_durations_s": r.trajectory.durations,
+        "solve_ms": solve_ms,
+        "solves": r.solves,
+        "peak_motor_force_n": r.peak_motor_force,
+        "min_motor_force_n": r.min_motor_force,
+        "force_limits_n": r.force_limits,
+        "verified_samples": r.verified_samples,
+    });
+    Ok(Solved {
+        summary,
+        trajectory: r.trajectory,
+        model,
+    })
+}
+
+/// The CSV's columns, in order.
+pub const SAMPLE_COLUMNS: &str =
+    "t,x,y,z,vx,vy,vz,ax,ay,az,jx,jy,jz,sx,sy,sz,yaw,yaw_rate,qw,qx,qy,qz,p,q,r,thrust,f1,f2,f3,f4";
+
+/// The trajectory sampled every `step` seconds from 0 to its end (inclusive), one row of
+/// [`SAMPLE_COLUMNS`] per sample: flat outputs and the flatness feed-forward (attitude,
+/// body rates, collective thrust, motor forces; NaN where it does not exist).
+pub fn samples(tr: &traj::Trajectory, model: &Model, step: f64) -> Vec<[f64; 30]> {
+    let mut out = Vec::new();
+    let n = (tr.duration() / step).floor() as usize;
+    for k in 0..=n + 1 {
+        let t = (k as f64 * step).min(tr.duration());
+        let (s, f) = tr.sample_flat(model, t);
+        let mut row = [f64::NAN; 30];
+        row[0] = t;
+        for (i, v) in [s.position, s.velocity, s.acceleration, s.jerk, s.snap]
+            .iter()
+            .enumerate()
+        {
+            row[1 + 3 * i..4 + 3 * i].copy_from_slice(v);
+        }
+        row[16] = s.yaw;
+        row[17] = s.yaw_rate;
+        if let Some(f) = f {
+            row[18..22].copy_from_slice(&f.attitude);
+            row[22..25].copy_from_slice(&f.body_rate);
+            row[25] = f.collective_thrust;
+            row[26..30].copy_from_slice(&f.motor_forces);
+        }
+        out.push(row);
+        if t >= tr.duration() {
+            break;
+        }
+    }
+    out
+}
+
+/// `m7 traj`.
+pub fn run(a: TrajArgs) -> Result<()> {
+    let Solved {
+        summary,
+        trajectory,
+        model,
+    } = solve(&a)?;
+    let r = &summary;
     if let Some(path) = &a.csv {
-        write_csv(path, &r.trajectory, &model, a.csv_step)
+        write_csv(path, &trajectory, &model, a.csv_step)
             .with_context(|| format!("writing {}", path.display()))?;
     }
     if a.json {
-        let j = serde_json::json!({
-            "segments": r.trajectory.segments(),
-            "duration_s": r.total_time,
-            "segment_durations_s": r.trajectory.durations,
-            "solve_ms": solve_ms,
-            "solves": r.solves,
-            "peak_motor_force_n": r.peak_motor_force,
-            "min_motor_force_n": r.min_motor_force,
-            "force_limits_n": r.force_limits,
-            "verified_samples": r.verified_samples,
-        });
-        println!("{}", serde_json::to_string_pretty(&j)?);
+        println!("{}", serde_json::to_string_pretty(r)?);
     } else {
+        let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
         println!(
             "{} segments, {:.3} s ({}), solved in {:.2} ms ({} minimum-snap solves)",
-            r.trajectory.segments(),
-            r.total_time,
-            r.trajectory
+            trajectory.segments(),
+            f("duration_s"),
+            trajectory
                 .durations
                 .iter()
                 .map(|d| format!("{d:.3}"))
                 .collect::<Vec<_>>()
                 .join(" + "),
-            solve_ms,
-            r.solves
+            f("solve_ms"),
+            r["solves"]
         );
         println!(
             "motor force: peak {:.2} N, minimum {:.2} N (limits {:.2}..{:.2} N, checked at {} instants, 1 ms apart)",
-            r.peak_motor_force,
-            r.min_motor_force,
-            r.force_limits[0],
-            r.force_limits[1],
-            r.verified_samples
+            f("peak_motor_force_n"),
+            f("min_motor_force_n"),
+            r["force_limits_n"][0].as_f64().unwrap_or(f64::NAN),
+            r["force_limits_n"][1].as_f64().unwrap_or(f64::NAN),
+            r["verified_samples"]
         );
     }
     Ok(())
@@ -258,34 +322,10 @@ pub fn run(a: TrajArgs) -> Result<()> {
 
 fn write_csv(path: &PathBuf, tr: &traj::Trajectory, model: &Model, step: f64) -> Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(
-        w,
-        "t,x,y,z,vx,vy,vz,ax,ay,az,jx,jy,jz,sx,sy,sz,yaw,yaw_rate,qw,qx,qy,qz,p,q,r,thrust,f1,f2,f3,f4"
-    )?;
-    let n = (tr.duration() / step).floor() as usize;
-    for k in 0..=n + 1 {
-        let t = (k as f64 * step).min(tr.duration());
-        let (s, f) = tr.sample_flat(model, t);
-        let mut row: Vec<f64> = vec![t];
-        for v in [s.position, s.velocity, s.acceleration, s.jerk, s.snap] {
-            row.extend(v);
-        }
-        row.push(s.yaw);
-        row.push(s.yaw_rate);
-        match f {
-            Some(f) => {
-                row.extend(f.attitude);
-                row.extend(f.body_rate);
-                row.push(f.collective_thrust);
-                row.extend(f.motor_forces);
-            }
-            None => row.extend([f64::NAN; 12]),
-        }
+    writeln!(w, "{SAMPLE_COLUMNS}")?;
+    for row in samples(tr, model, step) {
         let line: Vec<String> = row.iter().map(|x| format!("{x:.6}")).collect();
         writeln!(w, "{}", line.join(","))?;
-        if t >= tr.duration() {
-            break;
-        }
     }
     w.flush()?;
     Ok(())

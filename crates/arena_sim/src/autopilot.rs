@@ -269,6 +269,9 @@ pub struct Autopilot {
     armed_at_ns: u64,
     landed: bool,
     landed_since_ns: Option<u64>,
+    /// Took off since the last arming (PX4's auto-disarm timers run per arming: a vehicle
+    /// re-armed on the ground gets `disarm_preflight` to take off again).
+    flew_since_arm: bool,
     home: [f64; 3],
     hold_sp: [f64; 3],
     yaw_sp: f64,
@@ -356,6 +359,7 @@ impl Autopilot {
             armed_at_ns: 0,
             landed: true,
             landed_since_ns: Some(0),
+            flew_since_arm: false,
             home: [0.0; 3],
             hold_sp: [0.0; 3],
             yaw_sp: 0.0,
@@ -753,6 +757,7 @@ impl Autopilot {
         self.armed = true;
         self.position_lost = false;
         self.armed_at_ns = self.t_ns;
+        self.flew_since_arm = false;
         self.home = s.position;
         self.hold_sp = s.position;
         self.yaw_sp = control::yaw_of(s.orientation);
@@ -791,6 +796,7 @@ impl Autopilot {
                     self.landed = false;
                     self.landed_since_ns = None;
                     self.log.took_off = true;
+                    self.flew_since_arm = true;
                 }
             } else if height < 0.08 && slow {
                 let since = *self.landed_since_ns.get_or_insert(t_ns);
@@ -848,13 +854,13 @@ impl Autopilot {
             let since_land = self
                 .landed_since_ns
                 .map_or(0.0, |t| (t_ns - t) as f64 * 1e-9);
-            if self.landed && self.log.took_off && since_land >= self.p.disarm_after_land {
+            if self.landed && self.flew_since_arm && since_land >= self.p.disarm_after_land {
                 self.disarm("auto-disarm after landing");
                 if self.mode == Mode::Land {
                     self.set_mode(Mode::Hold);
                 }
             } else if self.landed
-                && !self.log.took_off
+                && !self.flew_since_arm
                 && (t_ns - self.armed_at_ns) as f64 * 1e-9 >= self.p.disarm_preflight
             {
                 self.disarm("auto-disarm: no take-off");

@@ -607,3 +607,33 @@ fn ekf2_vision_loss_in_flight_triggers_position_loss_and_lands() {
     assert!(v.iter().all(|x| x.abs() < 0.1), "at rest {v:?}");
     assert!(s.arena.score().crashes == 0);
 }
+
+#[test]
+fn re_armed_after_a_landing_it_gets_the_preflight_time_again() {
+    // PX4's auto-disarm timers run per arming: after a flight and a landing (auto-disarm
+    // 2 s later), a re-armed vehicle on the ground has COM_DISARM_PRFLT (10 s) to take off.
+    // Before the fix the landing's timer carried over and it disarmed in the same tick, so
+    // a mission re-arming after a landing looped arm/disarm every tick.
+    let mut s = Sim::new(13);
+    s.take_off_to([10.0, 10.0, 2.0]);
+    assert_eq!(
+        s.command(MavCmd::MAV_CMD_NAV_LAND, [0.0, 0.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    s.run(12.0, None, |_| {});
+    assert!(!s.ap.armed(), "auto-disarmed after the landing");
+    assert_eq!(
+        s.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    s.run(5.0, None, |_| {});
+    assert!(
+        s.ap.armed(),
+        "re-armed 5 s ago without taking off: still armed"
+    );
+    s.run(5.5, None, |_| {});
+    assert!(
+        !s.ap.armed(),
+        "10 s after re-arming without a take-off: disarmed"
+    );
+}

@@ -232,51 +232,54 @@ impl LogReader {
         }
         info.complete = saw_footer && !truncated && data.ends_with(MAGIC);
         let mut reader = LogReader { data, info };
-        // Messages: per-channel counts and time bounds.
-        let mut channels: BTreeMap<String, ChannelSummary> = BTreeMap::new();
-        let mut order: Vec<String> = Vec::new();
+        // Messages: per-channel counts and time bounds (one pass, nothing copied per message;
+        // channels of the same topic are counted together).
+        let mut list: Vec<ChannelSummary> = Vec::new();
+        let mut by_id: std::collections::HashMap<u16, usize> = std::collections::HashMap::new();
         let mut first = true;
         let mut count = 0u64;
         let (mut start, mut end) = (0u64, 0u64);
-        for m in reader.messages_inner() {
-            let m = match m {
-                Ok(m) => m,
-                Err(e) if reader.info.complete => return Err(e),
-                Err(_) => break,
-            };
+        reader.for_each_raw(|ch, t, data| {
             count += 1;
             if first {
-                start = m.log_time;
-                end = m.log_time;
+                start = t;
+                end = t;
                 first = false;
             }
-            start = start.min(m.log_time);
-            end = end.max(m.log_time);
-            let c = channels.entry(m.topic.clone()).or_insert_with(|| {
-                order.push(m.topic.clone());
-                ChannelSummary {
-                    topic: m.topic.clone(),
-                    schema_name: m.schema_name.clone(),
-                    schema_encoding: m.schema_encoding.clone(),
-                    message_encoding: m.message_encoding.clone(),
+            start = start.min(t);
+            end = end.max(t);
+            let i = *by_id.entry(ch.id).or_insert_with(|| {
+                if let Some(i) = list.iter().position(|c| c.topic == ch.topic) {
+                    return i;
+                }
+                let (schema_name, schema_encoding) = ch
+                    .schema
+                    .as_ref()
+                    .map_or((String::new(), String::new()), |s| {
+                        (s.name.clone(), s.encoding.clone())
+                    });
+                list.push(ChannelSummary {
+                    topic: ch.topic.clone(),
+                    schema_name,
+                    schema_encoding,
+                    message_encoding: ch.message_encoding.clone(),
                     messages: 0,
                     bytes: 0,
-                    first_ns: m.log_time,
-                    last_ns: m.log_time,
-                }
+                    first_ns: t,
+                    last_ns: t,
+                });
+                list.len() - 1
             });
+            let c = &mut list[i];
             c.messages += 1;
-            c.bytes += m.data.len() as u64;
-            c.first_ns = c.first_ns.min(m.log_time);
-            c.last_ns = c.last_ns.max(m.log_time);
-        }
+            c.bytes += data.len() as u64;
+            c.first_ns = c.first_ns.min(t);
+            c.last_ns = c.last_ns.max(t);
+        })?;
         reader.info.messages = count;
         reader.info.start_ns = start;
         reader.info.end_ns = end;
-        reader.info.channels = order
-            .into_iter()
-            .filter_map(|t| channels.remove(&t))
-            .collect();
+        reader.info.channels = list;
         if !reader.info.complete {
             tracing::warn!(
                 path = %path.display(),
@@ -365,6 +368,33 @@ impl LogReader {
                 }
             }
         })
+    }
+
+    /// Every readable message, in file order, as its channel, log time `[ns]` and bytes, with
+    /// nothing copied per message (the Python bindings' bulk decoding). The same end rule as
+    /// [`Self::messages`]: an incomplete file stops at its last complete chunk; a damaged
+    /// record of a complete file is an error.
+    pub fn for_each_raw(
+        &self,
+        mut f: impl FnMut(&mcap::Channel<'_>, u64, &[u8]),
+    ) -> Result<(), LogError> {
+        let err = |e: mcap::McapError| LogError::Mcap {
+            path: self.info.path.clone(),
+            reason: e.to_string(),
+        };
+        let stream = mcap::MessageStream::new_with_options(
+            &self.data,
+            mcap::read::Options::IgnoreEndMagic.into(),
+        )
+        .map_err(err)?;
+        for m in stream {
+            match m {
+                Ok(m) => f(&m.channel, m.log_time, &m.data),
+                Err(e) if self.info.complete => return Err(err(e)),
+                Err(_) => break,
+            }
+        }
+        Ok(())
     }
 
     /// Every message of `topic`, decoded (schema checked).

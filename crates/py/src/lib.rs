@@ -1,0 +1,480 @@
+//! `m7._m7`: the Rust side of the `m7` Python package (`python/m7`, built by maturin).
+//!
+//! Thin: every function here calls the code the `m7` binary runs (the log reader of
+//! `m7 info`/`m7 replay`, `m7 sim`'s game, `m7 traj`'s planner, the camera model of every
+//! perception stage) and hands bytes, JSON text or plain numbers to the Python layer, which
+//! makes NumPy arrays and dicts of them. Long work (reading a log, a game, a plan) runs with
+//! the GIL released. Errors become `m7.M7Error` (a `RuntimeError`) carrying the message the
+//! CLI would print; a missing file is `FileNotFoundError`.
+
+use camera::{CameraModel, Intrinsics, Mount};
+use nalgebra::Vector3;
+use pyo3::create_exception;
+use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+create_exception!(
+    _m7,
+    M7Error,
+    PyRuntimeError,
+    "An error of the m7 core (configuration, log, planner), with the CLI's message."
+);
+
+fn err(e: anyhow::Error) -> PyErr {
+    M7Error::new_err(format!("{e:#}"))
+}
+
+fn log_err(e: log::LogError) -> PyErr {
+    match &e {
+        log::LogError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
+        _ => M7Error::new_err(e.to_string()),
+    }
+}
+
+/// One topic's messages, gathered in one pass over the file.
+#[derive(Default)]
+struct Gathered {
+    data: Vec<u8>,
+    /// `offsets[i]..offsets[i + 1]` is message `i` in `data`.
+    offsets: Vec<u64>,
+    log_times: Vec<u64>,
+}
+
+fn le_bytes(v: &[u64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// An opened MCAP log (`m7.Log` wraps it). A file cut short (a killed run) opens up to its
+/// last complete chunk.
+#[pyclass(module = "m7._m7", frozen)]
+struct LogFile {
+    reader: log::LogReader,
+}
+
+#[pymethods]
+impl LogFile {
+    #[new]
+    fn new(py: Python<'_>, path: PathBuf) -> PyResult<LogFile> {
+        let reader = py.detach(|| log::LogReader::open(&path)).map_err(log_err)?;
+        Ok(LogFile { reader })
+    }
+
+    /// What the log contains, as JSON text: path, file_bytes, metadata, summary (JSON text or
+    /// null), channels (topic, schema_name, schema_encoding, message_encoding, messages,
+    /// bytes, first_ns, last_ns), messages, start_ns, end_ns, chunks, complete.
+    fn info_json(&self) -> String {
+        let i = self.reader.info();
+        let channels: Vec<_> = i
+            .channels
+            .iter()
+            .map(|c| {
+                serde_json::json!({
+                    "topic": c.topic,
+                    "schema_name": c.schema_name,
+                    "schema_encoding": c.schema_encoding,
+                    "message_encoding": c.message_encoding,
+                    "messages": c.messages,
+                    "bytes": c.bytes,
+                    "first_ns": c.first_ns,
+                    "last_ns": c.last_ns,
+                })
+            })
+            .collect();
+        serde_json::json!({
+            "path": i.path,
+            "file_bytes": i.file_bytes,
+            "metadata": i.metadata,
+            "summary": i.summary,
+            "channels": channels,
+            "messages": i.messages,
+            "start_ns": i.start_ns,
+            "end_ns": i.end_ns,
+            "chunks": i.chunks,
+            "complete": i.complete,
+        })
+        .to_string()
+    }
+
+    /// The messages of `topics` (all when `None`), in one pass over the file: per topic a
+    /// dict with `data` (the payloads back to back), `offsets` (little-endian u64, one more
+    /// than the messages: message i is `data[offsets[i]:offsets[i+1]]`), `log_times`
+    /// (little-endian u64 `[ns]`), `schema` (bytes), `schema_name`, `schema_encoding`,
+    /// `message_encoding`. A topic the log does not have is a `KeyError`.
+    #[pyo3(signature = (topics=None))]
+    fn read<'py>(
+        &self,
+        py: Python<'py>,
+        topics: Option<Vec<String>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let info = self.reader.info();
+        if let Some(ts) = &topics {
+            for t in ts {
+                if !info.channels.iter().any(|c| &c.topic == t) {
+                    return Err(PyKeyError::new_err(format!(
+                        "{}: no topic `{t}` (topics: {})",
+                        info.path.display(),
+                        info.channels
+                            .iter()
+                            .map(|c| c.topic.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )));
+                }
+            }
+        }
+        // topic → (schema name, schema encoding, schema, message encoding)
+        let mut meta: HashMap<String, (String, String, Vec<u8>, String)> = HashMap::new();
+        let gathered = py
+            .detach(|| {
+                let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
+                let mut out: Vec<(String, Gathered)> = Vec::new();
+                let r = self.reader.for_each_raw(|ch, t, data| {
+                    let slot = *by_id.entry(ch.id).or_insert_with(|| {
+                        let wanted = topics.as_ref().is_none_or(|ts| ts.contains(&ch.topic));
+                        if !wanted {
+                            return None;
+                        }
+                        let (sn, se, sd) = ch.schema.as_ref().map_or_else(
+                            || (String::new(), String::new(), Vec::new()),
+                            |s| (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
+                        );
+                        meta.insert(ch.topic.clone(), (sn, se, sd, ch.message_encoding.clone()));
+                        out.push((
+                            ch.topic.clone(),
+                            Gathered {
+                                offsets: vec![0],
+                                ..Default::default()
+                            },
+                        ));
+                        Some(out.len() - 1)
+                    });
+                    if let Some(i) = slot {
+                        let g = &mut out[i].1;
+                        g.data.extend_from_slice(data);
+                        g.offsets.push(g.data.len() as u64);
+                        g.log_times.push(t);
+                    }
+                });
+                r.map(|()| out)
+            })
+            .map_err(log_err)?;
+        let d = PyDict::new(py);
+        for (topic, g) in gathered {
+            let (sn, se, sd, me) = meta.remove(&topic).unwrap_or_default();
+            let e = PyDict::new(py);
+            e.set_item("data", PyBytes::new(py, &g.data))?;
+            e.set_item("offsets", PyBytes::new(py, &le_bytes(&g.offsets)))?;
+            e.set_item("log_times", PyBytes::new(py, &le_bytes(&g.log_times)))?;
+            e.set_item("schema", PyBytes::new(py, &sd))?;
+            e.set_item("schema_name", sn)?;
+            e.set_item("schema_encoding", se)?;
+            e.set_item("message_encoding", me)?;
+            d.set_item(topic, e)?;
+        }
+        // Topics asked for but without a message (a channel with none) are empty.
+        if let Some(ts) = topics {
+            for t in ts {
+                if !d.contains(&t)? {
+                    let c = info
+                        .channels
+                        .iter()
+                        .find(|c| c.topic == t)
+                        .expect("checked above");
+                    let e = PyDict::new(py);
+                    e.set_item("data", PyBytes::new(py, &[]))?;
+                    e.set_item("offsets", PyBytes::new(py, &0u64.to_le_bytes()))?;
+                    e.set_item("log_times", PyBytes::new(py, &[]))?;
+                    e.set_item("schema", PyBytes::new(py, &[]))?;
+                    e.set_item("schema_name", &c.schema_name)?;
+                    e.set_item("schema_encoding", &c.schema_encoding)?;
+                    e.set_item("message_encoding", &c.message_encoding)?;
+                    d.set_item(t, e)?;
+                }
+            }
+        }
+        Ok(d)
+    }
+}
+
+/// Plays one game as `m7 sim` does, in this process, and returns its summary (JSON text: what
+/// `--summary-json` writes). `overrides` are `FILE.KEY=VALUE` strings (`--set`); `render`
+/// false is `--no-render`; `log` None writes the log into a temporary folder that is deleted.
+#[pyfunction]
+#[pyo3(signature = (seed=None, duration=None, perfect_info=false, overrides=Vec::new(), log=None, render=false, config_dir=None))]
+#[allow(clippy::too_many_arguments)]
+fn sim(
+    py: Python<'_>,
+    seed: Option<u64>,
+    duration: Option<f64>,
+    perfect_info: bool,
+    overrides: Vec<String>,
+    log: Option<PathBuf>,
+    render: bool,
+    config_dir: Option<PathBuf>,
+) -> PyResult<String> {
+    if let Some(d) = duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(PyValueError::new_err(format!(
+            "duration must be a positive number of seconds, got {d}"
+        )));
+    }
+    py.detach(|| {
+        let tmp = match &log {
+            Some(_) => None,
+            None => Some(
+                tempdir().map_err(|e| anyhow::anyhow!("cannot make a folder for the log: {e}"))?,
+            ),
+        };
+        let log_path = log
+            .clone()
+            .or_else(|| tmp.as_ref().map(|d| d.join("game.mcap")));
+        let args = m7::RunArgs {
+            log: log_path,
+            seed,
+            duration,
+            no_render: !render,
+            perfect_info,
+            config: m7::ConfigArgs {
+                config_dir,
+                overrides,
+            },
+            quiet: true,
+            ..Default::default()
+        };
+        let r = m7::sim::game(args);
+        if let Some(d) = tmp {
+            let _ = std::fs::remove_dir_all(&d);
+        }
+        let mut s = r?;
+        if log.is_none() {
+            s["log_path"] = serde_json::Value::Null;
+        }
+        Ok(s.to_string())
+    })
+    .map_err(err)
+}
+
+/// A fresh folder under the system's temporary directory.
+fn tempdir() -> std::io::Result<PathBuf> {
+    static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let d = std::env::temp_dir().join(format!("m7-py-{}-{n}", std::process::id()));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}
+
+/// Plans as `m7 traj` does: the arguments are its options' texts (`waypoints` as
+/// "x,y,z[,yaw]; ..."). Returns (the `--json` summary as JSON text, the samples every
+/// `step` seconds as little-endian f64 rows of `columns`, `columns` comma-separated).
+#[pyfunction]
+#[pyo3(signature = (waypoints, start_velocity=None, end_velocity=None, free_end=false, altitude=None, unbounded=false, keep_out=None, margin=0.3, force_limits=None, initial_time=None, step=0.01, config_dir=None, overrides=Vec::new()))]
+#[allow(clippy::too_many_arguments)]
+fn traj_plan<'py>(
+    py: Python<'py>,
+    waypoints: String,
+    start_velocity: Option<String>,
+    end_velocity: Option<String>,
+    free_end: bool,
+    altitude: Option<String>,
+    unbounded: bool,
+    keep_out: Option<String>,
+    margin: f64,
+    force_limits: Option<String>,
+    initial_time: Option<f64>,
+    step: f64,
+    config_dir: Option<PathBuf>,
+    overrides: Vec<String>,
+) -> PyResult<(String, Bound<'py, PyBytes>, &'static str)> {
+    let a = m7::traj_cmd::TrajArgs {
+        waypoints,
+        start_velocity,
+        end_velocity,
+        free_end,
+        altitude,
+        unbounded,
+        keep_out,
+        margin,
+        force_limits,
+        initial_time,
+        json: true,
+        csv: None,
+        csv_step: step,
+        config: m7::ConfigArgs {
+            config_dir,
+            overrides,
+        },
+    };
+    let (summary, rows) = py
+        .detach(|| {
+            let s = m7::traj_cmd::solve(&a)?;
+            let rows = m7::traj_cmd::samples(&s.trajectory, &s.model, step);
+            anyhow::Ok((s.summary.to_string(), rows))
+        })
+        .map_err(err)?;
+    let bytes: Vec<u8> = rows
+        .iter()
+        .flat_map(|r| r.iter().flat_map(|x| x.to_le_bytes()))
+        .collect();
+    Ok((
+        summary,
+        PyBytes::new(py, &bytes),
+        m7::traj_cmd::SAMPLE_COLUMNS,
+    ))
+}
+
+/// A camera: intrinsics (pinhole with OpenCV's radial-tangential distortion) and its mount on
+/// the body, the model every perception stage uses.
+#[pyclass(module = "m7._m7", frozen)]
+struct Camera {
+    model: CameraModel,
+}
+
+fn f64s(b: &[u8], what: &str, per: usize) -> PyResult<Vec<f64>> {
+    if b.len() % (8 * per) != 0 {
+        return Err(PyValueError::new_err(format!(
+            "{what}: {} bytes is not a whole number of rows of {per} float64",
+            b.len()
+        )));
+    }
+    Ok(b.chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect())
+}
+
+fn to_bytes(v: &[f64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+#[pymethods]
+impl Camera {
+    /// A camera from intrinsics; the mount at the body origin looking along body x.
+    #[new]
+    #[pyo3(signature = (width, height, fx, fy, cx, cy, distortion=[0.0; 5], name="camera".to_string()))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        width: u32,
+        height: u32,
+        fx: f64,
+        fy: f64,
+        cx: f64,
+        cy: f64,
+        distortion: [f64; 5],
+        name: String,
+    ) -> PyResult<Camera> {
+        let model = CameraModel {
+            name: name.clone(),
+            id: 0,
+            intrinsics: Intrinsics {
+                width,
+                height,
+                fx,
+                fy,
+                cx,
+                cy,
+                distortion,
+            },
+            mount: Mount::from_yaw_pitch(Vector3::zeros(), 0.0, 0.0),
+        };
+        model
+            .intrinsics
+            .validate(&name)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(Camera { model })
+    }
+
+    /// The rig's camera `name` from `cameras.toml` and `vehicle.toml` in `config_dir`
+    /// (default: ./assets).
+    #[staticmethod]
+    #[pyo3(signature = (name, config_dir=None))]
+    fn from_rig(name: &str, config_dir: Option<PathBuf>) -> PyResult<Camera> {
+        let dir = config_dir.unwrap_or_else(stack_default_dir);
+        let rig = camera::config::Rig::load(&dir).map_err(|e| M7Error::new_err(e.to_string()))?;
+        let c = rig.get(name).ok_or_else(|| {
+            PyKeyError::new_err(format!(
+                "no camera `{name}` in the rig (cameras: {})",
+                rig.cameras
+                    .iter()
+                    .map(|c| c.model.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })?;
+        Ok(Camera {
+            model: c.model.clone(),
+        })
+    }
+
+    /// `(width, height, fx, fy, cx, cy, (k1, k2, p1, p2, k3))`.
+    fn intrinsics(&self) -> (u32, u32, f64, f64, f64, f64, [f64; 5]) {
+        let i = &self.model.intrinsics;
+        (i.width, i.height, i.fx, i.fy, i.cx, i.cy, i.distortion)
+    }
+
+    /// The mount: position in the body frame (FLU) `[m]` and the rotation camera optical
+    /// frame → body, row-major 3×3.
+    fn mount(&self) -> ([f64; 3], [f64; 9]) {
+        let m = &self.model.mount;
+        let r = m.rotation.matrix();
+        let mut rot = [0.0; 9];
+        for i in 0..3 {
+            for j in 0..3 {
+                rot[3 * i + j] = r[(i, j)];
+            }
+        }
+        ([m.position.x, m.position.y, m.position.z], rot)
+    }
+
+    /// Points in the optical frame (rows of x, y, z `[m]`, f64 bytes) → pixels (rows of
+    /// u, v `[px]`; NaN behind the camera).
+    fn project<'py>(&self, py: Python<'py>, points: &[u8]) -> PyResult<Bound<'py, PyBytes>> {
+        let p = f64s(points, "points", 3)?;
+        let mut out = Vec::with_capacity(p.len() / 3 * 2);
+        for c in p.chunks_exact(3) {
+            match self
+                .model
+                .intrinsics
+                .project(Vector3::new(c[0], c[1], c[2]))
+            {
+                Some(px) => out.extend(px),
+                None => out.extend([f64::NAN; 2]),
+            }
+        }
+        Ok(PyBytes::new(py, &to_bytes(&out)))
+    }
+
+    /// Pixels (rows of u, v `[px]`) → undistorted normalised coordinates (rows of x, y: the
+    /// ray through the pixel is (x, y, 1) in the optical frame; NaN where the model does not
+    /// invert).
+    fn undistort<'py>(&self, py: Python<'py>, pixels: &[u8]) -> PyResult<Bound<'py, PyBytes>> {
+        let p = f64s(pixels, "pixels", 2)?;
+        let mut out = Vec::with_capacity(p.len());
+        for c in p.chunks_exact(2) {
+            match self.model.intrinsics.pixel_ray(c[0], c[1]) {
+                Some(r) => out.extend([r.x, r.y]),
+                None => out.extend([f64::NAN; 2]),
+            }
+        }
+        Ok(PyBytes::new(py, &to_bytes(&out)))
+    }
+}
+
+fn stack_default_dir() -> PathBuf {
+    stack::config::default_dir()
+}
+
+#[pymodule]
+fn _m7(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("M7Error", m.py().get_type::<M7Error>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<LogFile>()?;
+    m.add_class::<Camera>()?;
+    m.add_function(wrap_pyfunction!(sim, m)?)?;
+    m.add_function(wrap_pyfunction!(traj_plan, m)?)?;
+    Ok(())
+}
