@@ -41,10 +41,14 @@ def _f(x: float) -> str:
 
 
 def _rows(a, width: Sequence[int], what: str) -> str:
-    a = np.asarray(a, dtype=float)
-    if a.ndim != 2 or a.shape[1] not in width:
-        raise ValueError(f"{what}: expected rows of {' or '.join(map(str, width))} numbers, got shape {a.shape}")
-    return "; ".join(",".join(_f(x) for x in r) for r in a)
+    """Rows (each of one of the `width` lengths; they may differ) → "x,y,z; x,y,z"."""
+    rows = [np.asarray(r, dtype=float).ravel() for r in a]
+    for r in rows:
+        if r.size not in width:
+            raise ValueError(
+                f"{what}: expected rows of {' or '.join(map(str, width))} numbers, got one of {r.size}"
+            )
+    return "; ".join(",".join(_f(x) for x in r) for r in rows)
 
 
 def _vec(v, n: int, what: str) -> str | None:

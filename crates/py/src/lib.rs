@@ -464,6 +464,116 @@ impl Camera {
     }
 }
 
+/// The target tracker (`ukf::tracker::Tracker`, the `ukf` stage's), configured as the mission
+/// configures it (`mission.toml [tracking]`, `arena.toml`), stepped on detections by hand.
+#[pyclass(module = "m7._m7")]
+struct Tracker {
+    tracker: ukf::tracker::Tracker,
+}
+
+fn class_of(c: &str) -> PyResult<ukf::tracker::Class> {
+    use ukf::tracker::Class;
+    match c {
+        "red" => Ok(Class::Red),
+        "green" => Ok(Class::Green),
+        "obstacle" => Ok(Class::Obstacle),
+        _ => Err(PyValueError::new_err(format!(
+            "class `{c}`: expected red, green or obstacle"
+        ))),
+    }
+}
+
+#[pymethods]
+impl Tracker {
+    /// An empty tracker at time `t` `[s]`; `overrides` are `FILE.KEY=VALUE` strings.
+    #[new]
+    #[pyo3(signature = (t=0.0, config_dir=None, overrides=Vec::new()))]
+    fn new(t: f64, config_dir: Option<PathBuf>, overrides: Vec<String>) -> PyResult<Tracker> {
+        let dir = config_dir.unwrap_or_else(stack_default_dir);
+        let cfg = stack::config::Config::load(&dir, &overrides).map_err(err)?;
+        Ok(Tracker {
+            tracker: ukf::tracker::Tracker::new(cfg.mission.tracking.tracker(&cfg.arena), t),
+        })
+    }
+
+    /// The tracker's time `[s]`.
+    fn time(&self) -> f64 {
+        self.tracker.time()
+    }
+
+    /// Predicts every track `dt` seconds ahead.
+    fn predict(&mut self, dt: f64) -> PyResult<()> {
+        if !(dt.is_finite() && dt >= 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "dt must be >= 0 s, got {dt}"
+            )));
+        }
+        self.tracker.predict(dt);
+        Ok(())
+    }
+
+    /// Fuses one perception cycle: detections `(class, x, y, covariance xx, xy, yx, yy)`
+    /// (world ENU `[m]`, `[m²]`) of the `classes` it looked for. No footprint: tracks not
+    /// detected are not counted as missed (the stage computes the cameras' footprint from the
+    /// vehicle's pose; this stepper leaves it empty).
+    fn update(
+        &mut self,
+        detections: Vec<(String, f64, f64, [f64; 4])>,
+        classes: Vec<String>,
+    ) -> PyResult<()> {
+        let mut d = Vec::with_capacity(detections.len());
+        for (c, x, y, cov) in detections {
+            if !(x.is_finite() && y.is_finite() && cov.iter().all(|v| v.is_finite())) {
+                return Err(PyValueError::new_err(format!(
+                    "detection ({x}, {y}) with covariance {cov:?}: not finite"
+                )));
+            }
+            d.push(ukf::tracker::Detection {
+                class: class_of(&c)?,
+                position: [x, y],
+                covariance: cov,
+            });
+        }
+        let classes = classes
+            .iter()
+            .map(|c| class_of(c))
+            .collect::<PyResult<Vec<_>>>()?;
+        let empty = ukf::footprint::Footprint::empty();
+        self.tracker.update(ukf::tracker::Frame {
+            detections: &d,
+            footprint: &empty,
+            classes: &classes,
+        });
+        Ok(())
+    }
+
+    /// The published estimates as JSON text: a list of id, class, status, mean (x, y
+    /// `[m]`, heading `[rad]`), cov (3×3 row-major), speed `[m/s]`, mode_probabilities (the
+    /// 7 of `msgs::robot_mode`), time_in_mode `[s]`, last_seen `[s]`, components.
+    fn estimates_json(&self) -> String {
+        let v: Vec<_> = self
+            .tracker
+            .estimates()
+            .iter()
+            .map(|e| {
+                serde_json::json!({
+                    "id": e.id,
+                    "class": format!("{:?}", e.class).to_lowercase(),
+                    "status": format!("{:?}", e.status),
+                    "mean": e.mean,
+                    "cov": e.cov,
+                    "speed": e.speed,
+                    "mode_probabilities": e.mode_probabilities,
+                    "time_in_mode": e.time_in_mode,
+                    "last_seen": e.last_seen,
+                    "components": e.components,
+                })
+            })
+            .collect();
+        serde_json::Value::from(v).to_string()
+    }
+}
+
 fn stack_default_dir() -> PathBuf {
     stack::config::default_dir()
 }
@@ -474,6 +584,7 @@ fn _m7(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<LogFile>()?;
     m.add_class::<Camera>()?;
+    m.add_class::<Tracker>()?;
     m.add_function(wrap_pyfunction!(sim, m)?)?;
     m.add_function(wrap_pyfunction!(traj_plan, m)?)?;
     Ok(())
