@@ -42,7 +42,7 @@ GAME_KEYS = [
 ]
 
 
-def m7_bin() -> Path:
+def _m7_binary() -> Path:
     p = Path(os.environ.get("M7_BIN") or REPO / "target" / "release" / "m7")
     if not (p.is_file() and os.access(p, os.X_OK)):
         pytest.fail(
@@ -76,7 +76,7 @@ def same_number(a, b) -> bool:
 @pytest.fixture(scope="module")
 def cli(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli")
-    r = run([str(m7_bin()), "campaign", "--seeds", SEEDS, "--duration", DURATION,
+    r = run([str(_m7_binary()), "campaign", "--seeds", SEEDS, "--duration", DURATION,
              "--summary-json", str(d / "summary.json"), "--csv", str(d / "games.csv")])
     assert r.returncode == 0, f"m7 campaign failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
     return json.loads((d / "summary.json").read_text()), (d / "games.csv").read_text()

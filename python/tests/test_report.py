@@ -31,7 +31,7 @@ FIGURES = [
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def m7_bin() -> Path:
+def _m7_binary() -> Path:
     p = Path(os.environ.get("M7_BIN") or REPO / "target" / "release" / "m7")
     if not (p.is_file() and os.access(p, os.X_OK)):
         pytest.fail(
@@ -67,7 +67,7 @@ def game(tmp_path_factory):
     d = tmp_path_factory.mktemp("game")
     log, summary = d / "s1.mcap", d / "s1.json"
     r = subprocess.run(
-        [str(m7_bin()), "sim", "--no-render", "--seed", "1", "--duration", "60",
+        [str(_m7_binary()), "sim", "--no-render", "--seed", "1", "--duration", "60",
          "--log", str(log), "--summary-json", str(summary)],
         cwd=REPO, env=env(), capture_output=True, text=True, timeout=300,
     )
@@ -142,7 +142,10 @@ def test_readers_agree(game):
     b = rep.open_log(game[0], "mcap")
     assert a.metadata == b.metadata
     assert a.summary == b.summary
-    assert set(a.topics) == set(b.topics)
+    # m7.Log lists the channels that carry messages; the mcap summary lists every channel.
+    assert set(a.topics) == {c["topic"] for c in b.channels if c["messages"] > 0}
+    counts = {c["topic"]: c["messages"] for c in a.channels}
+    assert counts == {c["topic"]: c["messages"] for c in b.channels if c["messages"] > 0}
     for topic in ("truth", "tracks", "events", "trajectory", "maneuver"):
         x, y = a[topic], b[topic]
         assert x.dtype == y.dtype, topic

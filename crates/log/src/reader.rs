@@ -182,8 +182,30 @@ impl LogReader {
         Self::from_bytes(path, data)
     }
 
+    /// Opens and scans `path`, handing every readable message to `each` during the scan (the
+    /// Python bindings gather the data topics in this one pass).
+    pub fn open_with(
+        path: impl AsRef<Path>,
+        each: impl FnMut(&mcap::Channel<'_>, u64, &[u8]),
+    ) -> Result<LogReader, LogError> {
+        let path = path.as_ref().to_path_buf();
+        let data = std::fs::read(&path).map_err(|source| LogError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Self::from_bytes_with(path, data, each)
+    }
+
     /// Scans an in-memory log (`path` is used in messages only).
     pub fn from_bytes(path: PathBuf, data: Vec<u8>) -> Result<LogReader, LogError> {
+        Self::from_bytes_with(path, data, |_, _, _| {})
+    }
+
+    fn from_bytes_with(
+        path: PathBuf,
+        data: Vec<u8>,
+        mut each: impl FnMut(&mcap::Channel<'_>, u64, &[u8]),
+    ) -> Result<LogReader, LogError> {
         if data.len() < MAGIC.len() || &data[..MAGIC.len()] != MAGIC {
             return Err(LogError::NotMcap {
                 path,
@@ -275,6 +297,7 @@ impl LogReader {
             c.bytes += data.len() as u64;
             c.first_ns = c.first_ns.min(t);
             c.last_ns = c.last_ns.max(t);
+            each(ch, t, data);
         })?;
         reader.info.messages = count;
         reader.info.start_ns = start;

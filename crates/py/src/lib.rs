@@ -54,14 +54,67 @@ fn le_bytes(v: &[u64]) -> Vec<u8> {
 #[pyclass(module = "m7._m7", frozen)]
 struct LogFile {
     reader: log::LogReader,
+    /// The data topics (m7 payloads but camera frames), gathered while the file was scanned;
+    /// taken by the first `read` that asks for them.
+    gathered: std::sync::Mutex<HashMap<String, Gathered>>,
+    /// Topic → (schema name, schema encoding, schema, message encoding).
+    meta: HashMap<String, (String, String, Vec<u8>, String)>,
+}
+
+/// Whether the scan gathers a channel's messages: m7 payloads, not camera frames (those can
+/// be gigabytes; they are read when asked for), not the JSON mirrors.
+fn gather_on_open(ch: &mcap::Channel<'_>) -> bool {
+    ch.message_encoding == log::M7_ENCODING
+        && ch
+            .schema
+            .as_ref()
+            .is_none_or(|s| s.name != "m7_msgs/FrameHeader")
+        && !ch.topic.starts_with("camera/")
 }
 
 #[pymethods]
 impl LogFile {
     #[new]
     fn new(py: Python<'_>, path: PathBuf) -> PyResult<LogFile> {
-        let reader = py.detach(|| log::LogReader::open(&path)).map_err(log_err)?;
-        Ok(LogFile { reader })
+        let (reader, gathered, meta) = py
+            .detach(|| {
+                let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
+                let mut out: Vec<(String, Gathered)> = Vec::new();
+                let mut meta = HashMap::new();
+                let reader = log::LogReader::open_with(&path, |ch, t, data| {
+                    let slot = *by_id.entry(ch.id).or_insert_with(|| {
+                        let (sn, se, sd) = ch.schema.as_ref().map_or_else(
+                            || (String::new(), String::new(), Vec::new()),
+                            |s| (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
+                        );
+                        meta.insert(ch.topic.clone(), (sn, se, sd, ch.message_encoding.clone()));
+                        if !gather_on_open(ch) {
+                            return None;
+                        }
+                        out.push((
+                            ch.topic.clone(),
+                            Gathered {
+                                offsets: vec![0],
+                                ..Default::default()
+                            },
+                        ));
+                        Some(out.len() - 1)
+                    });
+                    if let Some(i) = slot {
+                        let g = &mut out[i].1;
+                        g.data.extend_from_slice(data);
+                        g.offsets.push(g.data.len() as u64);
+                        g.log_times.push(t);
+                    }
+                })?;
+                Ok::<_, log::LogError>((reader, out.into_iter().collect(), meta))
+            })
+            .map_err(log_err)?;
+        Ok(LogFile {
+            reader,
+            gathered: std::sync::Mutex::new(gathered),
+            meta,
+        })
     }
 
     /// What the log contains, as JSON text: path, file_bytes, metadata, summary (JSON text or
@@ -104,7 +157,9 @@ impl LogFile {
     /// dict with `data` (the payloads back to back), `offsets` (little-endian u64, one more
     /// than the messages: message i is `data[offsets[i]:offsets[i+1]]`), `log_times`
     /// (little-endian u64 `[ns]`), `schema` (bytes), `schema_name`, `schema_encoding`,
-    /// `message_encoding`. A topic the log does not have is a `KeyError`.
+    /// `message_encoding`. A topic the log does not have is a `KeyError`. The data topics
+    /// (m7 payloads but camera frames) were gathered while the file was opened and are
+    /// handed over once; the others take a pass over the file.
     #[pyo3(signature = (topics=None))]
     fn read<'py>(
         &self,
@@ -127,45 +182,60 @@ impl LogFile {
                 }
             }
         }
-        // topic → (schema name, schema encoding, schema, message encoding)
-        let mut meta: HashMap<String, (String, String, Vec<u8>, String)> = HashMap::new();
-        let gathered = py
-            .detach(|| {
-                let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
-                let mut out: Vec<(String, Gathered)> = Vec::new();
-                let r = self.reader.for_each_raw(|ch, t, data| {
-                    let slot = *by_id.entry(ch.id).or_insert_with(|| {
-                        let wanted = topics.as_ref().is_none_or(|ts| ts.contains(&ch.topic));
-                        if !wanted {
-                            return None;
+        let wanted: Vec<String> = match &topics {
+            Some(ts) => ts.clone(),
+            None => info.channels.iter().map(|c| c.topic.clone()).collect(),
+        };
+        // The topics gathered when the file was opened are handed over (once: a Log caches
+        // them); the others need a pass over the file.
+        let mut gathered: Vec<(String, Gathered)> = Vec::new();
+        {
+            let mut g = self.gathered.lock().unwrap_or_else(|p| p.into_inner());
+            for t in &wanted {
+                if let Some(x) = g.remove(t) {
+                    gathered.push((t.clone(), x));
+                }
+            }
+        }
+        let rest: Vec<String> = wanted
+            .iter()
+            .filter(|t| !gathered.iter().any(|(g, _)| g == *t))
+            .cloned()
+            .collect();
+        if !rest.is_empty() {
+            let more = py
+                .detach(|| {
+                    let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
+                    let mut out: Vec<(String, Gathered)> = Vec::new();
+                    let r = self.reader.for_each_raw(|ch, t, data| {
+                        let slot = *by_id.entry(ch.id).or_insert_with(|| {
+                            if !rest.contains(&ch.topic) {
+                                return None;
+                            }
+                            out.push((
+                                ch.topic.clone(),
+                                Gathered {
+                                    offsets: vec![0],
+                                    ..Default::default()
+                                },
+                            ));
+                            Some(out.len() - 1)
+                        });
+                        if let Some(i) = slot {
+                            let g = &mut out[i].1;
+                            g.data.extend_from_slice(data);
+                            g.offsets.push(g.data.len() as u64);
+                            g.log_times.push(t);
                         }
-                        let (sn, se, sd) = ch.schema.as_ref().map_or_else(
-                            || (String::new(), String::new(), Vec::new()),
-                            |s| (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
-                        );
-                        meta.insert(ch.topic.clone(), (sn, se, sd, ch.message_encoding.clone()));
-                        out.push((
-                            ch.topic.clone(),
-                            Gathered {
-                                offsets: vec![0],
-                                ..Default::default()
-                            },
-                        ));
-                        Some(out.len() - 1)
                     });
-                    if let Some(i) = slot {
-                        let g = &mut out[i].1;
-                        g.data.extend_from_slice(data);
-                        g.offsets.push(g.data.len() as u64);
-                        g.log_times.push(t);
-                    }
-                });
-                r.map(|()| out)
-            })
-            .map_err(log_err)?;
+                    r.map(|()| out)
+                })
+                .map_err(log_err)?;
+            gathered.extend(more);
+        }
         let d = PyDict::new(py);
         for (topic, g) in gathered {
-            let (sn, se, sd, me) = meta.remove(&topic).unwrap_or_default();
+            let (sn, se, sd, me) = self.meta.get(&topic).cloned().unwrap_or_default();
             let e = PyDict::new(py);
             e.set_item("data", PyBytes::new(py, &g.data))?;
             e.set_item("offsets", PyBytes::new(py, &le_bytes(&g.offsets)))?;
