@@ -21,6 +21,7 @@ pub fn stream_config(cfg: &Config) -> StreamConfig {
         replan_distance: t.replan_distance,
         force_limits: t.force_limits,
         altitude: Some(t.altitude_limits),
+        area: Some([0.0, 0.0, cfg.arena.size, cfg.arena.size]),
     }
 }
 

@@ -40,6 +40,10 @@ pub struct StreamConfig {
     pub force_limits: [f64; 2],
     /// Altitude floor and ceiling for plans, world ENU z `[m]`; `None` = unconstrained.
     pub altitude: Option<[f64; 2]>,
+    /// The area goals are kept in, `[x_min, y_min, x_max, y_max]` world ENU `[m]` (the
+    /// field: a goal outside it, such as a target's predicted position past an edge, is
+    /// moved onto its edge, so no plan leads into the autopilot's geofence); `None` = none.
+    pub area: Option<[f64; 4]>,
 }
 
 /// Tracking and planning statistics for the run's summary.
@@ -84,8 +88,9 @@ impl Goal {
     fn moving(&self) -> bool {
         self.velocity.iter().any(|v| *v != 0.0)
     }
-    /// Where the goal is at `t_ns` (a moving goal stops at the altitude limits).
-    fn at(&self, t_ns: u64, altitude: Option<[f64; 2]>) -> [f64; 3] {
+    /// Where the goal is at `t_ns` (a moving goal stops at the altitude limits; any goal at
+    /// the area's edge).
+    fn at(&self, t_ns: u64, altitude: Option<[f64; 2]>, area: Option<[f64; 4]>) -> [f64; 3] {
         let dt = (t_ns as f64 - self.stamp_ns as f64) * 1e-9;
         let mut p = self.position;
         for (p, v) in p.iter_mut().zip(self.velocity) {
@@ -95,6 +100,10 @@ impl Goal {
             && self.moving()
         {
             p[2] = p[2].clamp(lo, hi);
+        }
+        if let Some([x0, y0, x1, y1]) = area {
+            p[0] = p[0].clamp(x0, x1);
+            p[1] = p[1].clamp(y0, y1);
         }
         p
     }
@@ -288,7 +297,7 @@ impl Streamer {
             }
             result
         };
-        let mut goal = g.at(now, self.cfg.altitude);
+        let mut goal = g.at(now, self.cfg.altitude, self.cfg.area);
         // The acceleration and jerk carried over from the plan being flown keep the setpoints
         // smooth, but a long minimum-time plan that must start with them can bulge far out:
         // a 7 s plan to the field's centre that began accelerating east at 3 m/s² flew 10 m
@@ -322,7 +331,7 @@ impl Streamer {
             for _ in 0..3 {
                 let Ok(r) = &result else { break };
                 let d = 0.5 * (duration + r.total_time);
-                goal = g.at(now + (d * 1e9) as u64, self.cfg.altitude);
+                goal = g.at(now + (d * 1e9) as u64, self.cfg.altitude, self.cfg.area);
                 duration = d;
                 result = solve(problem(goal, g.velocity, a, j));
                 if let Ok(r2) = &result
@@ -410,9 +419,9 @@ impl Streamer {
         let rd = self.cfg.replan_distance;
         // Stale when the goal now is away from where the flown goal is now, or moves
         // differently (a velocity change that shifts it by `rd` within a second).
-        let alt = self.cfg.altitude;
+        let (alt, area) = (self.cfg.altitude, self.cfg.area);
         let differs = |g: &Goal| {
-            dist(g.at(now, alt), goal.at(now, alt)) > rd
+            dist(g.at(now, alt, area), goal.at(now, alt, area)) > rd
                 || dist(g.velocity, goal.velocity) > rd
                 || g.yaw != goal.yaw && (g.moving() || goal.moving())
         };
@@ -473,7 +482,9 @@ impl Streamer {
                 // Hold: position (moving with the goal) with its velocity as feed-forward
                 // (PX4 position control).
                 let h = self.hold.unwrap_or(goal);
-                sp.position = h.at(now, self.cfg.altitude).map(|x| x as f32);
+                sp.position = h
+                    .at(now, self.cfg.altitude, self.cfg.area)
+                    .map(|x| x as f32);
                 sp.velocity = h.velocity.map(|x| x as f32);
                 sp.yaw = h.yaw.map_or(f32::NAN, |y| y as f32);
             }
@@ -530,6 +541,7 @@ mod tests {
                 replan_distance: 0.05,
                 force_limits: limits,
                 altitude: Some([0.0, 6.0]),
+                area: Some([0.0, 0.0, 20.0, 20.0]),
             },
         )
     }
@@ -731,5 +743,31 @@ mod tests {
         // A goal that is not finite is ignored.
         s.on_decision(&goto([f32::NAN, 0.0, 0.0]));
         assert_eq!(s.tick(40_000_000).0.unwrap().position, [12.0, 10.0, 2.0]);
+    }
+
+    #[test]
+    fn a_goal_past_the_field_edge_is_flown_to_the_edge() {
+        // m7 sim seed 1 at 173.6 s (flying on the VIO): the planner chased a target whose
+        // predicted position was 1.4-2.5 m past the west edge; the plan went there and the
+        // autopilot's geofence (1 m outside) landed the vehicle, ending the mission.
+        let mut s = streamer([0.5, 20.0]);
+        s.on_local(&local([4.0, 12.7, 2.9], 0));
+        s.on_decision(&goto([-2.5, 12.9, 2.9]));
+        let mut min_x = f32::INFINITY;
+        let mut last = None;
+        for k in 0..400u64 {
+            let t = k * 20_000_000;
+            if let (Some(sp), _) = s.tick(t) {
+                min_x = min_x.min(sp.position[0]);
+                s.on_local(&local(sp.position, t));
+                last = Some(sp.position);
+            }
+        }
+        let last = last.unwrap();
+        assert!(min_x >= 0.0, "a setpoint {min_x} m past the edge");
+        assert!(
+            last[0].abs() < 1e-3 && (last[1] - 12.9).abs() < 1e-3,
+            "{last:?}"
+        );
     }
 }
