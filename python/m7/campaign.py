@@ -50,13 +50,21 @@ import io
 import json
 import math
 import os
+import re
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field
 from decimal import Decimal
 from pathlib import Path
 from typing import Any, Iterable
+
+try:  # Python >= 3.11
+    import tomllib
+except ImportError:  # pragma: no cover - older Pythons: tomli where installed
+    try:
+        import tomli as tomllib  # type: ignore[no-redef]
+    except ImportError:
+        tomllib = None  # type: ignore[assignment]
 
 __all__ = [
     "parse_seeds",
@@ -566,9 +574,14 @@ class Report:
 
 def _parse_value(s: str) -> Any:
     """A ``--set`` value as the m7 CLI reads it: TOML, else the text as a string."""
+    if tomllib is None:  # pragma: no cover - no TOML parser: JSON's subset of TOML values
+        try:
+            return json.loads(s)
+        except ValueError:
+            return s
     try:
         return tomllib.loads(f"v = {s}")["v"]
-    except (tomllib.TOMLDecodeError, KeyError):
+    except (ValueError, KeyError):  # TOMLDecodeError is a ValueError
         return s
 
 
@@ -612,8 +625,13 @@ def _config_duration(config_dir: Path | None, overrides: dict[str, Any]) -> floa
         p = Path(d) / "mission.toml"
         if p.is_file():
             try:
-                v = tomllib.loads(p.read_text()).get("duration")
-            except (OSError, tomllib.TOMLDecodeError):
+                text = p.read_text()
+                if tomllib is not None:
+                    v = tomllib.loads(text).get("duration")
+                else:  # pragma: no cover - the top-level key, before any [table]
+                    m = re.search(r"^duration\s*=\s*([0-9.eE+-]+)", text.split("\n[", 1)[0], re.M)
+                    v = float(m.group(1)) if m else None
+            except (OSError, ValueError):
                 continue
             if _num(v) is not None:
                 return float(v)

@@ -55,11 +55,18 @@ import argparse
 import json
 import math
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+try:  # Python >= 3.11
+    import tomllib
+except ImportError:  # pragma: no cover - older Pythons: tomli where installed, else no config
+    try:
+        import tomli as tomllib  # type: ignore[no-redef]
+    except ImportError:
+        tomllib = None  # type: ignore[assignment]
 
 __all__ = ["write_report", "open_log", "main", "ReportError", "FIGURES"]
 
@@ -263,8 +270,8 @@ class _Context:
         md = getattr(log, "metadata", None) or {}
         self.metadata = dict(md)
         try:
-            self.config = tomllib.loads(self.metadata.get("config", "") or "")
-        except (tomllib.TOMLDecodeError, TypeError):
+            self.config = tomllib.loads(self.metadata.get("config", "") or "") if tomllib else {}
+        except (ValueError, TypeError):  # TOMLDecodeError is a ValueError
             self.config = {}
         self.summary = getattr(log, "summary", None) or {}
         self.size = float(self._cfg("arena", "size", default=20.0))

@@ -24,6 +24,27 @@ def m7_binary() -> Path:
     return max(found, key=lambda p: p.stat().st_mtime)
 
 
+def m7_package_root() -> str:
+    """The folder holding the m7 package this process imports (the built or installed one):
+    the commands the tests start must import the same."""
+    try:
+        import m7
+    except ImportError as e:
+        pytest.fail(f"the m7 package does not import ({e}): install it (pip install ./python) "
+                    "or build it in place (maturin develop) first")
+    return os.path.dirname(os.path.dirname(os.path.abspath(m7.__file__)))
+
+
+def child_env() -> dict:
+    """The environment of a `python -m m7....` the tests start: this process's m7 first."""
+    e = dict(os.environ)
+    e["PYTHONPATH"] = os.pathsep.join([x for x in [m7_package_root(), e.get("PYTHONPATH")] if x])
+    e["NO_COLOR"] = "1"
+    e["MPLBACKEND"] = "Agg"
+    e.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    return e
+
+
 @pytest.fixture(scope="session")
 def m7_bin() -> Path:
     return m7_binary()

@@ -4,8 +4,8 @@
 
 Four 60 s truth-only games through Ray (``--ray``, a local instance) and through the CLI must
 give the same games and the same aggregate; two through the local process pool the same games
-again. The CLI is ``M7_BIN``, else ``target/release/m7`` (the tests build nothing and fail with
-a clear message where it is missing); Ray must be installed (``pip install ray``).
+again. The CLI is ``M7_BIN``, else the newer of ``target/debug/m7`` and ``target/release/m7`` (the
+tests build nothing and fail with a clear message where it is missing); Ray must be installed (``pip install ray``).
 """
 
 from __future__ import annotations
@@ -21,9 +21,6 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-PYDIR = REPO / "python"
-if str(PYDIR) not in sys.path:
-    sys.path.append(str(PYDIR))
 
 SEEDS = "1-4"
 DURATION = "60"
@@ -43,22 +40,15 @@ GAME_KEYS = [
 
 
 def _m7_binary() -> Path:
-    p = Path(os.environ.get("M7_BIN") or REPO / "target" / "release" / "m7")
-    if not (p.is_file() and os.access(p, os.X_OK)):
-        pytest.fail(
-            f"the m7 binary is missing at {p}: build it first (cargo build --release) or point "
-            "M7_BIN at it; these tests build nothing"
-        )
-    return p
+    from conftest import m7_binary
+
+    return m7_binary()
 
 
 def env() -> dict:
-    e = dict(os.environ)
-    e["PYTHONPATH"] = os.pathsep.join([x for x in [e.get("PYTHONPATH"), str(PYDIR)] if x])
-    e["NO_COLOR"] = "1"
-    e["MPLBACKEND"] = "Agg"
-    e.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    return e
+    from conftest import child_env
+
+    return child_env()
 
 
 def run(cmd, timeout=300) -> subprocess.CompletedProcess:

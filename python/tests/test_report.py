@@ -2,8 +2,9 @@
 
     python3 -m pytest python/tests/test_report.py     # from the repository root
 
-The log is made by the release binary (``M7_BIN``, else ``target/release/m7``); the tests build
-nothing and fail with a clear message where the binary is missing.
+The log is made by the m7 binary (``M7_BIN``, else the newer of ``target/debug/m7`` and
+``target/release/m7``, see conftest.py); the tests build nothing and fail with a clear message
+where the binary is missing.
 """
 
 from __future__ import annotations
@@ -17,9 +18,6 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-PYDIR = REPO / "python"
-if str(PYDIR) not in sys.path:
-    sys.path.append(str(PYDIR))
 
 FIGURES = [
     "arena.png",
@@ -32,22 +30,15 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def _m7_binary() -> Path:
-    p = Path(os.environ.get("M7_BIN") or REPO / "target" / "release" / "m7")
-    if not (p.is_file() and os.access(p, os.X_OK)):
-        pytest.fail(
-            f"the m7 binary is missing at {p}: build it first (cargo build --release) or point "
-            "M7_BIN at it; these tests build nothing"
-        )
-    return p
+    from conftest import m7_binary
+
+    return m7_binary()
 
 
 def env() -> dict:
-    e = dict(os.environ)
-    # After what is there: an installed or developed m7 package wins over the source tree.
-    e["PYTHONPATH"] = os.pathsep.join([x for x in [e.get("PYTHONPATH"), str(PYDIR)] if x])
-    e["NO_COLOR"] = "1"
-    e["MPLBACKEND"] = "Agg"
-    return e
+    from conftest import child_env
+
+    return child_env()
 
 
 def report(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:

@@ -37,12 +37,52 @@ fn log_err(e: log::LogError) -> PyErr {
 }
 
 /// One topic's messages, gathered in one pass over the file.
-#[derive(Default)]
 struct Gathered {
     data: Vec<u8>,
     /// `offsets[i]..offsets[i + 1]` is message `i` in `data`.
     offsets: Vec<u64>,
     log_times: Vec<u64>,
+}
+
+impl Default for Gathered {
+    fn default() -> Self {
+        Gathered {
+            data: Vec::new(),
+            offsets: vec![0],
+            log_times: Vec::new(),
+        }
+    }
+}
+
+/// Gathers the messages of the channels `want` accepts (decided once per channel id).
+#[derive(Default)]
+struct Gatherer {
+    by_id: HashMap<u16, Option<usize>>,
+    out: Vec<(String, Gathered)>,
+}
+
+impl Gatherer {
+    fn push(
+        &mut self,
+        ch: &mcap::Channel<'_>,
+        t: u64,
+        data: &[u8],
+        want: impl FnOnce(&mcap::Channel<'_>) -> bool,
+    ) {
+        let out = &mut self.out;
+        let slot = *self.by_id.entry(ch.id).or_insert_with(|| {
+            want(ch).then(|| {
+                out.push((ch.topic.clone(), Gathered::default()));
+                out.len() - 1
+            })
+        });
+        if let Some(i) = slot {
+            let g = &mut self.out[i].1;
+            g.data.extend_from_slice(data);
+            g.offsets.push(g.data.len() as u64);
+            g.log_times.push(t);
+        }
+    }
 }
 
 fn le_bytes(v: &[u64]) -> Vec<u8> {
@@ -78,36 +118,19 @@ impl LogFile {
     fn new(py: Python<'_>, path: PathBuf) -> PyResult<LogFile> {
         let (reader, gathered, meta) = py
             .detach(|| {
-                let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
-                let mut out: Vec<(String, Gathered)> = Vec::new();
+                let mut g = Gatherer::default();
                 let mut meta = HashMap::new();
                 let reader = log::LogReader::open_with(&path, |ch, t, data| {
-                    let slot = *by_id.entry(ch.id).or_insert_with(|| {
+                    g.push(ch, t, data, |ch| {
                         let (sn, se, sd) = ch.schema.as_ref().map_or_else(
                             || (String::new(), String::new(), Vec::new()),
                             |s| (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
                         );
                         meta.insert(ch.topic.clone(), (sn, se, sd, ch.message_encoding.clone()));
-                        if !gather_on_open(ch) {
-                            return None;
-                        }
-                        out.push((
-                            ch.topic.clone(),
-                            Gathered {
-                                offsets: vec![0],
-                                ..Default::default()
-                            },
-                        ));
-                        Some(out.len() - 1)
+                        gather_on_open(ch)
                     });
-                    if let Some(i) = slot {
-                        let g = &mut out[i].1;
-                        g.data.extend_from_slice(data);
-                        g.offsets.push(g.data.len() as u64);
-                        g.log_times.push(t);
-                    }
                 })?;
-                Ok::<_, log::LogError>((reader, out.into_iter().collect(), meta))
+                Ok::<_, log::LogError>((reader, g.out.into_iter().collect(), meta))
             })
             .map_err(log_err)?;
         Ok(LogFile {
@@ -205,30 +228,11 @@ impl LogFile {
         if !rest.is_empty() {
             let more = py
                 .detach(|| {
-                    let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
-                    let mut out: Vec<(String, Gathered)> = Vec::new();
+                    let mut g = Gatherer::default();
                     let r = self.reader.for_each_raw(|ch, t, data| {
-                        let slot = *by_id.entry(ch.id).or_insert_with(|| {
-                            if !rest.contains(&ch.topic) {
-                                return None;
-                            }
-                            out.push((
-                                ch.topic.clone(),
-                                Gathered {
-                                    offsets: vec![0],
-                                    ..Default::default()
-                                },
-                            ));
-                            Some(out.len() - 1)
-                        });
-                        if let Some(i) = slot {
-                            let g = &mut out[i].1;
-                            g.data.extend_from_slice(data);
-                            g.offsets.push(g.data.len() as u64);
-                            g.log_times.push(t);
-                        }
+                        g.push(ch, t, data, |ch| rest.contains(&ch.topic))
                     });
-                    r.map(|()| out)
+                    r.map(|()| g.out)
                 })
                 .map_err(log_err)?;
             gathered.extend(more);
