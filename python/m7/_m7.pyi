@@ -43,3 +43,9 @@ def traj_plan(waypoints: str, start_velocity: Optional[str] = None,
               force_limits: Optional[str] = None, initial_time: Optional[float] = None,
               step: float = 0.01, config_dir: Optional[str] = None,
               overrides: Sequence[str] = ...) -> tuple[str, bytes, str]: ...
+
+class PlateDetector:
+    def __init__(self, camera: str, config_dir: Optional[str] = None,
+                 overrides: Sequence[str] = ...) -> None: ...
+    def detect(self, pixels: bytes, width: int, height: int, channels: int,
+               position: Sequence[float], orientation: Sequence[float]) -> str: ...

@@ -648,6 +648,99 @@ impl Tracker {
     }
 }
 
+/// The `vision` stage's plate detector for one colour camera of the rig (`vision.toml
+/// [plates]`), on frames given by hand with the body's pose.
+#[pyclass(module = "m7._m7")]
+struct PlateDetector {
+    detector: vision::plates::PlateDetector,
+    camera: CameraModel,
+    pose_cov: vision::plates::PoseCovariance,
+}
+
+#[pymethods]
+impl PlateDetector {
+    /// The detector of the rig's camera `camera`; `overrides` are `FILE.KEY=VALUE` strings.
+    #[new]
+    #[pyo3(signature = (camera, config_dir=None, overrides=Vec::new()))]
+    fn new(
+        camera: &str,
+        config_dir: Option<PathBuf>,
+        overrides: Vec<String>,
+    ) -> PyResult<PlateDetector> {
+        let dir = config_dir.unwrap_or_else(stack_default_dir);
+        let cfg = stack::config::Config::load(&dir, &overrides).map_err(err)?;
+        let cam = cfg
+            .rig
+            .get(camera)
+            .ok_or_else(|| PyKeyError::new_err(format!("no camera `{camera}` in the rig")))?;
+        let v = cfg.vision.pipeline();
+        let detector = vision::plates::PlateDetector::new(v.plates)
+            .map_err(|e| M7Error::new_err(e.to_string()))?;
+        Ok(PlateDetector {
+            detector,
+            camera: cam.model.clone(),
+            pose_cov: vision::plates::PoseCovariance::isotropic(
+                v.pose_sigma_position,
+                v.pose_sigma_attitude,
+            ),
+        })
+    }
+
+    /// The plates in a packed frame (`height` rows of `width` pixels of `channels` bytes: 3
+    /// for RGB) seen with the body at `position` (world ENU `[m]`) and `orientation` (body
+    /// FLU → ENU, `[x, y, z, w]`), as JSON text: a list of color (`msgs::color`: 1 red, 2
+    /// green), position (world ENU `[m]`), covariance (2×2 row-major `[m²]`), pixel `[px]`,
+    /// pixels, visible, range `[m]`, fitted, confidence. A frame of the wrong size is an error.
+    #[allow(clippy::too_many_arguments)]
+    fn detect(
+        &mut self,
+        py: Python<'_>,
+        pixels: &[u8],
+        width: usize,
+        height: usize,
+        channels: usize,
+        position: [f64; 3],
+        orientation: [f64; 4],
+    ) -> PyResult<String> {
+        let q = nalgebra::Quaternion::new(
+            orientation[3],
+            orientation[0],
+            orientation[1],
+            orientation[2],
+        );
+        if !(q.norm() > 0.5 && position.iter().all(|v| v.is_finite())) {
+            return Err(PyValueError::new_err(format!(
+                "pose ({position:?}, {orientation:?}): not a position and a unit quaternion"
+            )));
+        }
+        let att = nalgebra::UnitQuaternion::from_quaternion(q);
+        let pose = camera::world_from_camera(Vector3::from(position), att, &self.camera.mount);
+        let frame = vision::frame::Frame::packed(width, height, channels, pixels)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let (det, cam, cov) = (&mut self.detector, &self.camera, &self.pose_cov);
+        let plates = py
+            .detach(|| det.detect(&frame, cam, &pose, cov))
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let v: Vec<_> = plates
+            .iter()
+            .map(|p| {
+                serde_json::json!({
+                    "color": p.color,
+                    "position": p.position,
+                    "covariance": p.covariance,
+                    "pixel": p.pixel,
+                    "pixels": p.pixels,
+                    "visible": p.visible,
+                    "range": p.range,
+                    "fitted": p.fitted,
+                    "confidence": p.confidence,
+                })
+            })
+            .collect();
+        Ok(serde_json::Value::from(v).to_string())
+    }
+}
+
 fn stack_default_dir() -> PathBuf {
     stack::config::default_dir()
 }
@@ -659,6 +752,7 @@ fn _m7(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<LogFile>()?;
     m.add_class::<Camera>()?;
     m.add_class::<Tracker>()?;
+    m.add_class::<PlateDetector>()?;
     m.add_function(wrap_pyfunction!(sim, m)?)?;
     m.add_function(wrap_pyfunction!(traj_plan, m)?)?;
     Ok(())
