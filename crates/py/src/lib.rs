@@ -250,27 +250,6 @@ impl LogFile {
             e.set_item("message_encoding", me)?;
             d.set_item(topic, e)?;
         }
-        // Topics asked for but without a message (a channel with none) are empty.
-        if let Some(ts) = topics {
-            for t in ts {
-                if !d.contains(&t)? {
-                    let c = info
-                        .channels
-                        .iter()
-                        .find(|c| c.topic == t)
-                        .expect("checked above");
-                    let e = PyDict::new(py);
-                    e.set_item("data", PyBytes::new(py, &[]))?;
-                    e.set_item("offsets", PyBytes::new(py, &0u64.to_le_bytes()))?;
-                    e.set_item("log_times", PyBytes::new(py, &[]))?;
-                    e.set_item("schema", PyBytes::new(py, &[]))?;
-                    e.set_item("schema_name", &c.schema_name)?;
-                    e.set_item("schema_encoding", &c.schema_encoding)?;
-                    e.set_item("message_encoding", &c.message_encoding)?;
-                    d.set_item(t, e)?;
-                }
-            }
-        }
         Ok(d)
     }
 }
