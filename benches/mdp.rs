@@ -34,6 +34,7 @@ fn situation() -> Situation {
         targets,
         obstacles,
         current: None,
+        plan: None,
     }
 }
 

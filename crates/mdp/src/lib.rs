@@ -28,6 +28,7 @@
 //! planner, reading only the `tracks` topic, does not have. The outcome model here uses the
 //! same firmware constants and the same sigma points.
 #![warn(missing_docs)]
+#![allow(clippy::too_many_arguments)]
 
 use msgs::{Tracks, robot_kind, robot_mode};
 use nalgebra::{DMatrix, DVector};
@@ -79,6 +80,9 @@ pub struct PlannerConfig {
     pub min_gain: f64,
     /// Factor on the score of the target being worked on (hysteresis) `[-]`.
     pub commitment: f64,
+    /// Further factor on the continuation of the maneuver being flown (the same block, or the
+    /// same number of touches on the same target) over the other candidates `[-]`.
+    pub persistence: f64,
     /// A track not detected for this long is stale: worth a revisit `[s]`.
     pub stale_after: f64,
     /// Value of re-observing a stale track, at full staleness (20 s) `[-]`.
@@ -108,6 +112,7 @@ impl Default for PlannerConfig {
             heading_diffusion: 0.002,
             min_gain: 0.02,
             commitment: 2.0,
+            persistence: 1.5,
             stale_after: 4.0,
             revisit_weight: 0.3,
         }
@@ -163,6 +168,7 @@ impl PlannerConfig {
         );
         r("min_gain", self.min_gain, 0.0, 10.0, "");
         r("commitment", self.commitment, 1.0, 10.0, "");
+        r("persistence", self.persistence, 1.0, 10.0, "");
         r("stale_after", self.stale_after, 0.1, 600.0, "s");
         r("revisit_weight", self.revisit_weight, 0.0, 100.0, "");
         e
@@ -232,6 +238,10 @@ pub struct Situation {
     pub obstacles: Vec<Obstacle>,
     /// The target being worked on, if any (its score gets `commitment`).
     pub current: Option<u32>,
+    /// The choice being flown, if any: a block keeps its landing point and bump time while
+    /// they stay feasible (its continuation is scored as a candidate, with `persistence`), so
+    /// that a replan does not push the landing point ahead of the target at every call.
+    pub plan: Option<Choice>,
 }
 
 /// A planned action.
@@ -268,6 +278,9 @@ pub struct Choice {
     /// Where: the first contact's point (touch), the landing point (block), the point to fly
     /// over (revisit, search, wait), world ENU `[m]`.
     pub aim: [f64; 2],
+    /// The target's predicted position at the first contact (touch: `aim`; block: the robot's
+    /// centre at the bump), world ENU `[m]`.
+    pub contact: [f64; 2],
     /// When the first contact is expected (touch, block), on the run's clock `[s]`; `now` plus
     /// the flight time otherwise.
     pub at: f64,
@@ -628,6 +641,7 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                 Choice {
                     action: Action::Revisit { target: tg.id },
                     aim: tg.position,
+                    contact: tg.position,
                     at: sit.now + dur,
                     gain,
                     score: commit * gain / (dur + 1.0),
@@ -693,6 +707,12 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
             let without = outcome(cfg, sit, tg, horizon, &[]);
             let gain = with.value - without.value;
             let dur = done - sit.now;
+            let persist = match sit.plan.map(|p| p.action) {
+                Some(Action::Touch { target, count: k }) if target == tg.id && k == count => {
+                    cfg.persistence
+                }
+                _ => 1.0,
+            };
             consider(
                 Choice {
                     action: Action::Touch {
@@ -700,15 +720,30 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                         count,
                     },
                     aim: contacts[0].aim,
+                    contact: contacts[0].aim,
                     at: contacts[0].t,
                     gain,
-                    score: commit * gain / (dur + 1.0),
+                    score: persist * commit * gain / (dur + 1.0),
                     success_probability: with.p_applied,
                     duration: dur,
                     candidates: 0,
                 },
                 &mut best,
             );
+        }
+        // The block being flown, with its landing point and bump time kept.
+        if let Some(plan) = sit.plan
+            && plan.action == (Action::Block { target: tg.id })
+        {
+            candidates += 1;
+            if let Some(c) = block_choice(cfg, sit, tg, plan.aim, plan.contact, plan.at, end, true)
+            {
+                let c = Choice {
+                    score: cfg.persistence * commit * c.score,
+                    ..c
+                };
+                consider(c, &mut best);
+            }
         }
         // A block: standing `block_lead_time` before the bumper arrives.
         candidates += 1;
@@ -738,42 +773,12 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
             at_bump[0] + cfg.contact_distance * heading_then.cos(),
             at_bump[1] + cfg.contact_distance * heading_then.sin(),
         ];
-        let done = t_bump + cfg.takeoff_time;
-        if sit.inside(land, 0.5)
-            && sit.clear_of_obstacles(
-                land,
-                t_bump - cfg.block_land_time - 1.0,
-                done,
-                cfg.clearance,
-            )
-            && done <= end
-        {
-            let contacts = [Contact {
-                t: t_bump,
-                block: true,
-                aim: at_bump,
-                reach: cfg.touch_reach,
-            }];
-            let horizon = (next_reversal(cfg, sit, done) + cfg.reversal_spin)
-                .max(done + 6.0)
-                .min(end);
-            let with = outcome(cfg, sit, tg, horizon, &contacts);
-            let without = outcome(cfg, sit, tg, horizon, &[]);
-            let gain = with.value - without.value;
-            let dur = done - sit.now;
-            consider(
-                Choice {
-                    action: Action::Block { target: tg.id },
-                    aim: land,
-                    at: t_bump,
-                    gain,
-                    score: commit * gain / (dur + 1.0),
-                    success_probability: with.p_applied,
-                    duration: dur,
-                    candidates: 0,
-                },
-                &mut best,
-            );
+        if let Some(c) = block_choice(cfg, sit, tg, land, at_bump, t_bump, end, false) {
+            let c = Choice {
+                score: commit * c.score,
+                ..c
+            };
+            consider(c, &mut best);
         }
     }
     let mut choice = match best {
@@ -798,6 +803,7 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
             Choice {
                 action,
                 aim,
+                contact: aim,
                 at: sit.now + flight_time(cfg, d),
                 gain: 0.0,
                 score: 0.0,
@@ -809,6 +815,62 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
     };
     choice.candidates = candidates;
     choice
+}
+
+/// A block on `tg`: the drone standing on `land` `[m]` for the bump of the robot's centre at
+/// `at_bump` `[m]` at `t_bump` `[s]`; `None` when the landing point is off the field or near an
+/// obstacle, the game ends first, or (`kept`: a plan from before) the drone can no longer be
+/// standing there `block_lead_time / 2` before the bump. Its score is the gain per second
+/// before any commitment factor.
+fn block_choice(
+    cfg: &PlannerConfig,
+    sit: &Situation,
+    tg: &Target,
+    land: [f64; 2],
+    at_bump: [f64; 2],
+    t_bump: f64,
+    end: f64,
+    kept: bool,
+) -> Option<Choice> {
+    let done = t_bump + cfg.takeoff_time;
+    let d = (land[0] - sit.drone[0]).hypot(land[1] - sit.drone[1]);
+    let standing = sit.now + flight_time(cfg, d) + cfg.block_land_time;
+    if !(sit.inside(land, 0.5)
+        && (!kept || standing <= t_bump - 0.5 * cfg.block_lead_time)
+        && sit.clear_of_obstacles(
+            land,
+            (t_bump - cfg.block_land_time - 1.0).max(sit.now),
+            done,
+            cfg.clearance,
+        )
+        && done <= end)
+    {
+        return None;
+    }
+    let contacts = [Contact {
+        t: t_bump,
+        block: true,
+        aim: at_bump,
+        reach: cfg.touch_reach,
+    }];
+    let horizon = (next_reversal(cfg, sit, done) + cfg.reversal_spin)
+        .max(done + 6.0)
+        .min(end);
+    let with = outcome(cfg, sit, tg, horizon, &contacts);
+    let without = outcome(cfg, sit, tg, horizon, &[]);
+    let gain = with.value - without.value;
+    let dur = done - sit.now;
+    Some(Choice {
+        action: Action::Block { target: tg.id },
+        aim: land,
+        contact: at_bump,
+        at: t_bump,
+        gain,
+        score: gain / (dur + 1.0),
+        success_probability: with.p_applied,
+        duration: dur,
+        candidates: 0,
+    })
 }
 
 /// The planner's beliefs from a `tracks` message at `now` `[s]`: the targets still on the field

@@ -3,8 +3,8 @@
 //! situations with an obvious answer.
 
 use mdp::{
-    Action, Contact, Exit, Obstacle, PlannerConfig, RobotState, Situation, Target, decide, outcome,
-    rollout,
+    Action, Choice, Contact, Exit, Obstacle, PlannerConfig, RobotState, Situation, Target, decide,
+    outcome, rollout,
 };
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -49,6 +49,7 @@ fn situation(targets: Vec<Target>, obstacles: Vec<Obstacle>, timer_phase: f64) -
         targets,
         obstacles,
         current: None,
+        plan: None,
     }
 }
 
@@ -196,4 +197,56 @@ fn a_robot_heading_off_the_west_edge_is_saved() {
     let ch = decide(&c, &sit);
     assert!(!matches!(ch.action, Action::Wait), "{ch:?}");
     assert!(ch.gain > 0.5, "{ch:?}");
+}
+
+#[test]
+fn a_block_being_flown_keeps_its_landing_point_while_it_stays_feasible() {
+    let c = cfg();
+    // A target heading south from 14 m, 18 s to the reversal: the planner blocks it.
+    let tg = |t: f64| target(3, 10.0, 14.0 - c.robot_speed * t, -FRAC_PI_2, 0.05);
+    let mut sit = situation(vec![tg(0.0)], vec![], 2.0);
+    sit.drone = [6.0, 8.0, 1.0];
+    let first = decide(&c, &sit);
+    assert_eq!(first.action, Action::Block { target: 3 }, "{first:?}");
+    // One second later: the target has driven 0.33 m south, the drone has flown 1.5 m
+    // towards the landing point. Planning afresh moves the landing point with the target
+    // (the earliest intercept from the new position); with the plan, it is kept.
+    let later = |sit: &Situation, drone: [f64; 3], plan: Option<Choice>| {
+        let mut s = sit.clone();
+        s.now += 1.0;
+        s.game_time += 1.0;
+        s.timer_phase += 1.0;
+        s.targets = vec![tg(1.0)];
+        s.drone = drone;
+        s.plan = plan;
+        s
+    };
+    let towards = |f: f64| {
+        [
+            6.0 + f * (first.aim[0] - 6.0),
+            8.0 + f * (first.aim[1] - 8.0),
+            1.0,
+        ]
+    };
+    let d0 = (first.aim[0] - 6.0).hypot(first.aim[1] - 8.0);
+    let moved = towards((1.5 / d0).min(1.0));
+    let fresh = decide(&c, &later(&sit, moved, None));
+    let kept = decide(&c, &later(&sit, moved, Some(first)));
+    assert_eq!(kept.action, first.action, "{kept:?}");
+    assert_eq!(kept.aim, first.aim, "the landing point is kept");
+    assert_eq!(kept.at, first.at, "and the bump time");
+    assert!(kept.gain > 0.2, "{kept:?}");
+    let moved_by = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    assert!(
+        fresh.action != first.action || moved_by(fresh.aim, first.aim) > 0.05,
+        "afresh the point moves: {fresh:?} vs {first:?}"
+    );
+    // A drone that went the other way can no longer stand there in time: the plan is dropped.
+    let away = [first.aim[0] - 12.0, first.aim[1] - 9.0, 1.0];
+    let away = [away[0].clamp(0.5, 19.5), away[1].clamp(0.5, 19.5), 1.0];
+    let dropped = decide(&c, &later(&sit, away, Some(first)));
+    assert!(
+        dropped.action != first.action || moved_by(dropped.aim, first.aim) > 0.05,
+        "an infeasible plan is not kept: {dropped:?}"
+    );
 }

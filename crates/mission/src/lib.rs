@@ -84,7 +84,7 @@ impl Default for MissionConfig {
             arrival_radius: 0.2,
             touch_timeout: 3.0,
             block_timeout: 2.0,
-            bump_acceleration: 1.5,
+            bump_acceleration: 5.0,
             replan_period: 1.0,
             land_before_end: 12.0,
             land_clearance: 1.5,
@@ -271,6 +271,7 @@ pub struct Mission {
     tracks: Option<Tracks>,
     range: Option<(u64, f32)>,
     imu: Option<Imu>,
+    bump: BumpDetector,
     home: [f64; 3],
     waiting_for: Option<(u32, u16)>,
     attempts: u32,
@@ -291,6 +292,72 @@ pub struct Mission {
 /// Goals farther than this are flown facing them, so that the forward stereo pair (vision's
 /// only obstacle sensor) looks where the drone goes `[m]`; nearer ones keep the yaw.
 pub const FACE_TRAVEL_DISTANCE: f64 = 2.0;
+/// Standard gravity `[m/s^2]`.
+const G: f64 = 9.80665;
+/// Least vertical specific force of a bump while standing `[m/s^2]` (g less 1 m/s²: a bump
+/// presses the box onto its legs; the landing's motor idle unloads them).
+const BUMP_MIN_VERTICAL: f64 = G - 1.0;
+/// A vertical specific force off g by more than this is a transient, not standing `[m/s^2]`.
+const BUMP_QUIET_VERTICAL: f64 = 2.0;
+/// Vertical quiet before a horizontal jolt counts as a bump `[ns]` (0.3 s).
+const BUMP_SETTLE_NS: u64 = 300_000_000;
+
+/// The bump of a robot's bumper against the standing drone, from the IMU alone.
+///
+/// A bump pushes the box sideways and presses it onto its legs: the horizontal specific force
+/// jumps (10–23 m/s² in the simulator's bumps) while the vertical one stays at or above g.
+/// What else jolts a standing drone comes with a vertical transient first: a bounce off the
+/// floor (free fall, then the impact), the autopilot idling its motors once it detects the
+/// landing (the legs unload by 2–6 m/s², with 2–6 m/s² horizontally). So a horizontal jolt
+/// over the threshold counts only after 0.3 s of vertical quiet (within 2 m/s² of g) and with
+/// the vertical force above g − 1 m/s².
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BumpDetector {
+    /// Horizontal specific force that is a bump `[m/s^2]`.
+    threshold: f64,
+    /// Stamp of the last sample off g vertically by more than `BUMP_QUIET_VERTICAL` `[ns]`.
+    unquiet_ns: u64,
+    /// Stamp of the last bump `[ns]`.
+    bump_ns: Option<u64>,
+}
+
+impl BumpDetector {
+    /// A detector for horizontal jolts over `threshold` `[m/s^2]`.
+    pub fn new(threshold: f64) -> BumpDetector {
+        BumpDetector {
+            threshold,
+            unquiet_ns: 0,
+            bump_ns: None,
+        }
+    }
+
+    /// One IMU sample (body frame, FLU; a standing drone reads +g on z). Non-finite samples
+    /// are ignored.
+    pub fn on_imu(&mut self, i: &Imu) {
+        let (h, z) = (
+            f64::from(i.accel[0]).hypot(f64::from(i.accel[1])),
+            f64::from(i.accel[2]),
+        );
+        if !(h.is_finite() && z.is_finite()) {
+            return;
+        }
+        let t = i.header.stamp_ns;
+        let quiet = t.saturating_sub(self.unquiet_ns) >= BUMP_SETTLE_NS;
+        if quiet && h > self.threshold && z > BUMP_MIN_VERTICAL {
+            self.bump_ns = Some(t);
+        }
+        if (z - G).abs() > BUMP_QUIET_VERTICAL {
+            self.unquiet_ns = t;
+        }
+    }
+
+    /// Whether a bump was felt at or after `since` `[ns]` and within 50 ms of `now` `[ns]`.
+    pub fn felt_since(&self, since: u64, now: u64) -> bool {
+        self.bump_ns
+            .is_some_and(|b| b >= since && now.saturating_sub(b) < 50_000_000)
+    }
+}
+
 /// A new travel yaw within this of the last one keeps the last (no replan for a few degrees)
 /// `[rad]`.
 pub const TRAVEL_YAW_HYSTERESIS: f64 = 0.35;
@@ -303,6 +370,7 @@ impl Mission {
     /// A mission that starts when the link is up.
     pub fn new(cfg: MissionConfig, field: Field) -> Mission {
         Mission {
+            bump: BumpDetector::new(cfg.bump_acceleration),
             cfg,
             field,
             phase: Phase::WaitLink,
@@ -360,6 +428,7 @@ impl Mission {
     /// An IMU sample.
     pub fn on_imu(&mut self, i: &Imu) {
         self.imu = Some(*i);
+        self.bump.on_imu(i);
     }
 
     /// A command outcome; may answer with the next command.
@@ -516,6 +585,7 @@ impl Mission {
             targets,
             obstacles,
             current,
+            plan: None,
         };
         if lag > 0.0 {
             let moved: Vec<Target> = sit
@@ -886,8 +956,9 @@ impl Mission {
         best.map_or([self.home[0], self.home[1]], |b| b.0)
     }
 
-    fn choose(&mut self, now: u64, current: Option<u32>) -> Option<Choice> {
-        let sit = self.situation(now, current)?;
+    fn choose(&mut self, now: u64, current: Option<u32>, plan: Option<Choice>) -> Option<Choice> {
+        let mut sit = self.situation(now, current)?;
+        sit.plan = plan;
         let c = mdp::decide(&self.cfg.planner, &sit);
         tracing::trace!(t = format!("{:.2}", self.now_s), action = ?c.action, gain = c.gain, score = c.score, p = c.success_probability, at = c.at - self.now_s, aim = ?c.aim, "planner");
         self.report.decisions += 1;
@@ -920,7 +991,7 @@ impl Mission {
         let here = [p[0], p[1]];
         match h {
             Herd::Select => {
-                let c = self.choose(now, None)?;
+                let c = self.choose(now, None, None)?;
                 let target = match c.action {
                     Action::Touch { target, .. } | Action::Block { target } => Some(target),
                     _ => None,
@@ -944,7 +1015,7 @@ impl Mission {
             } => {
                 // Replan at the period.
                 if now >= planned_ns + (cfg.replan_period * 1e9) as u64 {
-                    let c = self.choose(now, target)?;
+                    let c = self.choose(now, target, Some(choice))?;
                     let nt = match c.action {
                         Action::Touch { target, .. } | Action::Block { target } => Some(target),
                         _ => None,
@@ -1204,12 +1275,8 @@ impl Mission {
                 let tg = sit.as_ref().and_then(|s| self.find_target(s, target));
                 // The touchdown's own transient is not a bump: the IMU counts after 0.3 s.
                 let settled = now.saturating_sub(since) > 300_000_000;
-                let jolt = settled
-                    && self.imu.is_some_and(|i| {
-                        now.saturating_sub(i.header.stamp_ns) < 50_000_000
-                            && f64::from(i.accel[0]).hypot(f64::from(i.accel[1]))
-                                > cfg.bump_acceleration
-                    });
+                // The IMU's bump (`on_imu`), felt while standing here.
+                let jolt = settled && self.bump.felt_since(since, now);
                 let near = tg
                     .as_ref()
                     .is_some_and(|tg| hyp(tg.position, here) < cfg.planner.contact_distance + 0.08);

@@ -285,3 +285,53 @@ fn far_goals_are_flown_facing_them_near_ones_hold_the_yaw() {
     }
     assert!(far > 0 && near > 0, "far {far}, near {near}");
 }
+
+fn imu(t: u64, h: f32, z: f32) -> msgs::Imu {
+    msgs::Imu {
+        header: Header {
+            stamp_ns: t,
+            ..Default::default()
+        },
+        accel: [h, 0.0, z],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn a_bump_is_a_horizontal_jolt_after_vertical_quiet_not_a_bounce_or_the_motor_idle() {
+    use mission::BumpDetector;
+    const G: f32 = 9.81;
+    let cfg = MissionConfig::default();
+    let h = cfg.bump_acceleration as f32;
+    let mut b = BumpDetector::new(cfg.bump_acceleration);
+    let ms5 = 5 * MS;
+    let mut t = 0;
+    let mut feed = |b: &mut BumpDetector, t: &mut u64, n: u32, hx: f32, z: f32| {
+        for _ in 0..n {
+            *t += ms5;
+            b.on_imu(&imu(*t, hx, z));
+        }
+    };
+    // Touchdown, then a bounce seen in the simulator at 14 N: 0.4 s of near free fall (the
+    // box off the floor), the second impact with a horizontal spike of 3 × the threshold.
+    feed(&mut b, &mut t, 60, 0.1, G);
+    let since = t;
+    feed(&mut b, &mut t, 80, 0.7, G - 8.1);
+    feed(&mut b, &mut t, 1, 3.0 * h, G + 28.0);
+    assert!(!b.felt_since(since, t), "the bounce's impact is not a bump");
+    feed(&mut b, &mut t, 1, 3.0 * h, G + 5.0);
+    assert!(!b.felt_since(since, t), "nor its ringing right after");
+    // The autopilot idles its motors: the legs unload while the box jolts sideways.
+    feed(&mut b, &mut t, 100, 0.1, G);
+    feed(&mut b, &mut t, 2, 1.2 * h, G - 4.0);
+    assert!(!b.felt_since(since, t), "the motor idle is not a bump");
+    // Standing still for 0.5 s, then a robot's bumper: sideways and onto the legs.
+    feed(&mut b, &mut t, 100, 0.1, G);
+    assert!(!b.felt_since(since, t));
+    feed(&mut b, &mut t, 1, 2.0 * h, G + 4.5);
+    assert!(b.felt_since(since, t), "the bump");
+    assert!(!b.felt_since(t + 1, t + 1), "not felt since after it");
+    // NaN samples are ignored and do not reset anything.
+    b.on_imu(&imu(t + ms5, f32::NAN, f32::NAN));
+    assert!(b.felt_since(since, t + ms5));
+}
