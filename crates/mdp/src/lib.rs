@@ -87,6 +87,14 @@ pub struct PlannerConfig {
     pub stale_after: f64,
     /// Value of re-observing a stale track, at full staleness (20 s) `[-]`.
     pub revisit_weight: f64,
+    /// Horizontal distance from a stale track's predicted position at which a revisit looks
+    /// at it (the oblique cameras see from about 0.2 h to 4–7 m around at height h; right
+    /// under the drone they see nothing) `[m]`.
+    pub view_distance: f64,
+    /// Radius around a stale track's predicted position that a revisit sees `[m]`.
+    pub view_radius: f64,
+    /// Tracks older than this get no maneuver candidates, only a revisit `[s]`.
+    pub stale_maneuver_age: f64,
 }
 
 impl Default for PlannerConfig {
@@ -115,6 +123,9 @@ impl Default for PlannerConfig {
             persistence: 1.5,
             stale_after: 4.0,
             revisit_weight: 0.3,
+            view_distance: 2.0,
+            view_radius: 2.0,
+            stale_maneuver_age: 10.0,
         }
     }
 }
@@ -171,6 +182,15 @@ impl PlannerConfig {
         r("persistence", self.persistence, 1.0, 10.0, "");
         r("stale_after", self.stale_after, 0.1, 600.0, "s");
         r("revisit_weight", self.revisit_weight, 0.0, 100.0, "");
+        r("view_distance", self.view_distance, 0.0, 10.0, "m");
+        r("view_radius", self.view_radius, 0.1, 10.0, "m");
+        r(
+            "stale_maneuver_age",
+            self.stale_maneuver_age,
+            0.0,
+            600.0,
+            "s",
+        );
         e
     }
 
@@ -537,6 +557,20 @@ pub fn outcome(
     out
 }
 
+/// The probability that `tg` is within `view_radius` of its predicted position: its position
+/// covariance's 2-D Gaussian mass in that circle, by the isotropic bound of its larger
+/// eigenvalue (`1 − exp(−r² / 2λ_max)`, a lower bound) `[-]`.
+pub fn found_probability(cfg: &PlannerConfig, tg: &Target) -> f64 {
+    let c = &tg.covariance;
+    let (a, b, d) = (c[0][0], c[0][1], c[1][1]);
+    let m = 0.5 * (a + d);
+    let l = m + (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    if !(l.is_finite() && l > 0.0) {
+        return if l == 0.0 { 1.0 } else { 0.0 };
+    }
+    1.0 - (-cfg.view_radius * cfg.view_radius / (2.0 * l)).exp()
+}
+
 /// Time the drone needs to fly `d` `[m]` from rest to rest (trapezoidal speed profile) `[s]`.
 pub fn flight_time(cfg: &PlannerConfig, d: f64) -> f64 {
     let (a, v) = (cfg.drone_acceleration, cfg.drone_speed);
@@ -631,27 +665,40 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
         } else {
             1.0
         };
-        // Revisit a stale track.
+        // Revisit a stale track: fly to where it is in view (`view_distance` short of its
+        // predicted position, on the line from the drone), worth the chance of finding it
+        // there: the share of its belief within `view_radius` of the predicted position.
         if tg.age > cfg.stale_after {
             candidates += 1;
             let d = (tg.position[0] - sit.drone[0]).hypot(tg.position[1] - sit.drone[1]);
-            let dur = flight_time(cfg, d);
-            let gain = cfg.revisit_weight * (tg.age / 20.0).min(1.0);
+            let aim = if d > cfg.view_distance {
+                let f = (d - cfg.view_distance) / d;
+                [
+                    sit.drone[0] + f * (tg.position[0] - sit.drone[0]),
+                    sit.drone[1] + f * (tg.position[1] - sit.drone[1]),
+                ]
+            } else {
+                [sit.drone[0], sit.drone[1]]
+            };
+            let dur = flight_time(cfg, (d - cfg.view_distance).max(0.0));
+            let gain = cfg.revisit_weight * (tg.age / 20.0).min(1.0) * found_probability(cfg, tg);
             consider(
                 Choice {
                     action: Action::Revisit { target: tg.id },
-                    aim: tg.position,
+                    aim,
                     contact: tg.position,
                     at: sit.now + dur,
                     gain,
                     score: commit * gain / (dur + 1.0),
-                    success_probability: 1.0,
+                    success_probability: found_probability(cfg, tg),
                     duration: dur,
                     candidates: 0,
                 },
                 &mut best,
             );
-            continue;
+            if tg.age > cfg.stale_maneuver_age {
+                continue;
+            }
         }
         // Touches.
         let (t_hover, _) = intercept(cfg, sit, tg, 0.0);

@@ -250,3 +250,43 @@ fn a_block_being_flown_keeps_its_landing_point_while_it_stays_feasible() {
         "an infeasible plan is not kept: {dropped:?}"
     );
 }
+
+#[test]
+fn a_stale_track_is_revisited_from_the_view_distance_worth_its_chance_of_being_found() {
+    let c = cfg();
+    // Isotropic: the mass of a 2-D Gaussian within r is exactly 1 − exp(−r²/2σ²); against a
+    // Monte Carlo of an elongated one, the bound from the larger eigenvalue is below it.
+    let mut tg = target(5, 14.0, 8.0, 0.0, 0.05);
+    tg.covariance = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.01]];
+    let p = mdp::found_probability(&c, &tg);
+    let exact = 1.0 - (-c.view_radius.powi(2) / 2.0).exp();
+    assert!((p - exact).abs() < 1e-12, "{p} vs {exact}");
+    tg.covariance = [[4.0, 1.0, 0.0], [1.0, 0.5, 0.0], [0.0, 0.0, 0.01]];
+    let p = mdp::found_probability(&c, &tg);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+    let n = Normal::new(0.0, 1.0).unwrap();
+    // Cholesky of [[4, 1], [1, 0.5]]: l11 = 2, l21 = 0.5, l22 = 0.5.
+    let inside = (0..20_000)
+        .filter(|_| {
+            let (a, b): (f64, f64) = (n.sample(&mut rng), n.sample(&mut rng));
+            let (x, y) = (2.0 * a, 0.5 * a + 0.5 * b);
+            x.hypot(y) < c.view_radius
+        })
+        .count() as f64
+        / 20_000.0;
+    assert!(p <= inside && p > 0.3, "bound {p} vs Monte Carlo {inside}");
+    // 10 s unseen, 6 m east of the drone: the revisit stops the view distance short of it.
+    tg.covariance = [[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.01]];
+    tg.age = 30.0;
+    let mut sit = situation(vec![tg.clone()], vec![], 2.0);
+    sit.drone = [8.0, 8.0, 1.0];
+    let ch = decide(&c, &sit);
+    assert_eq!(ch.action, Action::Revisit { target: 5 }, "{ch:?}");
+    assert!((ch.aim[0] - (14.0 - c.view_distance)).abs() < 1e-9 && (ch.aim[1] - 8.0).abs() < 1e-9);
+    assert!((ch.gain - c.revisit_weight * mdp::found_probability(&c, &tg)).abs() < 1e-12);
+    // A wide belief is worth less than a narrow one.
+    let mut wide = tg.clone();
+    wide.covariance = [[9.0, 0.0, 0.0], [0.0, 9.0, 0.0], [0.0, 0.0, 0.01]];
+    let ch_wide = decide(&c, &situation(vec![wide], vec![], 2.0));
+    assert!(ch_wide.gain < ch.gain, "{ch_wide:?} vs {ch:?}");
+}

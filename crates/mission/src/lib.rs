@@ -1101,15 +1101,20 @@ impl Mission {
                             success,
                         })
                     }
-                    Action::Revisit { target: id } => Some(Goal {
-                        action: action::SEARCH,
-                        target: id,
-                        position: [choice.aim[0], choice.aim[1], z_cruise],
-                        velocity: [0.0; 3],
-                        at_ns: (choice.at * 1e9) as u64,
-                        value,
-                        success,
-                    }),
+                    Action::Revisit { target: id } => {
+                        // Low for hops, as transits are; the planner's point already keeps
+                        // the view distance.
+                        let (position, _) = self.transit(&sit, p, choice.aim, [0.0; 3]);
+                        Some(Goal {
+                            action: action::SEARCH,
+                            target: id,
+                            position,
+                            velocity: [0.0; 3],
+                            at_ns: (choice.at * 1e9) as u64,
+                            value,
+                            success,
+                        })
+                    }
                     Action::Search | Action::Wait => Some(Goal {
                         action: if choice.action == Action::Search {
                             action::SEARCH
