@@ -70,6 +70,9 @@ pub struct PlannerConfig {
     pub touch_reach: f64,
     /// Least horizontal distance between a contact point and any obstacle's predicted position `[m]`.
     pub clearance: f64,
+    /// Standard deviations of an obstacle track's position added to every clearance from it
+    /// (at most `MAX_CLEARANCE_MARGIN`) `[-]`.
+    pub clearance_sigmas: f64,
     /// Value of a target lost over a non-green edge `[-]` (negative of).
     pub loss_penalty: f64,
     /// Value of a field's length of northward progress `[-]`.
@@ -115,6 +118,7 @@ impl Default for PlannerConfig {
             contact_distance: 0.52,
             touch_reach: 0.3,
             clearance: 1.5,
+            clearance_sigmas: 1.0,
             loss_penalty: 1.0,
             progress_weight: 1.0,
             heading_diffusion: 0.002,
@@ -168,6 +172,7 @@ impl PlannerConfig {
         r("contact_distance", self.contact_distance, 0.1, 3.0, "m");
         r("touch_reach", self.touch_reach, 0.01, 3.0, "m");
         r("clearance", self.clearance, 0.0, 10.0, "m");
+        r("clearance_sigmas", self.clearance_sigmas, 0.0, 10.0, "");
         r("loss_penalty", self.loss_penalty, 0.0, 100.0, "");
         r("progress_weight", self.progress_weight, 0.0, 100.0, "");
         r(
@@ -223,7 +228,14 @@ pub struct Obstacle {
     pub position: [f64; 2],
     /// Velocity, world ENU `[m/s]`.
     pub velocity: [f64; 2],
+    /// Added to every clearance from it: `clearance_sigmas` × the σ of its position along its
+    /// worst axis, at most `MAX_CLEARANCE_MARGIN` `[m]` (a track seen long ago, or only ever
+    /// predicted from the rules' start, is kept farther from).
+    pub margin: f64,
 }
+
+/// The most an obstacle's uncertainty adds to a clearance `[m]`.
+pub const MAX_CLEARANCE_MARGIN: f64 = 2.0;
 
 impl Obstacle {
     /// Where it will be `dt` `[s]` from now (constant velocity) `[m]`.
@@ -637,7 +649,7 @@ impl Situation {
             let mut t = from;
             loop {
                 let q = o.at(t - self.now);
-                if (q[0] - p[0]).hypot(q[1] - p[1]) < clearance {
+                if (q[0] - p[0]).hypot(q[1] - p[1]) < clearance + o.margin {
                     return false;
                 }
                 if t >= to {
@@ -946,9 +958,20 @@ pub fn beliefs(
         if t.kind == robot_kind::OBSTACLE {
             let s = f64::from(t.speed);
             let s = if s.is_finite() { s } else { 0.0 };
+            let c = &t.covariance;
+            let (a, b, d) = (f64::from(c[0]), f64::from(c[1]), f64::from(c[4]));
+            let l = 0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt();
+            let margin = if l.is_finite() && l > 0.0 {
+                (cfg.clearance_sigmas * l.sqrt()).min(MAX_CLEARANCE_MARGIN)
+            } else if l.is_finite() {
+                0.0
+            } else {
+                MAX_CLEARANCE_MARGIN
+            };
             obstacles.push(Obstacle {
                 position: pos,
                 velocity: [s * h.cos(), s * h.sin()],
+                margin,
             });
             continue;
         }

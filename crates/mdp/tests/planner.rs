@@ -184,6 +184,7 @@ fn no_maneuver_is_planned_within_the_clearance_of_an_obstacle() {
     let o = Obstacle {
         position: [10.8, 12.0],
         velocity: [0.0, -c.robot_speed],
+        margin: 0.0,
     };
     let ch = decide(&c, &situation(vec![tg], vec![o], 2.0));
     assert_eq!(ch.action, Action::Wait, "{ch:?}");
@@ -289,4 +290,43 @@ fn a_stale_track_is_revisited_from_the_view_distance_worth_its_chance_of_being_f
     wide.covariance = [[9.0, 0.0, 0.0], [0.0, 9.0, 0.0], [0.0, 0.0, 0.01]];
     let ch_wide = decide(&c, &situation(vec![wide], vec![], 2.0));
     assert!(ch_wide.gain < ch.gain, "{ch_wide:?} vs {ch:?}");
+}
+
+#[test]
+fn an_obstacle_track_is_kept_clear_of_by_its_uncertainty_too() {
+    use msgs::{RobotTrack, Tracks, robot_kind};
+    let c = cfg();
+    let mut tr = Tracks {
+        count: 3,
+        ..Default::default()
+    };
+    // σ 0.5 m along its worst axis; a huge one (capped); one with a NaN covariance.
+    for (i, var) in [0.25f32, 100.0, f32::NAN].into_iter().enumerate() {
+        tr.tracks[i] = RobotTrack {
+            id: i as u32,
+            kind: robot_kind::OBSTACLE,
+            position: [5.0 + i as f32, 5.0],
+            heading: 0.0,
+            speed: 0.33,
+            covariance: [var, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 0.01],
+            ..Default::default()
+        };
+    }
+    let (_, obstacles, _, _) = mdp::beliefs(&c, &tr, 0.0, 0.0);
+    assert_eq!(obstacles.len(), 3);
+    assert!((obstacles[0].margin - c.clearance_sigmas * 0.5).abs() < 1e-6);
+    assert_eq!(obstacles[1].margin, mdp::MAX_CLEARANCE_MARGIN);
+    assert_eq!(obstacles[2].margin, mdp::MAX_CLEARANCE_MARGIN);
+    // An obstacle driving along with the target 1.8 m beside it: every contact point is 1.8 m
+    // from it, outside the clearance of a certain obstacle, inside that of one with σ 0.5 m.
+    let tg = target(3, 10.0, 12.0, -FRAC_PI_2, 0.05);
+    let beside = |margin: f64| Obstacle {
+        position: [11.8, 12.0],
+        velocity: [0.0, -c.robot_speed],
+        margin,
+    };
+    let sure = decide(&c, &situation(vec![tg.clone()], vec![beside(0.0)], 2.0));
+    let unsure = decide(&c, &situation(vec![tg], vec![beside(0.5)], 2.0));
+    assert_ne!(sure.action, Action::Wait, "{sure:?}");
+    assert_eq!(unsure.action, Action::Wait, "{unsure:?}");
 }

@@ -652,7 +652,7 @@ impl Mission {
             let t = mdp::flight_time(&self.cfg.planner, f * len);
             sit.obstacles
                 .iter()
-                .all(|o| hyp(o.position, p) >= c && hyp(o.at(t), p) >= c)
+                .all(|o| hyp(o.position, p) >= c + o.margin && hyp(o.at(t), p) >= c + o.margin)
         })
     }
 
@@ -684,11 +684,11 @@ impl Mission {
                         hyp(o.at(tau), [here[0] + vel[0] * dt, here[1] + vel[1] * dt])
                     })
                     .fold(f64::INFINITY, f64::min);
-                (d, o.position)
+                (d - o.margin, o.position, o.margin)
             })
-            .filter(|(d, _)| *d < c)
+            .filter(|(d, _, _)| *d < c)
             .min_by(|a, b| a.0.total_cmp(&b.0));
-        let Some((d, at)) = threat else {
+        let Some((d, at, margin)) = threat else {
             return g;
         };
         if p[2] >= z_cruise - 0.1 && g.position[2] >= z_cruise - 0.1 {
@@ -710,7 +710,7 @@ impl Mission {
         // every tick was dragged along with it).
         let away = [here[0] - at[0], here[1] - at[1]];
         let n = away[0].hypot(away[1]).max(1e-6);
-        let r = c + 0.8;
+        let r = c + margin + 0.8;
         Goal {
             action: action::GOTO,
             target: u32::MAX,
@@ -778,7 +778,7 @@ impl Mission {
     fn obstacle_near(&self, sit: &Situation, p: [f64; 2], c: f64) -> bool {
         sit.obstacles
             .iter()
-            .any(|o| hyp(o.position, p) < c || hyp(o.at(1.5), p) < c)
+            .any(|o| hyp(o.position, p) < c + o.margin || hyp(o.at(1.5), p) < c + o.margin)
     }
 
     fn height(&self) -> f64 {
@@ -1049,12 +1049,25 @@ impl Mission {
                         let pc = &cfg.planner;
                         let to_rev =
                             pc.reversal_period - sit.timer_phase.rem_euclid(pc.reversal_period);
+                        // Another robot where the descent would give up on it ("another
+                        // robot near"): follow at the hover height until it has gone (the
+                        // descent and its climb, started anyway, were repeated every tick).
+                        let others = Situation {
+                            targets: sit
+                                .targets
+                                .iter()
+                                .filter(|o| o.id != tg.id)
+                                .cloned()
+                                .collect(),
+                            ..sit.clone()
+                        };
                         if over < cfg.arrival_radius
                             && rel < 0.3
                             && (p[2] - z_hover).abs() < 0.25
                             && tg.spin_remaining <= 0.0
                             && to_rev > cfg.touch_timeout.min(2.5)
                             && !self.obstacle_near(&sit, tg.position, pc.clearance)
+                            && !self.robot_below(&others, here, now, 0.3)
                         {
                             self.set_phase(Phase::Herd(Herd::Descend {
                                 target: tg.id,

@@ -126,6 +126,10 @@ pub struct TrackingSettings {
     pub stale_gate: f64,
     /// Detections that confirm a new track `[-]`.
     pub confirm_hits: u32,
+    /// Start with a confirmed track for each obstacle where the rules place them at the
+    /// game's start (equally spaced on `arena.toml`'s obstacle circle): a pole the stereo pair
+    /// has not seen yet is still predicted, not unknown.
+    pub obstacle_prior: bool,
     /// Perfect information: `tracks` are the simulator's truth (the planner's upper bound;
     /// `m7 sim --perfect-info`), and the `ukf` stage does not run. `m7 sim` only.
     pub perfect_info: bool,

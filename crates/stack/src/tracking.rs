@@ -73,6 +73,18 @@ pub(crate) fn footprint(model: &FootprintModel, p: [f32; 3], q: [f32; 4]) -> Foo
     model.at(Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64), att)
 }
 
+/// Where the rules start the obstacle robots: equally spaced on the obstacle circle about the
+/// field's centre (the simulator's layout), world ENU `[m]`.
+pub fn obstacle_starts(a: &crate::config::Arena) -> Vec<[f64; 2]> {
+    let c = (a.size / 2.0, a.size / 2.0);
+    // The layout draws the poles' heights from the generator; positions do not depend on it.
+    let mut rng = rand_pcg::Pcg64Mcg::new(0);
+    arena_sim::layout::obstacles(c, a.obstacle_circle_radius, a.obstacle_count, &mut rng)
+        .iter()
+        .map(|s| [s.pose.x, s.pose.y])
+        .collect()
+}
+
 /// Tracks older than this (since their last detection) take no part in the vehicle's own
 /// touches and blocks `[s]`.
 const CONTACT_FRESH_S: f64 = 0.5;
@@ -87,6 +99,8 @@ pub struct UkfStage {
     contact: ContactMonitor,
     pose: Option<([f32; 3], [f32; 4])>,
     started: bool,
+    /// Where the rules start the obstacles (`[tracking] obstacle_prior`), world ENU `[m]`.
+    obstacle_starts: Vec<[f64; 2]>,
     touches: u64,
     blocks: u64,
     /// Infer the vehicle's own touches and blocks from its pose (`ukf::contact`) instead of
@@ -108,6 +122,11 @@ impl UkfStage {
             contact: ContactMonitor::new(ContactConfig::mission7(hx as f64, hz as f64)),
             pose: None,
             started: false,
+            obstacle_starts: if cfg.mission.tracking.obstacle_prior {
+                obstacle_starts(a)
+            } else {
+                Vec::new()
+            },
             touches: 0,
             blocks: 0,
             infer_contacts: cfg.mission.flight.mode != "mission",
@@ -123,6 +142,7 @@ impl UkfStage {
         let t = stamp_ns as f64 * 1e-9;
         if !self.started {
             self.tracker = Tracker::new(self.tracker.config.clone(), t);
+            self.tracker.expect_obstacles(&self.obstacle_starts);
             self.started = true;
         }
         let dt = t - self.tracker.time();

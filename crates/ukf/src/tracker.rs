@@ -663,6 +663,42 @@ impl Tracker {
         };
     }
 
+    /// Confirmed obstacle tracks at the places the rules start the obstacles (`starts`,
+    /// world ENU `[m]`), at the nominal speed, as if detected now: the tracker knows where
+    /// they are before it first sees them, and its model (the circle about the centre) carries
+    /// them on; a detection then corrects them or, outside their gate, re-identifies one. Up
+    /// to the obstacle cap; before any other obstacle track exists.
+    pub fn expect_obstacles(&mut self, starts: &[[f64; 2]]) {
+        let t = self.t;
+        let held = self
+            .tracks
+            .iter()
+            .filter(|x| x.class == Class::Obstacle)
+            .count();
+        for &p in starts
+            .iter()
+            .take(self.config.obstacles.saturating_sub(held))
+        {
+            let f = self.config.obstacle.start(p, OBSTACLE_MEAN_SPEED);
+            self.tracks.push(Track {
+                id: self.next_id,
+                class: Class::Obstacle,
+                status: Status::Confirmed,
+                components: Vec::new(),
+                obstacle: Some(f),
+                hits: 0,
+                born: t,
+                last_seen: t,
+                confirmed_at: Some(t),
+                acquired: t,
+                last_branch: t,
+                seen_at: p,
+            });
+            self.next_id += 1;
+            self.counters.confirmed += 1;
+        }
+    }
+
     /// Advances every track by `dt` `[s]`.
     pub fn predict(&mut self, dt: f64) {
         if !(dt.is_finite() && dt > 0.0) {

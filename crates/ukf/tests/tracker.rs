@@ -279,3 +279,60 @@ fn a_sure_reacquisition_keeps_its_identity_and_an_unsure_one_gets_a_new_one() {
     assert!(!before.contains(&id), "{before:?} → {id}");
     assert_eq!(n, 2);
 }
+
+#[test]
+fn obstacles_expected_at_the_rules_start_are_predicted_along_their_circle_unseen() {
+    // No detections at all: the tracks started where the rules place the obstacles follow
+    // them around their circle (the simulator's obstacles, nobody in their way: the targets
+    // are on the field too, and an obstacle stops when it bumps one).
+    let seed = 5;
+    let mut cfg = ArenaConfig::mission7(seed);
+    cfg.drone = false;
+    let mut arena = Arena::new(cfg);
+    let truth0 = arena.truth();
+    let starts: Vec<[f64; 2]> = truth0.robots[..truth0.robot_count as usize]
+        .iter()
+        .filter(|r| r.kind == msgs::robot_kind::OBSTACLE)
+        .map(|r| [f64::from(r.position[0]), f64::from(r.position[1])])
+        .collect();
+    assert_eq!(starts.len(), 4);
+    let mut tr = Tracker::new(TrackerConfig::mission7(), 0.0);
+    tr.expect_obstacles(&starts);
+    tr.expect_obstacles(&starts); // the cap holds
+    let nearest = |tr: &Tracker, p: [f32; 3]| {
+        tr.estimates()
+            .iter()
+            .filter(|e| e.class == Class::Obstacle)
+            .map(|e| (e.mean[0] - f64::from(p[0])).hypot(e.mean[1] - f64::from(p[1])))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut worst: f64 = 0.0;
+    for s in 1..=30 {
+        while arena.time_ns() < s * 1_000_000_000 {
+            arena.step();
+        }
+        tr.predict(s as f64 - tr.time());
+        let t = arena.truth();
+        let obstacles: Vec<_> = t.robots[..t.robot_count as usize]
+            .iter()
+            .filter(|r| r.kind == msgs::robot_kind::OBSTACLE)
+            .collect();
+        for o in &obstacles {
+            worst = worst.max(nearest(&tr, o.position));
+        }
+        // Each estimate's σ covers its error: the covariance grows with the unseen time.
+        for e in tr.estimates().iter().filter(|e| e.class == Class::Obstacle) {
+            let sd = e.cov[0].max(e.cov[4]).sqrt();
+            assert!(sd.is_finite() && sd > 0.0, "{e:?}");
+        }
+    }
+    assert_eq!(
+        tr.estimates()
+            .iter()
+            .filter(|e| e.class == Class::Obstacle)
+            .count(),
+        4
+    );
+    // 30 s unseen, 10 m driven each: every obstacle still within 0.5 m of a track.
+    assert!(worst < 0.5, "worst {worst} m");
+}
