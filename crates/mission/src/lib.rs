@@ -63,6 +63,9 @@ pub struct MissionConfig {
     pub bump_acceleration: f64,
     /// Replan period while flying to a target `[s]`.
     pub replan_period: f64,
+    /// Goals farther than this are flown facing them, so that the forward stereo pair
+    /// (vision's only obstacle sensor) looks where the drone goes; nearer ones keep the yaw `[m]`.
+    pub face_distance: f64,
     /// Start landing this long before the game's end `[s]` (at most a tenth of the game).
     pub land_before_end: f64,
     /// Distance from every robot of the final landing point `[m]`.
@@ -86,6 +89,7 @@ impl Default for MissionConfig {
             block_timeout: 2.0,
             bump_acceleration: 5.0,
             replan_period: 1.0,
+            face_distance: 2.0,
             land_before_end: 12.0,
             land_clearance: 1.5,
             goal_repeat: 1.0,
@@ -134,6 +138,7 @@ impl MissionConfig {
             "m/s^2",
         );
         r("replan_period", self.replan_period, 0.05, 10.0, "s");
+        r("face_distance", self.face_distance, 0.0, 30.0, "m");
         r("land_before_end", self.land_before_end, 0.0, 120.0, "s");
         r("land_clearance", self.land_clearance, 0.0, 10.0, "m");
         r("goal_repeat", self.goal_repeat, 0.05, 10.0, "s");
@@ -289,9 +294,6 @@ pub struct Mission {
     travel_yaw: Option<f64>,
 }
 
-/// Goals farther than this are flown facing them, so that the forward stereo pair (vision's
-/// only obstacle sensor) looks where the drone goes `[m]`; nearer ones keep the yaw.
-pub const FACE_TRAVEL_DISTANCE: f64 = 2.0;
 /// Standard gravity `[m/s^2]`.
 const G: f64 = 9.80665;
 /// Least vertical specific force of a bump while standing `[m/s^2]` (g less 1 m/s²: a bump
@@ -1382,7 +1384,7 @@ impl Mission {
                     g.position[0] - f64::from(l.position[0]),
                     g.position[1] - f64::from(l.position[1]),
                 );
-                if dx.hypot(dy) > FACE_TRAVEL_DISTANCE {
+                if dx.hypot(dy) > self.cfg.face_distance {
                     let want = dy.atan2(dx);
                     let keep = self.travel_yaw.filter(|y| {
                         let d = (want - y + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)

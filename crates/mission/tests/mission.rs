@@ -260,7 +260,7 @@ fn far_goals_are_flown_facing_them_near_ones_hold_the_yaw() {
         if let Some(d) = o.decision {
             let (dx, dy) = (d.goal_position[0] - pos[0], d.goal_position[1] - pos[1]);
             let dist = dx.hypot(dy);
-            if dist > mission::FACE_TRAVEL_DISTANCE as f32 + 0.01 {
+            if dist > MissionConfig::default().face_distance as f32 + 0.01 {
                 let err = (d.goal_yaw - dy.atan2(dx) + std::f32::consts::PI)
                     .rem_euclid(std::f32::consts::TAU)
                     - std::f32::consts::PI;
@@ -271,7 +271,7 @@ fn far_goals_are_flown_facing_them_near_ones_hold_the_yaw() {
                     d.goal_yaw
                 );
                 far += 1;
-            } else if dist < mission::FACE_TRAVEL_DISTANCE as f32 - 0.01 {
+            } else if dist < MissionConfig::default().face_distance as f32 - 0.01 {
                 assert!(d.goal_yaw.is_nan(), "{d:?}");
                 near += 1;
             }

@@ -82,8 +82,51 @@ impl ObstacleModel {
         filter.predict(|s| Self::propagate(s, dt))
     }
 
+    /// Predicts `filter` by `dt` `[s]`; if its covariance has lost positive definiteness (the
+    /// unscented transform's negative centre weight over long unseen predictions), repairs it
+    /// first ([`repair_covariance`]) rather than leave the filter frozen where it failed.
+    pub fn predict_repaired(&self, filter: &mut Ukf, dt: f64) -> Result<(), UkfError> {
+        match self.predict(filter, dt) {
+            Ok(()) => Ok(()),
+            Err(_) => {
+                repair_covariance(&mut filter.p);
+                self.predict(filter, dt)
+            }
+        }
+    }
+
+    /// Fuses a detection as [`Self::update`] does, repairing the covariance first if the update
+    /// fails on it.
+    pub fn update_repaired(&self, filter: &mut Ukf, z: [f64; 2]) -> Result<(), UkfError> {
+        match self.update(filter, z) {
+            Ok(()) => Ok(()),
+            Err(UkfError::NonFinite(w)) => Err(UkfError::NonFinite(w)),
+            Err(_) => {
+                repair_covariance(&mut filter.p);
+                self.update(filter, z)
+            }
+        }
+    }
+
     /// Fuses a position detection `[x, y]` `[m]`.
     pub fn update(&self, filter: &mut Ukf, z: [f64; 2]) -> Result<(), UkfError> {
         filter.update(&DVector::from_vec(z.to_vec()), |s| self.position(s))
     }
+}
+
+/// The nearest symmetric positive-definite matrix to `p` in the eigenvalues: symmetrised,
+/// eigenvalues below 1e-9 (or not finite) raised to 1e-9, eigenvectors kept. A non-finite `p`
+/// becomes the identity.
+pub fn repair_covariance(p: &mut DMatrix<f64>) {
+    let n = p.nrows();
+    if !p.iter().all(|v| v.is_finite()) {
+        *p = DMatrix::identity(n, n);
+        return;
+    }
+    let sym = (&*p + p.transpose()) * 0.5;
+    let e = nalgebra::SymmetricEigen::new(sym);
+    let vals = e
+        .eigenvalues
+        .map(|v| if v.is_finite() { v.max(1e-9) } else { 1e-9 });
+    *p = &e.eigenvectors * DMatrix::from_diagonal(&vals) * e.eigenvectors.transpose();
 }

@@ -718,7 +718,7 @@ impl Tracker {
                 continue;
             }
             if let Some(f) = &mut track.obstacle {
-                let _ = self.config.obstacle.predict(f, dt);
+                let _ = self.config.obstacle.predict_repaired(f, dt);
                 continue;
             }
             for c in &mut track.components {
@@ -1110,7 +1110,7 @@ impl Tracker {
         tr.seen_at = z;
         if let Some(f) = &mut tr.obstacle {
             f.r = DMatrix::from_column_slice(2, 2, r.as_slice());
-            let _ = self.config.obstacle.update(f, z);
+            let _ = self.config.obstacle.update_repaired(f, z);
             return;
         }
         // Back in view after a while: the robot may have done what the mixture does not hold

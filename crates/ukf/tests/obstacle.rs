@@ -68,3 +68,25 @@ fn obstacles_are_tracked_within_a_few_centimetres() {
     assert!(rmse < 0.05, "rmse {rmse}");
     assert!(worst < 0.25, "worst {worst}");
 }
+
+#[test]
+fn a_filter_whose_covariance_lost_definiteness_is_repaired_not_frozen() {
+    let m = ukf::obstacle::ObstacleModel::mission7([10.0, 10.0], 0.10);
+    let mut f = m.start([15.0, 10.0], 0.33);
+    // An indefinite covariance, as the negative centre weight leaves after long predictions.
+    f.p =
+        nalgebra::DMatrix::from_row_slice(3, 3, &[1e-4, 0.0, 0.0, 0.0, -1e-3, 0.0, 0.0, 0.0, 1e-4]);
+    let x0 = f.x.clone();
+    assert!(
+        m.predict(&mut f.clone(), 1.0).is_err(),
+        "plain predict fails on it"
+    );
+    m.predict_repaired(&mut f, 1.0).expect("repaired");
+    // Clockwise along the circle by v/r·dt, the radius kept.
+    let expect = x0[0] - 0.33 / 5.0;
+    assert!((f.x[0] - expect).abs() < 1e-3, "{} vs {expect}", f.x[0]);
+    assert!(f.p.clone().cholesky().is_some(), "{}", f.p);
+    m.update_repaired(&mut f, [15.0, 9.7]).expect("and updates");
+    // A non-finite detection is refused, not repaired around.
+    assert!(m.update_repaired(&mut f, [f64::NAN, 1.0]).is_err());
+}
