@@ -130,6 +130,10 @@ pub struct TrackingSettings {
     /// game's start (equally spaced on `arena.toml`'s obstacle circle): a pole the stereo pair
     /// has not seen yet is still predicted, not unknown.
     pub obstacle_prior: bool,
+    /// The targets' shared 20 s timer starts with the game at the run's t = 0 (`m7 sim`; the
+    /// rules start it with the game): the tracker knows its phase instead of estimating it
+    /// from the spins it sees.
+    pub timer_known: bool,
     /// Perfect information: `tracks` are the simulator's truth (the planner's upper bound;
     /// `m7 sim --perfect-info`), and the `ukf` stage does not run. `m7 sim` only.
     pub perfect_info: bool,

@@ -101,6 +101,8 @@ pub struct UkfStage {
     started: bool,
     /// Where the rules start the obstacles (`[tracking] obstacle_prior`), world ENU `[m]`.
     obstacle_starts: Vec<[f64; 2]>,
+    /// When the targets' timer started on the run's clock (`[tracking] timer_known`) `[s]`.
+    timer_start: Option<f64>,
     touches: u64,
     blocks: u64,
     /// Infer the vehicle's own touches and blocks from its pose (`ukf::contact`) instead of
@@ -122,6 +124,7 @@ impl UkfStage {
             contact: ContactMonitor::new(ContactConfig::mission7(hx as f64, hz as f64)),
             pose: None,
             started: false,
+            timer_start: cfg.mission.tracking.timer_known.then_some(0.0),
             obstacle_starts: if cfg.mission.tracking.obstacle_prior {
                 obstacle_starts(a)
             } else {
@@ -143,6 +146,9 @@ impl UkfStage {
         if !self.started {
             self.tracker = Tracker::new(self.tracker.config.clone(), t);
             self.tracker.expect_obstacles(&self.obstacle_starts);
+            if let Some(t0) = self.timer_start {
+                self.tracker.know_timer_offset(t0, 0.01);
+            }
             self.started = true;
         }
         let dt = t - self.tracker.time();

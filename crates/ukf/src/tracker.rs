@@ -444,6 +444,9 @@ pub struct Tracker {
     phase_applied: bool,
     /// [`Self::timer_offset`], recomputed whenever a sample is added.
     offset: Option<(f64, f64)>,
+    /// The timer's start when the rules give it ([`Self::know_timer_offset`]): it takes the
+    /// place of the estimate from observed spins.
+    known_offset: Option<(f64, f64)>,
     /// Tests only: the birth mode instead of [`Tracker::birth_mode`]'s.
     #[cfg(test)]
     forced_birth: Option<Mode>,
@@ -590,6 +593,7 @@ impl Tracker {
             gamma: (3.0 + sp.lambda()).sqrt(),
             phase_applied: false,
             offset: None,
+            known_offset: None,
             #[cfg(test)]
             forced_birth: None,
             counters: Counters::default(),
@@ -655,7 +659,21 @@ impl Tracker {
         self.offset
     }
 
+    /// The targets' shared timer started at `t0` `[s]` (σ `sigma` `[s]`): under the rules it
+    /// starts with the game, so the drone knows its phase rather than estimating it from the
+    /// spins it sees (which, from sparse detections, saw them about a second late).
+    pub fn know_timer_offset(&mut self, t0: f64, sigma: f64) {
+        if t0.is_finite() && sigma.is_finite() && sigma >= 0.0 {
+            self.known_offset = Some((t0, sigma));
+            self.offset = self.known_offset;
+        }
+    }
+
     fn refresh_offset(&mut self) {
+        if self.known_offset.is_some() {
+            self.offset = self.known_offset;
+            return;
+        }
         self.offset = if self.phase.counts().0 >= 2 {
             self.phase.estimate()
         } else {
@@ -1558,6 +1576,7 @@ impl Tracker {
             gamma: self.gamma,
             phase_applied: self.phase_applied,
             offset: self.offset,
+            known_offset: self.known_offset,
             #[cfg(test)]
             forced_birth: self.forced_birth,
             counters: self.counters,

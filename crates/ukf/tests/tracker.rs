@@ -336,3 +336,62 @@ fn obstacles_expected_at_the_rules_start_are_predicted_along_their_circle_unseen
     // 30 s unseen, 10 m driven each: every obstacle still within 0.5 m of a track.
     assert!(worst < 0.5, "worst {worst} m");
 }
+
+#[test]
+fn a_known_timer_start_is_the_phase_from_the_first_instant_and_stays_it() {
+    // A simulated game seen everywhere: told the rules' start (the timer starts with the
+    // game), the tracker knows the phase at once and keeps it through the spins it sees.
+    let seed = 3;
+    let mut cfg = ArenaConfig::mission7(seed);
+    cfg.drone = false;
+    let mut arena = Arena::new(cfg);
+    let mut told = Tracker::new(TrackerConfig::mission7(), 0.0);
+    told.know_timer_offset(0.0, 0.01);
+    assert_eq!(told.timer_offset(), Some((0.0, 0.01)));
+    let mut guessing = Tracker::new(TrackerConfig::mission7(), 0.0);
+    assert_eq!(guessing.timer_offset(), None);
+    let fp = everywhere();
+    let noise = Normal::new(0.0, 0.02).unwrap();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(9);
+    for k in 1..=1800 {
+        let t_ns = k * 100_000_000;
+        while arena.time_ns() < t_ns {
+            arena.step();
+        }
+        let truth = arena.truth();
+        let dets: Vec<Detection> = truth.robots[..truth.robot_count as usize]
+            .iter()
+            .filter(|r| {
+                r.kind == msgs::robot_kind::TARGET && r.mode != msgs::robot_mode::LEFT_FIELD
+            })
+            .map(|r| Detection {
+                class: if r.color == msgs::color::RED {
+                    Class::Red
+                } else {
+                    Class::Green
+                },
+                position: [
+                    f64::from(r.position[0]) + noise.sample(&mut rng),
+                    f64::from(r.position[1]) + noise.sample(&mut rng),
+                ],
+                covariance: [4e-4, 0.0, 0.0, 4e-4],
+            })
+            .collect();
+        for tr in [&mut told, &mut guessing] {
+            tr.predict(t_ns as f64 * 1e-9 - tr.time());
+            tr.update(Frame {
+                detections: &dets,
+                footprint: &fp,
+                classes: &[Class::Red, Class::Green],
+            });
+        }
+    }
+    assert_eq!(
+        told.timer_offset(),
+        Some((0.0, 0.01)),
+        "kept through 180 s of spins"
+    );
+    // The same detections without the rules' start leave the guess to the spins seen (here,
+    // from 10 Hz detections with a hand-made frame, none agreed within 180 s).
+    assert_ne!(guessing.timer_offset(), Some((0.0, 0.01)));
+}
