@@ -364,6 +364,14 @@ impl BumpDetector {
 /// `[rad]`.
 pub const TRAVEL_YAW_HYSTERESIS: f64 = 0.35;
 
+/// `sit` without the target `id` (the other robots around it).
+fn without(sit: &Situation, id: u32) -> Situation {
+    Situation {
+        targets: sit.targets.iter().filter(|o| o.id != id).cloned().collect(),
+        ..sit.clone()
+    }
+}
+
 fn hyp(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
@@ -1054,15 +1062,7 @@ impl Mission {
                         // Another robot where the descent would give up on it ("another
                         // robot near"): follow at the hover height until it has gone (the
                         // descent and its climb, started anyway, were repeated every tick).
-                        let others = Situation {
-                            targets: sit
-                                .targets
-                                .iter()
-                                .filter(|o| o.id != tg.id)
-                                .cloned()
-                                .collect(),
-                            ..sit.clone()
-                        };
+                        let others = without(&sit, tg.id);
                         if over < cfg.arrival_radius
                             && rel < 0.3
                             && (p[2] - z_hover).abs() < 0.25
@@ -1176,15 +1176,7 @@ impl Mission {
                     return None;
                 }
                 let elapsed = now.saturating_sub(since) as f64 * 1e-9;
-                let others = Situation {
-                    targets: sit
-                        .targets
-                        .iter()
-                        .filter(|o| o.id != tg.id)
-                        .cloned()
-                        .collect(),
-                    ..sit.clone()
-                };
+                let others = without(&sit, tg.id);
                 let why = if self.robot_below(&others, here, now, 0.3) {
                     Some("another robot near")
                 } else if elapsed > cfg.touch_timeout {
