@@ -226,8 +226,10 @@ pub struct Target {
 pub struct Obstacle {
     /// Position, world ENU `[m]`.
     pub position: [f64; 2],
-    /// Velocity, world ENU `[m/s]`.
+    /// Velocity, world ENU `[m/s]` (zero while it is stopped against something).
     pub velocity: [f64; 2],
+    /// Heading it drives along, also while stopped, ENU `[rad]`.
+    pub heading: f64,
     /// Added to every clearance from it: `clearance_sigmas` × the σ of its position along its
     /// worst axis, at most `MAX_CLEARANCE_MARGIN` `[m]` (a track seen long ago, or only ever
     /// predicted from the rules' start, is kept farther from).
@@ -238,6 +240,32 @@ pub struct Obstacle {
 pub const MAX_CLEARANCE_MARGIN: f64 = 2.0;
 
 impl Obstacle {
+    /// Where it will be `dt` `[s]` from now turning about `centre` (world ENU `[m]`) at the
+    /// angular rate its velocity has about it: the obstacles circle the field's centre, and
+    /// over 10 s a straight line leaves their circle by a metre `[m]`.
+    pub fn about(&self, centre: [f64; 2], dt: f64) -> [f64; 2] {
+        let r = [self.position[0] - centre[0], self.position[1] - centre[1]];
+        let r2 = r[0] * r[0] + r[1] * r[1];
+        if r2 < 1e-6 {
+            return self.at(dt);
+        }
+        let w = (r[0] * self.velocity[1] - r[1] * self.velocity[0]) / r2;
+        let (s, c) = (w * dt).sin_cos();
+        [
+            centre[0] + c * r[0] - s * r[1],
+            centre[1] + s * r[0] + c * r[1],
+        ]
+    }
+
+    /// The same obstacle driving again at `speed` `[m/s]` along its heading (a stopped
+    /// obstacle restarts when what stopped it moves away).
+    pub fn resumed(&self, speed: f64) -> Obstacle {
+        Obstacle {
+            velocity: [speed * self.heading.cos(), speed * self.heading.sin()],
+            ..*self
+        }
+    }
+
     /// Where it will be `dt` `[s]` from now (constant velocity) `[m]`.
     pub fn at(&self, dt: f64) -> [f64; 2] {
         [
@@ -971,6 +999,7 @@ pub fn beliefs(
             obstacles.push(Obstacle {
                 position: pos,
                 velocity: [s * h.cos(), s * h.sin()],
+                heading: h,
                 margin,
             });
             continue;

@@ -184,6 +184,7 @@ fn no_maneuver_is_planned_within_the_clearance_of_an_obstacle() {
     let o = Obstacle {
         position: [10.8, 12.0],
         velocity: [0.0, -c.robot_speed],
+        heading: -FRAC_PI_2,
         margin: 0.0,
     };
     let ch = decide(&c, &situation(vec![tg], vec![o], 2.0));
@@ -323,6 +324,7 @@ fn an_obstacle_track_is_kept_clear_of_by_its_uncertainty_too() {
     let beside = |margin: f64| Obstacle {
         position: [11.8, 12.0],
         velocity: [0.0, -c.robot_speed],
+        heading: -FRAC_PI_2,
         margin,
     };
     let sure = decide(&c, &situation(vec![tg.clone()], vec![beside(0.0)], 2.0));

@@ -949,14 +949,25 @@ impl Mission {
                 if best.is_some_and(|b| d >= b.1) {
                     continue;
                 }
+                // Targets for 10 s; obstacles along their circle for 15 s (the transit, the
+                // descent at PX4's land speed and the disarm), with their uncertainty, as
+                // they go and, if stopped, driving on.
+                let centre = [self.field.size / 2.0, self.field.size / 2.0];
                 let clear = (0..=10).all(|k| {
                     let tt = sit.now + k as f64;
                     sit.targets.iter().all(|tg| {
                         hyp(mdp::mean_position(pc, &sit, tg, tt), q) >= self.cfg.land_clearance
-                    }) && sit
-                        .obstacles
-                        .iter()
-                        .all(|o| hyp(o.at(k as f64), q) >= self.cfg.land_clearance + 0.5)
+                    })
+                }) && (0..=30).all(|k| {
+                    let dt = k as f64 * 0.5;
+                    sit.obstacles.iter().all(|o| {
+                        // Stopped against something, it may drive on at any moment.
+                        let on = o.resumed(pc.robot_speed);
+                        let c = self.cfg.land_clearance + 0.5 + o.margin;
+                        hyp(o.at(dt.min(2.0)), q) >= c
+                            && hyp(o.about(centre, dt), q) >= c
+                            && hyp(on.about(centre, dt), q) >= c
+                    })
                 });
                 if clear {
                     best = Some((q, d));

@@ -335,3 +335,72 @@ fn a_bump_is_a_horizontal_jolt_after_vertical_quiet_not_a_bounce_or_the_motor_id
     b.on_imu(&imu(t + ms5, f32::NAN, f32::NAN));
     assert!(b.felt_since(since, t + ms5));
 }
+
+#[test]
+fn the_final_landing_point_keeps_clear_of_a_stopped_obstacle_driving_on() {
+    // Seed 30 at perfect information crashed so: at the landing's start an obstacle stood
+    // stopped (against a target) 2.4 m west of the landing point on its circle, then drove
+    // on, east along the circle, into the landing drone.
+    let centre = [10.0f64, 10.0];
+    let (o0, heading) = ([9.02f32, 14.79], 0.209f32);
+    let obstacle = |t: u64| {
+        let mut tr = Tracks {
+            header: Header {
+                stamp_ns: t,
+                ..Default::default()
+            },
+            count: 1,
+            timer_phase: 2.0,
+            timer_phase_variance: 1e-4,
+            ..Default::default()
+        };
+        let mut probs = [0.0; robot_mode::COUNT];
+        probs[robot_mode::STOPPED as usize] = 1.0;
+        tr.tracks[0] = RobotTrack {
+            id: 11,
+            kind: robot_kind::OBSTACLE,
+            position: o0,
+            heading,
+            speed: 0.0,
+            covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
+            mode_probabilities: probs,
+            last_seen_ns: t,
+            ..Default::default()
+        };
+        tr
+    };
+    let mut m = airborne();
+    let mut t = 900 * MS;
+    // The drone 2.4 m east of it, on its circle: clear of it as it stands.
+    let mut pos = [11.4f32, 15.0, 3.3];
+    let mut point = None;
+    while t < 600_000 * MS {
+        t += 100 * MS;
+        m.on_local(&local(t, pos));
+        m.on_tracks(&obstacle(t));
+        let o = m.tick(t);
+        if let Some(d) = o.decision {
+            if m.report().phase == "land_transit" {
+                point = Some([f64::from(d.goal_position[0]), f64::from(d.goal_position[1])]);
+                break;
+            }
+            // Stay there until the landing starts.
+            pos = [11.4, 15.0, 3.3];
+        }
+    }
+    let p = point.expect("a landing point");
+    // The obstacle driving on along its circle (clockwise, 0.33 m/s) for 15 s.
+    let r = [f64::from(o0[0]) - centre[0], f64::from(o0[1]) - centre[1]];
+    let rr = r[0].hypot(r[1]);
+    let a0 = r[1].atan2(r[0]);
+    let clearance = MissionConfig::default().land_clearance;
+    for k in 0..=30 {
+        let a = a0 - 0.33 / rr * (k as f64 * 0.5);
+        let q = [centre[0] + rr * a.cos(), centre[1] + rr * a.sin()];
+        let d = (q[0] - p[0]).hypot(q[1] - p[1]);
+        assert!(
+            d >= clearance,
+            "landing at {p:?}: the obstacle passes {d:.2} m from it"
+        );
+    }
+}
