@@ -602,13 +602,17 @@ pub fn outcome(
 /// eigenvalue (`1 − exp(−r² / 2λ_max)`, a lower bound) `[-]`.
 pub fn found_probability(cfg: &PlannerConfig, tg: &Target) -> f64 {
     let c = &tg.covariance;
-    let (a, b, d) = (c[0][0], c[0][1], c[1][1]);
-    let m = 0.5 * (a + d);
-    let l = m + (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    let l = largest_eigenvalue(c[0][0], c[0][1], c[1][1]);
     if !(l.is_finite() && l > 0.0) {
         return if l == 0.0 { 1.0 } else { 0.0 };
     }
     1.0 - (-cfg.view_radius * cfg.view_radius / (2.0 * l)).exp()
+}
+
+/// The larger eigenvalue of the symmetric 2 × 2 matrix `[[a, b], [b, d]]` (a position
+/// covariance's variance along its worst axis).
+fn largest_eigenvalue(a: f64, b: f64, d: f64) -> f64 {
+    0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
 }
 
 /// Time the drone needs to fly `d` `[m]` from rest to rest (trapezoidal speed profile) `[s]`.
@@ -721,7 +725,8 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                 [sit.drone[0], sit.drone[1]]
             };
             let dur = flight_time(cfg, (d - cfg.view_distance).max(0.0));
-            let gain = cfg.revisit_weight * (tg.age / 20.0).min(1.0) * found_probability(cfg, tg);
+            let found = found_probability(cfg, tg);
+            let gain = cfg.revisit_weight * (tg.age / 20.0).min(1.0) * found;
             consider(
                 Choice {
                     action: Action::Revisit { target: tg.id },
@@ -730,7 +735,7 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                     at: sit.now + dur,
                     gain,
                     score: commit * gain / (dur + 1.0),
-                    success_probability: found_probability(cfg, tg),
+                    success_probability: found,
                     duration: dur,
                     candidates: 0,
                 },
@@ -987,8 +992,7 @@ pub fn beliefs(
             let s = f64::from(t.speed);
             let s = if s.is_finite() { s } else { 0.0 };
             let c = &t.covariance;
-            let (a, b, d) = (f64::from(c[0]), f64::from(c[1]), f64::from(c[4]));
-            let l = 0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt();
+            let l = largest_eigenvalue(f64::from(c[0]), f64::from(c[1]), f64::from(c[4]));
             let margin = if l.is_finite() && l > 0.0 {
                 (cfg.clearance_sigmas * l.sqrt()).min(MAX_CLEARANCE_MARGIN)
             } else if l.is_finite() {

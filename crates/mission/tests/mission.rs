@@ -138,7 +138,8 @@ fn a_lost_link_stops_commanding() {
     assert!(m.report().aborted.as_deref().unwrap().contains("link lost"));
 }
 
-fn one_target(t: u64, p: [f32; 2], heading: f32) -> Tracks {
+/// A `tracks` message at `t` holding `track` alone, the timer phase at 2 s.
+fn tracks_of(t: u64, track: RobotTrack) -> Tracks {
     let mut tr = Tracks {
         header: Header {
             stamp_ns: t,
@@ -149,23 +150,30 @@ fn one_target(t: u64, p: [f32; 2], heading: f32) -> Tracks {
         timer_phase_variance: 1e-4,
         ..Default::default()
     };
+    tr.tracks[0] = track;
+    tr
+}
+
+fn one_target(t: u64, p: [f32; 2], heading: f32) -> Tracks {
     let mut probs = [0.0; robot_mode::COUNT];
     probs[robot_mode::DRIVING as usize] = 1.0;
-    tr.tracks[0] = RobotTrack {
-        id: 7,
-        kind: robot_kind::TARGET,
-        color: msgs::color::RED,
-        components: 1,
-        position: p,
-        heading,
-        speed: 0.33,
-        covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4],
-        mode_probabilities: probs,
-        time_in_mode: 1.0,
-        reserved: 0,
-        last_seen_ns: t,
-    };
-    tr
+    tracks_of(
+        t,
+        RobotTrack {
+            id: 7,
+            kind: robot_kind::TARGET,
+            color: msgs::color::RED,
+            components: 1,
+            position: p,
+            heading,
+            speed: 0.33,
+            covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4],
+            mode_probabilities: probs,
+            time_in_mode: 1.0,
+            reserved: 0,
+            last_seen_ns: t,
+        },
+    )
 }
 
 #[test]
@@ -344,30 +352,22 @@ fn the_final_landing_point_keeps_clear_of_a_stopped_obstacle_driving_on() {
     let centre = [10.0f64, 10.0];
     let (o0, heading) = ([9.02f32, 14.79], 0.209f32);
     let obstacle = |t: u64| {
-        let mut tr = Tracks {
-            header: Header {
-                stamp_ns: t,
-                ..Default::default()
-            },
-            count: 1,
-            timer_phase: 2.0,
-            timer_phase_variance: 1e-4,
-            ..Default::default()
-        };
         let mut probs = [0.0; robot_mode::COUNT];
         probs[robot_mode::STOPPED as usize] = 1.0;
-        tr.tracks[0] = RobotTrack {
-            id: 11,
-            kind: robot_kind::OBSTACLE,
-            position: o0,
-            heading,
-            speed: 0.0,
-            covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
-            mode_probabilities: probs,
-            last_seen_ns: t,
-            ..Default::default()
-        };
-        tr
+        tracks_of(
+            t,
+            RobotTrack {
+                id: 11,
+                kind: robot_kind::OBSTACLE,
+                position: o0,
+                heading,
+                speed: 0.0,
+                covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
+                mode_probabilities: probs,
+                last_seen_ns: t,
+                ..Default::default()
+            },
+        )
     };
     let mut m = airborne();
     let mut t = 900 * MS;
