@@ -243,6 +243,8 @@ impl VisionSettings {
 pub struct TrajSettings {
     pub setpoint_rate: f64,
     pub force_limits: [f64; 2],
+    /// The horizontal specific thrust plans may use `[m/s²]`.
+    pub max_accel_xy: f64,
     pub replan_distance: f64,
     pub altitude_limits: [f64; 2],
 }
@@ -739,6 +741,14 @@ impl Config {
             t.force_limits[0],
             self.vehicle.airframe.motor_max_thrust,
             "N",
+        );
+        c.range(
+            "mission",
+            "traj.max_accel_xy",
+            t.max_accel_xy,
+            0.5,
+            20.0,
+            "m/s^2",
         );
         c.range(
             "mission",

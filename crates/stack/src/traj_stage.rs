@@ -20,6 +20,7 @@ pub fn stream_config(cfg: &Config) -> StreamConfig {
         setpoint_rate: t.setpoint_rate,
         replan_distance: t.replan_distance,
         force_limits: t.force_limits,
+        max_horizontal_accel: Some(t.max_accel_xy),
         altitude: Some(t.altitude_limits),
         area: Some([0.0, 0.0, cfg.arena.size, cfg.arena.size]),
     }

@@ -28,6 +28,7 @@ use crate::flat::Model;
 use crate::minsnap::{self, Problem};
 use crate::poly::{ForceEval, Trajectory};
 use crate::{GRAVITY, PlanError};
+use nalgebra::SimdValue;
 
 /// Tuning of the minimum-time search.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,6 +43,13 @@ pub struct MinTimeOptions {
     /// Motor force limits used instead of the vehicle's `[N]` (e.g. to keep control
     /// authority in reserve); each must lie within the vehicle's own limits.
     pub force_limits: Option<[f64; 2]>,
+    /// Largest horizontal specific thrust the plan may ask for, `|p̈_xy + k ṗ_xy|` (the
+    /// horizontal acceleration with the drag it overcomes; `≈ g tan(tilt)` near hover)
+    /// `[m/s²]`; `None` = only the motors limit it. Set it at or under the autopilot's
+    /// `MPC_ACC_HOR_MAX`, which otherwise clamps the plan's feed-forward (and tracks it
+    /// 0.38 m RMS on the square at 14 N instead of 0.05 m), and to keep the attitude changes
+    /// slow enough for the camera-based estimator.
+    pub max_horizontal_accel: Option<f64>,
     /// Durations to start from `[s]` (the paper's style: a 10 s allocation); `None` = from
     /// distances and the thrust-limited acceleration.
     pub initial_durations: Option<Vec<f64>>,
@@ -54,6 +62,7 @@ impl Default for MinTimeOptions {
             coarse_samples: 16,
             max_iterations: 4,
             force_limits: None,
+            max_horizontal_accel: None,
             initial_durations: None,
         }
     }
@@ -76,6 +85,8 @@ pub struct MinTimeReport {
     pub verified_samples: usize,
     /// The limits the trajectory was verified against `[N]`.
     pub force_limits: [f64; 2],
+    /// Largest horizontal specific thrust on the dense check `[m/s²]`.
+    pub peak_horizontal_accel: f64,
 }
 
 /// The dense check's findings.
@@ -87,6 +98,8 @@ pub struct Verification {
     pub min: f64,
     /// Instants evaluated.
     pub samples: usize,
+    /// Largest horizontal specific thrust `|t_xy|` `[m/s²]`.
+    pub peak_horizontal: f64,
     /// Time of the worst violation `[s]`, if any.
     pub violation_at: Option<f64>,
 }
@@ -94,12 +107,27 @@ pub struct Verification {
 /// Checks every motor force at spacing `step` `[s]` (and at every segment end) against
 /// `limits` `[N]`. Free fall (no defined attitude) counts as a violation.
 pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Verification {
+    verify_with(model, tr, limits, None, step)
+}
+
+/// [`verify`], and the horizontal specific thrust against `max_horizontal` `[m/s²]` where
+/// given (an excess counts as a violation like a motor force's).
+pub fn verify_with(
+    model: &Model,
+    tr: &Trajectory,
+    limits: [f64; 2],
+    max_horizontal: Option<f64>,
+    step: f64,
+) -> Verification {
     let mut v = Verification {
         peak: f64::NEG_INFINITY,
         min: f64::INFINITY,
         samples: 0,
+        peak_horizontal: 0.0,
         violation_at: None,
     };
+    // A horizontal excess in [m/s²] is weighed as the force excess it takes per motor.
+    let per_accel = model.vehicle.mass / 4.0;
     let mut worst = 0.0;
     let mut t0 = 0.0;
     for (i, &d) in tr.durations.iter().enumerate() {
@@ -110,12 +138,22 @@ pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Ve
         while k <= n {
             let taus: [f64; 4] = std::array::from_fn(|l| ((k + l).min(n) as f64 * step).min(d));
             let (t, yr, sc) = seg.at_x4(taus);
+            let hor: [f64; 4] = std::array::from_fn(|l| t[0].x.extract(l).hypot(t[0].y.extract(l)));
             let forces = model.motor_forces_x4(t, yr, sc);
             for (l, f) in forces.iter().enumerate() {
                 if k + l > n {
                     break;
                 }
                 v.samples += 1;
+                let horizontal = hor[l];
+                v.peak_horizontal = v.peak_horizontal.max(horizontal);
+                if let Some(a) = max_horizontal {
+                    let over = (horizontal - a) * per_accel;
+                    if over > worst {
+                        worst = over;
+                        v.violation_at = Some(t0 + taus[l]);
+                    }
+                }
                 match f {
                     Some(f) => {
                         for &x in f {
@@ -147,17 +185,35 @@ pub fn verify(model: &Model, tr: &Trajectory, limits: [f64; 2], step: f64) -> Ve
 /// Worst motor excursion from hover per segment, as a fraction of the room to the limit
 /// (≤ 1 is within limits): the largest of `n` samples, refined around it (the peak usually
 /// falls between samples).
-fn excursions(model: &Model, tr: &Trajectory, limits: [f64; 2], n: usize, out: &mut Vec<f64>) {
+/// With `max_horizontal` `[m/s²]`, the horizontal specific thrust as a fraction of it counts
+/// too.
+fn excursions(
+    model: &Model,
+    tr: &Trajectory,
+    limits: [f64; 2],
+    max_horizontal: Option<f64>,
+    n: usize,
+    out: &mut Vec<f64>,
+) {
     let h = model.hover_motor_force();
     let (up, down) = (limits[1] - h, h - limits[0]);
     out.clear();
     for (i, &d) in tr.durations.iter().enumerate() {
         let seg = ForceEval::new(&tr.coeffs[i], model.drag_per_mass());
-        let excursion = |f: &Option<[f64; 4]>| match f {
-            Some(f) => f
-                .iter()
-                .fold(0.0_f64, |e, &x| e.max((x - h) / up).max((h - x) / down)),
-            None => 10.0,
+        let excursion = |f: &Option<[f64; 4]>, hor: f64| {
+            let e = match f {
+                Some(f) => f
+                    .iter()
+                    .fold(0.0_f64, |e, &x| e.max((x - h) / up).max((h - x) / down)),
+                None => 10.0,
+            };
+            match max_horizontal {
+                Some(a) => e.max(hor / a),
+                None => e,
+            }
+        };
+        let horizontal = |t: &[nalgebra::Vector3<simba::simd::WideF64x4>; 3]| -> [f64; 4] {
+            std::array::from_fn(|l| t[0].x.extract(l).hypot(t[0].y.extract(l)))
         };
         let dt = d / (n - 1) as f64;
         let (mut best, mut best_k) = (f64::NEG_INFINITY, 0);
@@ -165,8 +221,9 @@ fn excursions(model: &Model, tr: &Trajectory, limits: [f64; 2], n: usize, out: &
         while k < n {
             let taus: [f64; 4] = std::array::from_fn(|l| dt * (k + l).min(n - 1) as f64);
             let (t, yr, sc) = seg.at_x4(taus);
+            let hor = horizontal(&t);
             for (l, f) in model.motor_forces_x4(t, yr, sc).iter().enumerate() {
-                let e = excursion(f);
+                let e = excursion(f, hor[l]);
                 if k + l < n && e > best {
                     (best, best_k) = (e, k + l);
                 }
@@ -183,9 +240,10 @@ fn excursions(model: &Model, tr: &Trajectory, limits: [f64; 2], n: usize, out: &
             let w = (b - a) / 5.0;
             let taus: [f64; 4] = std::array::from_fn(|l| a + w * (l + 1) as f64);
             let (t, yr, sc) = seg.at_x4(taus);
+            let hor = horizontal(&t);
             let (mut bl, mut be) = (0, f64::NEG_INFINITY);
             for (l, f) in model.motor_forces_x4(t, yr, sc).iter().enumerate() {
-                let e = excursion(f);
+                let e = excursion(f, hor[l]);
                 if e > be {
                     (bl, be) = (l, e);
                 }
@@ -194,6 +252,19 @@ fn excursions(model: &Model, tr: &Trajectory, limits: [f64; 2], n: usize, out: &
             (a, b) = ((taus[bl] - w).max(a), (taus[bl] + w).min(b));
         }
         out.push(best);
+    }
+}
+
+/// The horizontal specific thrust an end state asks for, `|a_xy + k v_xy|` `[m/s²]` (0 when it
+/// leaves the acceleration free).
+fn horizontal_at(model: &Model, b: &minsnap::Boundary) -> f64 {
+    let k = model.drag_per_mass();
+    match b.acceleration {
+        Some(a) => {
+            let v = b.velocity.unwrap_or([0.0; 3]);
+            (a[0] + k * v[0]).hypot(a[1] + k * v[1])
+        }
+        None => 0.0,
     }
 }
 
@@ -252,9 +323,28 @@ pub fn plan_min_time(
     }
     check_end_thrust(model, "start", &problem.start, limits)?;
     check_end_thrust(model, "end", &problem.end, limits)?;
+    let max_horizontal = opts.max_horizontal_accel;
+    if let Some(a) = max_horizontal {
+        if !(a.is_finite() && a > 0.0) {
+            return Err(PlanError::BadVehicle(format!(
+                "the horizontal acceleration limit must be a positive number of m/s², got {a}"
+            )));
+        }
+        for (at, b) in [("start", &problem.start), ("end", &problem.end)] {
+            let needed = horizontal_at(model, b);
+            if needed > a {
+                return Err(PlanError::Infeasible(format!(
+                    "the {at} state needs {needed:.2} m/s² of horizontal thrust, over the limit {a} m/s²"
+                )));
+            }
+        }
+    }
 
     let m = problem.segments();
-    let a_max = ((4.0 * limits[1] / v.mass).powi(2) - GRAVITY * GRAVITY).sqrt();
+    let mut a_max = ((4.0 * limits[1] / v.mass).powi(2) - GRAVITY * GRAVITY).sqrt();
+    if let Some(a) = max_horizontal {
+        a_max = a_max.min(a);
+    }
     let mut durations: Vec<f64> = match &opts.initial_durations {
         Some(d) => {
             if d.len() != m {
@@ -347,7 +437,7 @@ pub fn plan_min_time(
             }
         };
         *solves += 1;
-        excursions(model, &tr, limits, n, e);
+        excursions(model, &tr, limits, max_horizontal, n, e);
         Ok::<f64, PlanError>(e.iter().cloned().fold(0.0, f64::max))
     };
     // Bracket [lo infeasible, hi feasible] in σ, starting from the power law e ∝ σ⁻² …
@@ -432,7 +522,7 @@ pub fn plan_min_time(
             None => minsnap::solve(problem, &durations)?,
         };
         solves += 1;
-        let ver = verify(model, &tr, limits, opts.verify_step);
+        let ver = verify_with(model, &tr, limits, max_horizontal, opts.verify_step);
         if ver.violation_at.is_none() {
             let total_time = tr.duration();
             return Ok(MinTimeReport {
@@ -443,6 +533,7 @@ pub fn plan_min_time(
                 min_motor_force: ver.min,
                 verified_samples: ver.samples,
                 force_limits: limits,
+                peak_horizontal_accel: ver.peak_horizontal,
             });
         }
         hi *= 1.005;

@@ -38,6 +38,9 @@ pub struct StreamConfig {
     pub replan_distance: f64,
     /// The motor force band plans may use `[N]`.
     pub force_limits: [f64; 2],
+    /// The horizontal specific thrust plans may use `[m/s²]` (see
+    /// [`MinTimeOptions::max_horizontal_accel`]); `None` = only the force band limits it.
+    pub max_horizontal_accel: Option<f64>,
     /// Altitude floor and ceiling for plans, world ENU z `[m]`; `None` = unconstrained.
     pub altitude: Option<[f64; 2]>,
     /// The area goals are kept in, `[x_min, y_min, x_max, y_max]` world ENU `[m]` (the
@@ -282,6 +285,7 @@ impl Streamer {
         };
         let opts = MinTimeOptions {
             force_limits: Some(self.cfg.force_limits),
+            max_horizontal_accel: self.cfg.max_horizontal_accel,
             ..MinTimeOptions::default()
         };
         // The closed form first; the QP with the altitude limits only where its curve leaves
@@ -540,6 +544,7 @@ mod tests {
                 setpoint_rate: 50.0,
                 replan_distance: 0.05,
                 force_limits: limits,
+                max_horizontal_accel: None,
                 altitude: Some([0.0, 6.0]),
                 area: Some([0.0, 0.0, 20.0, 20.0]),
             },

@@ -505,3 +505,57 @@ fn minimum_time_with_constraints_uses_the_qp_and_keeps_them() {
     assert!(dlo >= 0.4 - 1e-6, "{dlo}");
     assert!(r.peak_motor_force <= 25.0 && r.min_motor_force >= 0.5);
 }
+
+/// The horizontal limit, checked on finite differences of the planned positions (not the
+/// planner's own derivatives): every 5 ms, `|a_xy + k v_xy| <= limit` to within the
+/// differencing error, and the limit is what binds (the plan is slower than without it, and
+/// its peak is at the limit).
+#[test]
+fn a_horizontal_acceleration_limit_holds_on_finite_differences_and_binds() {
+    let m = model();
+    let k = m.drag_per_mass();
+    let mut p = Problem::rest_to_rest(&[[2.0, 3.0, 1.5], [9.0, 8.0, 2.5], [15.0, 4.0, 1.0]]);
+    p.start.velocity = Some([1.5, 0.0, 0.0]);
+    p.start.acceleration = Some([1.0, 0.5, 0.0]);
+    let free = plan_min_time(&p, &m, &MinTimeOptions::default()).unwrap();
+    for limit in [2.5, 4.0] {
+        let opts = MinTimeOptions {
+            max_horizontal_accel: Some(limit),
+            ..MinTimeOptions::default()
+        };
+        let r = plan_min_time(&p, &m, &opts).unwrap();
+        assert!(
+            r.total_time > free.total_time * 1.05,
+            "{limit} m/s²: {} s against {} s unlimited",
+            r.total_time,
+            free.total_time
+        );
+        let tr = &r.trajectory;
+        let h = 1e-4;
+        let pos = |t: f64| tr.sample(t).position;
+        let mut peak: f64 = 0.0;
+        let mut t = h;
+        while t < tr.duration() - h {
+            let (a, b, c) = (pos(t - h), pos(t), pos(t + h));
+            let acc = |i: usize| (a[i] - 2.0 * b[i] + c[i]) / (h * h);
+            let vel = |i: usize| (c[i] - a[i]) / (2.0 * h);
+            let hor = (acc(0) + k * vel(0)).hypot(acc(1) + k * vel(1));
+            peak = peak.max(hor);
+            t += 5e-3;
+        }
+        assert!(peak <= limit * 1.01, "{limit} m/s²: peak {peak}");
+        assert!(peak >= limit * 0.95, "{limit} m/s²: peak {peak}, the limit does not bind");
+        assert!((r.peak_horizontal_accel - peak).abs() < 0.05 * limit);
+    }
+    // The unlimited plan goes past the tighter limit (so the test above can fail).
+    assert!(free.peak_horizontal_accel > 4.0 * 1.2, "{}", free.peak_horizontal_accel);
+    // A start state that already needs more than the limit is refused with a reason.
+    let opts = MinTimeOptions {
+        max_horizontal_accel: Some(0.5),
+        ..MinTimeOptions::default()
+    };
+    match plan_min_time(&p, &m, &opts) {
+        Err(traj::PlanError::Infeasible(msg)) => assert!(msg.contains("start"), "{msg}"),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+}
