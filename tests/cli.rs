@@ -307,8 +307,26 @@ fn sigterm_finishes_the_log_and_exits_zero() {
         ])
         .arg(&log)
         .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // Signal it once it runs (its "simulating" line), not after a fixed sleep: on a loaded
+    // machine the start alone took longer than 1.5 s and the log had no messages yet.
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        let mut tx = Some(tx);
+        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            if line.contains("simulating")
+                && let Some(tx) = tx.take()
+            {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(120))
+        .expect("the run never started simulating");
     std::thread::sleep(Duration::from_millis(1500));
     let ok = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])

@@ -314,7 +314,7 @@ fn a_bump_is_a_horizontal_jolt_after_vertical_quiet_not_a_bounce_or_the_motor_id
     let mut b = BumpDetector::new(cfg.bump_acceleration);
     let ms5 = 5 * MS;
     let mut t = 0;
-    let mut feed = |b: &mut BumpDetector, t: &mut u64, n: u32, hx: f32, z: f32| {
+    let feed = |b: &mut BumpDetector, t: &mut u64, n: u32, hx: f32, z: f32| {
         for _ in 0..n {
             *t += ms5;
             b.on_imu(&imu(*t, hx, z));
