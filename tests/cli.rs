@@ -1089,6 +1089,37 @@ fn sim_tracks_every_robot_it_sees_beside_the_truth() {
     );
     assert!(median < 0.1 && p95 < 0.3, "median {median}, p95 {p95}");
     assert!(last_count >= 8, "{last_count}");
+    // `m7 eval tracking --log` scores the same tracks under the flight that made them: every
+    // tracks message a frame, errors like the ones above.
+    let summary = dir.path().join("eval.json");
+    run_ok(
+        m7().args(["eval", "tracking", "--log"])
+            .arg(&log)
+            .arg("--summary-json")
+            .arg(&summary),
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    assert_eq!(v["frames"].as_u64(), Some(tracks.len() as u64), "{v}");
+    let rmse = v["position_rmse_m"].as_f64().unwrap();
+    assert!(rmse > 0.0 && rmse < 0.1, "{v}");
+    assert!(v["in_view_matched"].as_f64().unwrap() > 0.8, "{v}");
+    for k in ["id_swaps", "robot_id_changes", "coverage_95_gaussian", "obstacle_rmse_m"] {
+        assert!(v[k].is_number(), "{k}: {v}");
+    }
+    // A log that is not there: a non-zero exit that names it.
+    let missing = dir.path().join("missing.mcap");
+    let out = m7()
+        .args(["eval", "tracking", "--log"])
+        .arg(&missing)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("missing.mcap"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// `m7 traj` plans from the shell: duration, solve time and motor forces, JSON and CSV; bad

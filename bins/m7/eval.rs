@@ -43,6 +43,11 @@ pub struct TrackingArgs {
     /// them, at `vision.rate`; about 1 s of wall time per simulated second on lavapipe).
     #[arg(long, value_enum, default_value_t = Detections::Model)]
     pub detections: Detections,
+    /// Score a recorded game's own `tracks` against its `truth` instead (the tracker as it
+    /// ran in the stack, under the planner's own flight: `m7 sim --no-render --log F`);
+    /// `--seed`, `--duration` and `--detections` do not apply.
+    #[arg(long, value_name = "MCAP", conflicts_with_all = ["seed", "duration", "csv"])]
+    pub log: Option<PathBuf>,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -157,6 +162,9 @@ pub(crate) fn scene_at(arena: &mut arena_sim::Arena, t_ns: u64) -> (msgs::Truth,
 }
 
 fn tracking(a: TrackingArgs) -> Result<()> {
+    if let Some(path) = &a.log {
+        return tracking_log(&a, path);
+    }
     let (cfg, seeds, duration) = setup(&a.config, &a.seed, a.duration, |c| c.mission.duration)?;
     // The detection model of issue 6 (documented in `ukf::eval`): the down camera and the four
     // obliques; `m7 sim`'s stand-in detector uses vision's own footprints instead.
@@ -357,6 +365,76 @@ fn track_on_vision(
             },
         ];
         ev.frame_detected(&truth, &looks, &fp, false_alarms);
+    }
+    Ok(())
+}
+
+/// `m7 eval tracking --log F`: every `tracks` message of a recorded game scored against the
+/// newest `truth` at most 20 ms before it, in the target footprint (the `ukf` stage's, at the
+/// truth's drone pose); `ukf::eval::RecordedScore` explains the scores.
+fn tracking_log(a: &TrackingArgs, path: &std::path::Path) -> Result<()> {
+    let (cfg, _, _) = setup(&a.config, &[], Some(1.0), |_| 1.0)?;
+    let reader = log::LogReader::open(path)
+        .with_context(|| format!("cannot read the log {}", path.display()))?;
+    let truth = reader
+        .read_topic(msgs::topics::TRUTH)
+        .with_context(|| format!("cannot decode `truth` in {}", path.display()))?;
+    let tracks = reader
+        .read_topic(msgs::topics::TRACKS)
+        .with_context(|| format!("cannot decode `tracks` in {}", path.display()))?;
+    if truth.is_empty() {
+        bail!(
+            "{} has no `truth` topic: only simulated games can be scored (record one with `m7 sim --log`)",
+            path.display()
+        );
+    }
+    if tracks.is_empty() {
+        bail!("{} has no `tracks` topic: the tracker did not run", path.display());
+    }
+    let model = ukf::eval::DetectionModel::default()
+        .footprint_model(&stack::tracking::detection_cameras(&cfg));
+    let mut score = ukf::eval::RecordedScore::new(cfg.mission.tracking.tracker(&cfg.arena).reacquire_after);
+    let mut k = 0;
+    let mut skipped = 0u64;
+    for m in &tracks {
+        let stamp = m.header.stamp_ns;
+        while k + 1 < truth.len() && truth[k + 1].header.stamp_ns <= stamp {
+            k += 1;
+        }
+        let tr = &truth[k];
+        if tr.header.stamp_ns > stamp || stamp - tr.header.stamp_ns > 20_000_000 {
+            skipped += 1;
+            continue;
+        }
+        // The tracks' times onto the truth's game clock.
+        let shift = f64::from(tr.game_time) - tr.header.stamp_ns as f64 * 1e-9;
+        let mut est = stack::tracking::estimates_of(m);
+        for e in &mut est {
+            e.last_seen += shift;
+        }
+        let fp = stack::tracking::footprint(&model, tr.drone.position, tr.drone.orientation);
+        score.frame(tr, &est, &fp);
+    }
+    let r = score.report();
+    println!(
+        "{}: {} frames ({} without a truth within 20 ms), id swaps {} ({} robot id changes), position RMSE {:.3} m, \
+         targets in view with a track {:.3}, obstacle RMSE {:.3} m, coverage (Gaussian 95 %) {:.3} ({} samples)",
+        path.display(),
+        r.frames,
+        skipped,
+        r.id_swaps,
+        r.robot_id_changes,
+        r.position_rmse_m,
+        r.in_view_matched,
+        r.obstacle_rmse_m,
+        r.coverage_95_gaussian,
+        r.coverage_samples
+    );
+    if let Some(p) = &a.summary_json {
+        let mut v = serde_json::to_value(&r)?;
+        v["log"] = path.display().to_string().into();
+        std::fs::write(p, serde_json::to_string_pretty(&v)? + "\n")
+            .with_context(|| format!("cannot write the summary {}", p.display()))?;
     }
     Ok(())
 }

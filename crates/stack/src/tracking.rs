@@ -63,7 +63,7 @@ pub fn obstacle_footprint_model(cfg: &Config) -> FootprintModel {
 
 /// The floor footprint of `model` for a body at `p` (world ENU `[m]`) with attitude `q`
 /// (`[x, y, z, w]`, body FLU → world ENU): the one conversion from the message arrays.
-pub(crate) fn footprint(model: &FootprintModel, p: [f32; 3], q: [f32; 4]) -> Footprint {
+pub fn footprint(model: &FootprintModel, p: [f32; 3], q: [f32; 4]) -> Footprint {
     let att = UnitQuaternion::from_quaternion(Quaternion::new(
         q[3] as f64,
         q[0] as f64,
@@ -241,6 +241,52 @@ pub fn tracks_message(tracker: &Tracker, stamp_ns: u64) -> Tracks {
         m.count += 1;
     }
     m
+}
+
+/// The estimates of a `tracks` message, the inverse of [`tracks_message`] (times `[s]` on the
+/// message's clock; a track with all its probability on `robot_mode::LEFT_FIELD` is retired,
+/// its fate unknown to the message and given as over the green edge; tracks never seen have a
+/// `last_seen` of −∞).
+pub fn estimates_of(m: &Tracks) -> Vec<ukf::tracker::Estimate> {
+    use ukf::tracker::{Estimate, Fate, Status};
+    m.tracks
+        .iter()
+        .take((m.count as usize).min(m.tracks.len()))
+        .map(|r| {
+            let class = if r.kind == robot_kind::OBSTACLE {
+                Class::Obstacle
+            } else if r.color == color::GREEN {
+                Class::Green
+            } else {
+                Class::Red
+            };
+            let left = r.mode_probabilities[msgs::robot_mode::LEFT_FIELD as usize] >= 1.0;
+            Estimate {
+                id: r.id,
+                class,
+                status: if left {
+                    Status::Retired(Fate::Scored)
+                } else {
+                    Status::Confirmed
+                },
+                mean: [
+                    f64::from(r.position[0]),
+                    f64::from(r.position[1]),
+                    f64::from(r.heading),
+                ],
+                cov: r.covariance.map(f64::from),
+                speed: f64::from(r.speed),
+                mode_probabilities: r.mode_probabilities.map(f64::from),
+                time_in_mode: f64::from(r.time_in_mode),
+                last_seen: if r.last_seen_ns == 0 {
+                    f64::NEG_INFINITY
+                } else {
+                    r.last_seen_ns as f64 * 1e-9
+                },
+                components: r.components as usize,
+            }
+        })
+        .collect()
 }
 
 /// The tracker's detections of a `targets` message (red and green plates).

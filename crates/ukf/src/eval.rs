@@ -344,11 +344,7 @@ pub struct Evaluation {
     pub series: Vec<SeriesRow>,
     /// Keep the series (`false` saves memory in long batch runs).
     pub keep_series: bool,
-    last_track: Vec<Option<u32>>,
-    /// Per robot, the track it was last matched to (never cleared).
-    robot_track: Vec<Option<u32>>,
-    robot_id_changes: u32,
-    track_robot: std::collections::BTreeMap<u32, u32>,
+    ids: Identities,
     frames: u64,
     detections: u64,
     false_alarms: u64,
@@ -365,9 +361,239 @@ pub struct Evaluation {
     coverage_bins: [(u64, u64); 3],
     coverage_long: [(u64, u64); 3],
     long_rng: rand_pcg::Pcg64Mcg,
-    swaps: u32,
     last_t: f64,
     truth_offset: Option<f64>,
+}
+
+/// Who is who: the identity bookkeeping of the scores (see the module notes), shared by
+/// [`Evaluation`] and [`RecordedScore`].
+#[derive(Debug, Clone, Default)]
+struct Identities {
+    /// Per robot, the track it was last matched to (cleared when the track moves on).
+    last_track: Vec<Option<u32>>,
+    /// Per robot, the track it was last matched to (never cleared).
+    robot_track: Vec<Option<u32>>,
+    /// Per track, the robot it was last matched to.
+    track_robot: std::collections::BTreeMap<u32, u32>,
+    swaps: u32,
+    robot_id_changes: u32,
+}
+
+impl Identities {
+    fn grow(&mut self, robots: usize) {
+        if self.last_track.len() < robots {
+            self.last_track.resize(robots, None);
+            self.robot_track.resize(robots, None);
+        }
+    }
+
+    /// Matches the robots in `footprint` to the confirmed tracks `live` detected within
+    /// `coasting` `[s]` of `t`, per class (Kuhn–Munkres on distance, gated at 1 m), counting
+    /// swaps and identity changes; which robots matched.
+    fn match_frame(
+        &mut self,
+        t: f64,
+        robots: &[&msgs::RobotTruth],
+        live: &[&Estimate],
+        footprint: &Footprint,
+        coasting: f64,
+    ) -> Vec<bool> {
+        self.grow(robots.len());
+        let mut matched = vec![false; robots.len()];
+        for class in [Class::Red, Class::Green, Class::Obstacle] {
+            let rs: Vec<usize> = (0..robots.len())
+                .filter(|&i| {
+                    let r = robots[i];
+                    r.mode != robot_mode::LEFT_FIELD
+                        && class_of(r.kind, r.color) == Some(class)
+                        && footprint.contains([r.position[0] as f64, r.position[1] as f64])
+                })
+                .collect();
+            // A coasting track (not detected for the tracker's `reacquire_after`) whose
+            // prediction passes a robot is not following it: only tracks being detected
+            // match robots in view.
+            let ts: Vec<&&Estimate> = live
+                .iter()
+                .filter(|e| e.class == class && t - e.last_seen < coasting)
+                .collect();
+            if rs.is_empty() || ts.is_empty() {
+                continue;
+            }
+            let cost = DMatrix::from_fn(rs.len(), ts.len(), |i, j| {
+                let r = robots[rs[i]];
+                let d = (ts[j].mean[0] - r.position[0] as f64)
+                    .hypot(ts[j].mean[1] - r.position[1] as f64);
+                if d < 1.0 { d } else { 1e6 }
+            });
+            for (i, j) in crate::assign::hungarian(&cost).into_iter().enumerate() {
+                let Some(j) = j else { continue };
+                if cost[(i, j)] >= 1e6 {
+                    continue;
+                }
+                let robot = robots[rs[i]].id;
+                let track = ts[j].id;
+                if let Some(&prev) = self.track_robot.get(&track)
+                    && prev != robot
+                {
+                    self.swaps += 1;
+                }
+                self.track_robot.insert(track, robot);
+                for l in self.last_track.iter_mut() {
+                    if *l == Some(track) {
+                        *l = None;
+                    }
+                }
+                self.last_track[rs[i]] = Some(track);
+                if self.robot_track[rs[i]].is_some_and(|x| x != track) {
+                    self.robot_id_changes += 1;
+                }
+                self.robot_track[rs[i]] = Some(track);
+                matched[rs[i]] = true;
+            }
+        }
+        matched
+    }
+}
+
+/// The scores of a recorded game's own tracks (`m7 eval tracking --log`: the tracker as it
+/// ran in the stack, under the planner's flight), against the recorded truth.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct RecordedReport {
+    /// Frames scored (`tracks` messages with a truth at most 20 ms from them) `[-]`.
+    pub frames: u64,
+    /// A track that went from one robot to another (see the module notes) `[-]`.
+    pub id_swaps: u32,
+    /// A robot matched to a different track than its last one `[-]`.
+    pub robot_id_changes: u32,
+    /// Targets in view: their matched track's position error, RMS `[m]`.
+    pub position_rmse_m: f64,
+    /// Targets in view with a matched track, of all target-frames in view `[-]`.
+    pub in_view_matched: f64,
+    /// Obstacles in view: the same RMS `[m]`.
+    pub obstacle_rmse_m: f64,
+    /// Every 0.5 s, targets out of view whose last track was detected at most 10 s ago: the
+    /// share whose true position lies inside the track's 95 % Gaussian ellipse (the message
+    /// carries moments only, not the mixture: [`Report::coverage_95`] is the mixture's) `[-]`.
+    pub coverage_95_gaussian: f64,
+    /// Samples of it `[-]`.
+    pub coverage_samples: u64,
+}
+
+/// Scores `tracks` messages of a recorded game against its truth.
+#[derive(Debug, Clone)]
+pub struct RecordedScore {
+    ids: Identities,
+    reacquire_after: f64,
+    frames: u64,
+    pos_sq: (f64, u64),
+    obst_sq: (f64, u64),
+    in_view: (u64, u64),
+    coverage: (u64, u64),
+    next_coverage: f64,
+}
+
+impl RecordedScore {
+    /// A score for a tracker that reacquires after `reacquire_after` `[s]` (the tracker's
+    /// setting: only tracks detected that recently match robots in view).
+    pub fn new(reacquire_after: f64) -> RecordedScore {
+        RecordedScore {
+            ids: Identities::default(),
+            reacquire_after,
+            frames: 0,
+            pos_sq: (0.0, 0),
+            obst_sq: (0.0, 0),
+            in_view: (0, 0),
+            coverage: (0, 0),
+            next_coverage: 0.0,
+        }
+    }
+
+    /// One frame: the truth, the tracks as published at the same instant (`estimates`, their
+    /// times on the truth's game clock), and the footprint the detections came from.
+    pub fn frame(&mut self, truth: &Truth, estimates: &[Estimate], footprint: &Footprint) {
+        let t = truth.game_time as f64;
+        let robots: Vec<&msgs::RobotTruth> = truth
+            .robots
+            .iter()
+            .take(truth.robot_count as usize)
+            .collect();
+        let live: Vec<&Estimate> = estimates
+            .iter()
+            .filter(|e| e.status == Status::Confirmed)
+            .collect();
+        let matched = self
+            .ids
+            .match_frame(t, &robots, &live, footprint, self.reacquire_after);
+        let coverage = t >= self.next_coverage;
+        if coverage {
+            self.next_coverage = t + 0.5;
+        }
+        for (i, r) in robots.iter().enumerate() {
+            if r.mode == robot_mode::LEFT_FIELD {
+                continue;
+            }
+            let p = [r.position[0] as f64, r.position[1] as f64];
+            let inside = footprint.contains(p);
+            let is_target = r.kind == robot_kind::TARGET;
+            if inside && is_target {
+                self.in_view.1 += 1;
+            }
+            let est = if inside && !matched[i] {
+                None
+            } else {
+                self.ids.last_track[i].and_then(|id| live.iter().find(|e| e.id == id))
+            };
+            let Some(e) = est else { continue };
+            let (dx, dy) = (p[0] - e.mean[0], p[1] - e.mean[1]);
+            if inside {
+                let sq = dx * dx + dy * dy;
+                if is_target {
+                    self.in_view.0 += 1;
+                    self.pos_sq.0 += sq;
+                    self.pos_sq.1 += 1;
+                } else {
+                    self.obst_sq.0 += sq;
+                    self.obst_sq.1 += 1;
+                }
+            } else if is_target && coverage && t - e.last_seen <= 10.0 {
+                let (a, b, c) = (e.cov[0], e.cov[1], e.cov[4]);
+                let det = a * c - b * b;
+                // χ²(2) at 95 %: 5.991.
+                let hit = det > 0.0 && (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det <= 5.991;
+                self.coverage.1 += 1;
+                self.coverage.0 += hit as u64;
+            }
+        }
+        self.frames += 1;
+    }
+
+    /// The scores so far.
+    pub fn report(&self) -> RecordedReport {
+        let rms = |s: (f64, u64)| {
+            if s.1 == 0 {
+                f64::NAN
+            } else {
+                (s.0 / s.1 as f64).sqrt()
+            }
+        };
+        let share = |s: (u64, u64)| {
+            if s.1 == 0 {
+                f64::NAN
+            } else {
+                s.0 as f64 / s.1 as f64
+            }
+        };
+        RecordedReport {
+            frames: self.frames,
+            id_swaps: self.ids.swaps,
+            robot_id_changes: self.ids.robot_id_changes,
+            position_rmse_m: rms(self.pos_sq),
+            in_view_matched: share(self.in_view),
+            obstacle_rmse_m: rms(self.obst_sq),
+            coverage_95_gaussian: share(self.coverage),
+            coverage_samples: self.coverage.1,
+        }
+    }
 }
 
 impl Evaluation {
@@ -383,10 +609,7 @@ impl Evaluation {
             score_rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x6870_6400),
             series: Vec::new(),
             keep_series: true,
-            last_track: Vec::new(),
-            robot_track: Vec::new(),
-            robot_id_changes: 0,
-            track_robot: Default::default(),
+            ids: Identities::default(),
             frames: 0,
             detections: 0,
             false_alarms: 0,
@@ -403,7 +626,6 @@ impl Evaluation {
             coverage_bins: [(0, 0); 3],
             coverage_long: [(0, 0); 3],
             long_rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x6c6f_6e67),
-            swaps: 0,
             last_t: 0.0,
             truth_offset: None,
         }
@@ -474,9 +696,8 @@ impl Evaluation {
             .iter()
             .take(truth.robot_count as usize)
             .collect();
-        if self.last_track.len() < robots.len() {
-            self.last_track.resize(robots.len(), None);
-            self.robot_track.resize(robots.len(), None);
+        self.ids.grow(robots.len());
+        if self.in_view_since.len() < robots.len() {
             self.in_view_since.resize(robots.len(), None);
         }
         for (i, r) in robots.iter().enumerate() {
@@ -501,60 +722,9 @@ impl Evaluation {
             .iter()
             .filter(|e| e.status == Status::Confirmed)
             .collect();
-        // Match in-view robots to tracks, per class.
-        let mut matched = vec![false; robots.len()];
-        for class in [Class::Red, Class::Green, Class::Obstacle] {
-            let rs: Vec<usize> = (0..robots.len())
-                .filter(|&i| {
-                    let r = robots[i];
-                    r.mode != robot_mode::LEFT_FIELD
-                        && class_of(r.kind, r.color) == Some(class)
-                        && footprint.contains([r.position[0] as f64, r.position[1] as f64])
-                })
-                .collect();
-            // A coasting track (not detected for the tracker's `reacquire_after`) whose
-            // prediction passes a robot is not following it: only tracks being detected
-            // match robots in view.
-            let coasting = self.tracker.config.reacquire_after;
-            let ts: Vec<&&Estimate> = live
-                .iter()
-                .filter(|e| e.class == class && t - e.last_seen < coasting)
-                .collect();
-            if rs.is_empty() || ts.is_empty() {
-                continue;
-            }
-            let cost = DMatrix::from_fn(rs.len(), ts.len(), |i, j| {
-                let r = robots[rs[i]];
-                let d = (ts[j].mean[0] - r.position[0] as f64)
-                    .hypot(ts[j].mean[1] - r.position[1] as f64);
-                if d < 1.0 { d } else { 1e6 }
-            });
-            for (i, j) in crate::assign::hungarian(&cost).into_iter().enumerate() {
-                let Some(j) = j else { continue };
-                if cost[(i, j)] >= 1e6 {
-                    continue;
-                }
-                let robot = robots[rs[i]].id;
-                let track = ts[j].id;
-                if let Some(&prev) = self.track_robot.get(&track)
-                    && prev != robot
-                {
-                    self.swaps += 1;
-                }
-                self.track_robot.insert(track, robot);
-                for l in self.last_track.iter_mut() {
-                    if *l == Some(track) {
-                        *l = None;
-                    }
-                }
-                self.last_track[rs[i]] = Some(track);
-                if self.robot_track[rs[i]].is_some_and(|x| x != track) {
-                    self.robot_id_changes += 1;
-                }
-                self.robot_track[rs[i]] = Some(track);
-                matched[rs[i]] = true;
-            }
-        }
+        let matched =
+            self.ids
+                .match_frame(t, &robots, &live, footprint, self.tracker.config.reacquire_after);
         // Errors.
         let mut frame_sq = (0.0, 0u32);
         let check_coverage = self.frames.is_multiple_of(15);
@@ -568,7 +738,7 @@ impl Evaluation {
             let est = if inside && !matched[i] {
                 None
             } else {
-                self.last_track[i].and_then(|id| live.iter().find(|e| e.id == id))
+                self.ids.last_track[i].and_then(|id| live.iter().find(|e| e.id == id))
             };
             let is_target = r.kind == robot_kind::TARGET;
             if inside && is_target {
@@ -639,7 +809,7 @@ impl Evaluation {
                 self.series.push(SeriesRow {
                     t,
                     robot: r.id,
-                    track: self.last_track[i].unwrap_or(u32::MAX),
+                    track: self.ids.last_track[i].unwrap_or(u32::MAX),
                     in_view: inside,
                     truth: [p[0], p[1], r.heading as f64],
                     estimate: est.map(|e| e.mean).unwrap_or([f64::NAN; 3]),
@@ -742,8 +912,8 @@ impl Evaluation {
                     a as f64 / n as f64
                 }
             }),
-            id_swaps: self.swaps,
-            robot_id_changes: self.robot_id_changes,
+            id_swaps: self.ids.swaps,
+            robot_id_changes: self.ids.robot_id_changes,
             obstacle_rmse_m: rms(self.obst_sq),
             in_view_tracked: if self.in_view.1 == 0 {
                 f64::NAN

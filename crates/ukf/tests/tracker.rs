@@ -395,3 +395,104 @@ fn a_known_timer_start_is_the_phase_from_the_first_instant_and_stays_it() {
     // from 10 Hz detections with a hand-made frame, none agreed within 180 s).
     assert_ne!(guessing.timer_offset(), Some((0.0, 0.01)));
 }
+
+/// `RecordedScore` (a recorded game's tracks) scores a tracker's estimates as `Evaluation`
+/// does: the same game, the same estimates and footprints, the same swaps, identity changes
+/// and position error.
+#[test]
+fn the_recorded_score_agrees_with_the_evaluation_on_the_same_game() {
+    let seed = 3;
+    let mut cfg = ArenaConfig::mission7(seed);
+    cfg.drone = false;
+    let mut arena = Arena::new(cfg);
+    let cams = rig_cameras();
+    let tracker = Tracker::new(TrackerConfig::mission7(), 0.0);
+    let reacquire = tracker.config.reacquire_after;
+    let mut ev = Evaluation::new(tracker, cams.clone(), seed);
+    let mut rec = ukf::eval::RecordedScore::new(reacquire);
+    for k in 1..=(150.0 * ev.model.rate) as u64 {
+        let t_ns = (k as f64 / ev.model.rate * 1e9).round() as u64;
+        while arena.time_ns() < t_ns {
+            arena.step();
+        }
+        let truth = arena.truth();
+        ev.frame(&truth);
+        let (p, yaw) = ev.sweep.pose_at(truth.game_time as f64);
+        let fp = ev.model.footprint(
+            &cams,
+            p,
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
+        rec.frame(&truth, &ev.tracker.estimates(), &fp);
+    }
+    let (a, b) = (ev.report((0, 0)), rec.report());
+    eprintln!("{b:#?}");
+    assert_eq!(a.id_swaps, b.id_swaps);
+    assert_eq!(a.robot_id_changes, b.robot_id_changes);
+    assert!(b.robot_id_changes > 0, "the game must exercise the identities");
+    assert!(
+        (a.position_rmse_m - b.position_rmse_m).abs() < 1e-9,
+        "{} {}",
+        a.position_rmse_m,
+        b.position_rmse_m
+    );
+    assert!((a.obstacle_rmse_m - b.obstacle_rmse_m).abs() < 1e-9);
+    assert!((a.in_view_tracked - b.in_view_matched).abs() < 1e-9);
+    assert!(b.coverage_samples > 50 && b.coverage_95_gaussian > 0.5);
+}
+
+/// A hand-made swap: a track that jumps from one robot to another is one swap, and the robot
+/// it left, matched to a new track, one identity change; the Gaussian coverage is the χ²
+/// ellipse.
+#[test]
+fn the_recorded_score_counts_a_swap_and_the_ellipse() {
+    use msgs::{RobotTruth, Truth, color, robot_kind, robot_mode};
+    use ukf::tracker::Estimate;
+    let robot = |id: u32, x: f32| RobotTruth {
+        id,
+        kind: robot_kind::TARGET,
+        color: color::RED,
+        mode: robot_mode::DRIVING,
+        position: [x, 5.0, 0.0],
+        ..Default::default()
+    };
+    let truth = |t: f32, xs: [f32; 2]| {
+        let mut m = Truth {
+            game_time: t,
+            robot_count: 2,
+            ..Default::default()
+        };
+        m.robots[0] = robot(0, xs[0]);
+        m.robots[1] = robot(1, xs[1]);
+        m
+    };
+    let est = |id: u32, x: f64, t: f64| Estimate {
+        id,
+        class: Class::Red,
+        status: Status::Confirmed,
+        mean: [x, 5.0, 0.0],
+        cov: [0.01, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.1],
+        speed: 0.33,
+        mode_probabilities: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        time_in_mode: 1.0,
+        last_seen: t,
+        components: 1,
+    };
+    let mut s = ukf::eval::RecordedScore::new(1.0);
+    let all = everywhere();
+    s.frame(&truth(1.0, [5.0, 8.0]), &[est(1, 5.1, 1.0), est(2, 8.0, 1.0)], &all);
+    // Track 1 now on robot 1; robot 0 picked up by a new track 3.
+    s.frame(&truth(1.1, [5.0, 8.0]), &[est(1, 8.05, 1.1), est(3, 5.0, 1.1)], &all);
+    let r = s.report();
+    assert_eq!(r.id_swaps, 1, "track 1 moved to robot 1: {r:?}");
+    assert_eq!(r.robot_id_changes, 2, "robot 0 to track 3, robot 1 to track 1: {r:?}");
+    // Coverage: robot 0 out of view, 0.2 m (2 σ) off: inside; then 0.3 m (3 σ): outside.
+    let none = Footprint { polygons: vec![] };
+    let mut c = ukf::eval::RecordedScore::new(1.0);
+    c.frame(&truth(2.0, [5.0, 8.0]), &[est(1, 5.0, 2.0)], &all);
+    c.frame(&truth(3.0, [5.2, 8.0]), &[est(1, 5.0, 2.0)], &none);
+    c.frame(&truth(4.0, [5.3, 8.0]), &[est(1, 5.0, 2.0)], &none);
+    let r = c.report();
+    assert_eq!(r.coverage_samples, 2);
+    assert!((r.coverage_95_gaussian - 0.5).abs() < 1e-12, "{r:?}");
+}
