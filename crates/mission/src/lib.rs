@@ -66,6 +66,15 @@ pub struct MissionConfig {
     /// Goals farther than this are flown facing them, so that the forward stereo pair
     /// (vision's only obstacle sensor) looks where the drone goes; nearer ones keep the yaw `[m]`.
     pub face_distance: f64,
+    /// Near goals of a top touch or a block within this of the obstacles' circle are flown
+    /// facing up the circle, where the obstacles come from (they drive clockwise), so that the
+    /// forward stereo pair sees one coming; 0 = off (near goals keep the yaw), the default:
+    /// at 1.5 m it cost 1.1 targets a game at perfect information (the yaw turns slow the
+    /// maneuvers' plans) `[m]`.
+    pub watch_band: f64,
+    /// How far up the circle the drone looks from such a goal: the arc length to the point it
+    /// faces `[m]`.
+    pub watch_distance: f64,
     /// Start landing this long before the game's end `[s]` (at most a tenth of the game).
     pub land_before_end: f64,
     /// Distance from every robot of the final landing point `[m]`.
@@ -90,6 +99,8 @@ impl Default for MissionConfig {
             bump_acceleration: 5.0,
             replan_period: 1.0,
             face_distance: 2.0,
+            watch_band: 0.0,
+            watch_distance: 3.5,
             land_before_end: 12.0,
             land_clearance: 1.5,
             goal_repeat: 1.0,
@@ -139,6 +150,8 @@ impl MissionConfig {
         );
         r("replan_period", self.replan_period, 0.05, 10.0, "s");
         r("face_distance", self.face_distance, 0.0, 30.0, "m");
+        r("watch_band", self.watch_band, 0.0, 20.0, "m");
+        r("watch_distance", self.watch_distance, 0.1, 30.0, "m");
         r("land_before_end", self.land_before_end, 0.0, 120.0, "s");
         r("land_clearance", self.land_clearance, 0.0, 10.0, "m");
         r("goal_repeat", self.goal_repeat, 0.05, 10.0, "s");
@@ -159,6 +172,27 @@ pub struct Field {
     pub size: f64,
     /// Game length `[s]`; the game starts at time 0 of the run's clock.
     pub game_length: f64,
+    /// Radius of the circle about the field's centre the obstacles drive clockwise on `[m]`.
+    pub obstacle_circle_radius: f64,
+}
+
+/// The yaw a near touch or block goal at `at` (world ENU `[m]`) is flown with: facing the point
+/// `watch_distance` up the obstacles' circle (counter-clockwise, where they come from) from the
+/// circle point nearest `at`, when `at` lies within `watch_band` of the circle; `None` otherwise
+/// (world ENU `[rad]`).
+pub fn watch_yaw(cfg: &MissionConfig, field: &Field, at: [f64; 2]) -> Option<f64> {
+    let r = field.obstacle_circle_radius;
+    if cfg.watch_band <= 0.0 || r <= 0.0 {
+        return None;
+    }
+    let c = field.size / 2.0;
+    let (dx, dy) = (at[0] - c, at[1] - c);
+    if (dx.hypot(dy) - r).abs() > cfg.watch_band {
+        return None;
+    }
+    let phi = dy.atan2(dx) + cfg.watch_distance / r;
+    let (ux, uy) = (c + r * phi.cos(), c + r * phi.sin());
+    Some((uy - at[1]).atan2(ux - at[0]))
 }
 
 /// How the mission went, for the run's summary.
@@ -1397,6 +1431,10 @@ impl Mission {
                     let yaw = keep.unwrap_or(want);
                     self.travel_yaw = Some(yaw);
                     yaw as f32
+                } else if matches!(g.action, action::TOUCH | action::BLOCK) {
+                    // Low near the obstacles' circle: watch where they come from.
+                    watch_yaw(&self.cfg, &self.field, [g.position[0], g.position[1]])
+                        .map_or(f32::NAN, |y| y as f32)
                 } else {
                     f32::NAN
                 }

@@ -44,6 +44,7 @@ fn field() -> Field {
     Field {
         size: 20.0,
         game_length: 600.0,
+        obstacle_circle_radius: 5.0,
     }
 }
 
@@ -260,7 +261,7 @@ fn far_goals_are_flown_facing_them_near_ones_hold_the_yaw() {
     let mut m = airborne();
     let mut t = 900 * MS;
     let mut pos = [0.5f32, 0.5, 0.15];
-    let (mut far, mut near) = (0, 0);
+    let (mut far, mut near, mut watched) = (0, 0, 0);
     while t < 120_000 * MS {
         t += 100 * MS;
         m.on_local(&local(t, pos));
@@ -280,7 +281,24 @@ fn far_goals_are_flown_facing_them_near_ones_hold_the_yaw() {
                 );
                 far += 1;
             } else if dist < MissionConfig::default().face_distance as f32 - 0.01 {
-                assert!(d.goal_yaw.is_nan(), "{d:?}");
+                // Near: the yaw held, except low maneuvers by the obstacles' circle, which
+                // watch up it.
+                let watch = matches!(d.action, action::TOUCH | action::BLOCK)
+                    .then(|| {
+                        mission::watch_yaw(
+                            &MissionConfig::default(),
+                            &field(),
+                            [f64::from(d.goal_position[0]), f64::from(d.goal_position[1])],
+                        )
+                    })
+                    .flatten();
+                match watch {
+                    Some(y) => {
+                        assert!((d.goal_yaw - y as f32).abs() < 1e-5, "{d:?} against {y}");
+                        watched += 1;
+                    }
+                    None => assert!(d.goal_yaw.is_nan(), "{d:?}"),
+                }
                 near += 1;
             }
             let step = 0.5f32.min(dist);
@@ -292,6 +310,34 @@ fn far_goals_are_flown_facing_them_near_ones_hold_the_yaw() {
         }
     }
     assert!(far > 0 && near > 0, "far {far}, near {near}");
+    eprintln!("far {far}, near {near}, watched {watched}");
+}
+
+/// The watch yaw by hand: from (15, 10), on the circle of 5 m about (10, 10) at angle 0, the
+/// point 3.5 m up it (counter-clockwise, against the obstacles' clockwise drive) is at angle
+/// 0.7 rad, (13.824, 13.221); the chord to it bisects the two tangents (the obstacles'
+/// headings there, angle − 90°: −90° and −49.9°), reversed. Off the band, none; off, none.
+#[test]
+fn a_maneuver_by_the_obstacle_circle_watches_up_it() {
+    let cfg = MissionConfig {
+        watch_band: 1.5,
+        ..MissionConfig::default()
+    };
+    let y = mission::watch_yaw(&cfg, &field(), [15.0, 10.0]).unwrap();
+    let want = (13.221_088_f64 - 10.0).atan2(13.824_211 - 15.0);
+    assert!((y - want).abs() < 1e-5, "{y} against {want}");
+    let bisector = 0.5 * ((-90.0_f64).to_radians() + (0.7_f64 - std::f64::consts::FRAC_PI_2));
+    assert!(
+        (y - (bisector + std::f64::consts::PI)).abs() < 1e-9,
+        "{y} against the bisector reversed {}",
+        bisector + std::f64::consts::PI
+    );
+    // 1.4 m inside the circle: in the band; at the centre and 2 m outside: not.
+    assert!(mission::watch_yaw(&cfg, &field(), [13.6, 10.0]).is_some());
+    assert!(mission::watch_yaw(&cfg, &field(), [10.0, 10.0]).is_none());
+    assert!(mission::watch_yaw(&cfg, &field(), [17.0, 10.0]).is_none());
+    // Off, the default.
+    assert!(mission::watch_yaw(&MissionConfig::default(), &field(), [15.0, 10.0]).is_none());
 }
 
 fn imu(t: u64, h: f32, z: f32) -> msgs::Imu {

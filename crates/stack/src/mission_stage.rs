@@ -28,6 +28,7 @@ impl MissionStage {
                 Field {
                     size: cfg.arena.size,
                     game_length: cfg.mission.duration,
+                    obstacle_circle_radius: cfg.arena.obstacle_circle_radius,
                 },
             ),
             last_ns: 0,
