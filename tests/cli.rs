@@ -1163,7 +1163,25 @@ fn traj_plans_waypoints_from_the_shell() {
             assert!((0.5 - 1e-3..=25.0 + 1e-3).contains(f), "{f}");
         }
     }
+    // With a horizontal limit: slower, and the reported peak within it.
+    let out = run_ok(m7().args([
+        "traj",
+        "--waypoints",
+        "2,2,2; 6,3,2.5; 8,8,2; 12,9,3; 15,14,2,90",
+        "--max-accel-xy",
+        "3",
+        "--json",
+    ]));
+    let k: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let hp = k["peak_horizontal_accel_mps2"].as_f64().unwrap();
+    assert!(hp <= 3.0 + 1e-9 && hp > 2.8, "{k}");
+    assert!(j["peak_horizontal_accel_mps2"].as_f64().unwrap() > 3.5, "{j}");
+    assert!(k["duration_s"].as_f64().unwrap() > d, "{k} against {j}");
     for (args, want) in [
+        (
+            vec!["--waypoints", "1,1,1; 5,1,1", "--max-accel-xy", "0"],
+            "--max-accel-xy must be a positive",
+        ),
         (vec!["--waypoints", "2,2,2; 2,2,2"], "same position"),
         (
             vec!["--waypoints", "2,2,2; 4,x,2"],

@@ -39,6 +39,10 @@ pub struct TrajArgs {
     /// Motor force band to plan within [N]: "MIN,MAX" [default: vehicle.toml's motor limits].
     #[arg(long, value_name = "MIN,MAX")]
     pub force_limits: Option<String>,
+    /// Largest horizontal specific thrust to plan within, |p̈_xy + k ṗ_xy| [m/s²] (the mission's
+    /// `[traj] max_accel_xy`) [default: only the force band limits it].
+    #[arg(long, value_name = "M/S2")]
+    pub max_accel_xy: Option<f64>,
     /// Start the search from this total time, spread over the segments by distance [s]
     /// (the seed paper started from 10 s).
     #[arg(long, value_name = "SECONDS")]
@@ -206,6 +210,12 @@ pub fn solve(a: &TrajArgs) -> Result<Solved> {
     if let Some(s) = &a.force_limits {
         opts.force_limits = Some(pair(s, "--force-limits")?);
     }
+    if let Some(a) = a.max_accel_xy {
+        if !(a.is_finite() && a > 0.0) {
+            bail!("--max-accel-xy must be a positive number of m/s², got {a}");
+        }
+        opts.max_horizontal_accel = Some(a);
+    }
     if let Some(t) = a.initial_time {
         if !(t.is_finite() && t > 0.0) {
             bail!("--initial-time must be a positive number of seconds, got {t}");
@@ -233,6 +243,7 @@ pub fn solve(a: &TrajArgs) -> Result<Solved> {
         "peak_motor_force_n": r.peak_motor_force,
         "min_motor_force_n": r.min_motor_force,
         "force_limits_n": r.force_limits,
+        "peak_horizontal_accel_mps2": r.peak_horizontal_accel,
         "verified_samples": r.verified_samples,
     });
     Ok(Solved {
