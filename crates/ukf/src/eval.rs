@@ -365,6 +365,15 @@ pub struct Evaluation {
     truth_offset: Option<f64>,
 }
 
+/// The root mean square of a `(sum of squares, count)`; NaN for none.
+fn rms(s: (f64, u64)) -> f64 {
+    if s.1 == 0 {
+        f64::NAN
+    } else {
+        (s.0 / s.1 as f64).sqrt()
+    }
+}
+
 /// Who is who: the identity bookkeeping of the scores (see the module notes), shared by
 /// [`Evaluation`] and [`RecordedScore`].
 #[derive(Debug, Clone, Default)]
@@ -569,13 +578,6 @@ impl RecordedScore {
 
     /// The scores so far.
     pub fn report(&self) -> RecordedReport {
-        let rms = |s: (f64, u64)| {
-            if s.1 == 0 {
-                f64::NAN
-            } else {
-                (s.0 / s.1 as f64).sqrt()
-            }
-        };
         let share = |s: (u64, u64)| {
             if s.1 == 0 {
                 f64::NAN
@@ -838,13 +840,6 @@ impl Evaluation {
 
     /// The scores so far; `truth_score` is the game's `(scored, lost)` targets.
     pub fn report(&self, truth_score: (u32, u32)) -> Report {
-        let rms = |s: (f64, u64)| {
-            if s.1 == 0 {
-                f64::NAN
-            } else {
-                (s.0 / s.1 as f64).sqrt()
-            }
-        };
         let period = self.tracker.config.period;
         let mut ratios = Vec::new();
         let mut k = 1.0;
