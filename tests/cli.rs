@@ -317,7 +317,10 @@ fn sigterm_finishes_the_log_and_exits_zero() {
     std::thread::spawn(move || {
         use std::io::BufRead;
         let mut tx = Some(tx);
-        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
             if line.contains("simulating")
                 && let Some(tx) = tx.take()
             {
@@ -1098,13 +1101,17 @@ fn sim_tracks_every_robot_it_sees_beside_the_truth() {
             .arg("--summary-json")
             .arg(&summary),
     );
-    let v: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     assert_eq!(v["frames"].as_u64(), Some(tracks.len() as u64), "{v}");
     let rmse = v["position_rmse_m"].as_f64().unwrap();
     assert!(rmse > 0.0 && rmse < 0.1, "{v}");
     assert!(v["in_view_matched"].as_f64().unwrap() > 0.8, "{v}");
-    for k in ["id_swaps", "robot_id_changes", "coverage_95_gaussian", "obstacle_rmse_m"] {
+    for k in [
+        "id_swaps",
+        "robot_id_changes",
+        "coverage_95_gaussian",
+        "obstacle_rmse_m",
+    ] {
         assert!(v[k].is_number(), "{k}: {v}");
     }
     // A log that is not there: a non-zero exit that names it.
@@ -1175,7 +1182,10 @@ fn traj_plans_waypoints_from_the_shell() {
     let k: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let hp = k["peak_horizontal_accel_mps2"].as_f64().unwrap();
     assert!(hp <= 3.0 + 1e-9 && hp > 2.8, "{k}");
-    assert!(j["peak_horizontal_accel_mps2"].as_f64().unwrap() > 3.5, "{j}");
+    assert!(
+        j["peak_horizontal_accel_mps2"].as_f64().unwrap() > 3.5,
+        "{j}"
+    );
     assert!(k["duration_s"].as_f64().unwrap() > d, "{k} against {j}");
     for (args, want) in [
         (

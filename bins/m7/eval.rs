@@ -389,11 +389,15 @@ fn tracking_log(a: &TrackingArgs, path: &std::path::Path) -> Result<()> {
         );
     }
     if tracks.is_empty() {
-        bail!("{} has no `tracks` topic: the tracker did not run", path.display());
+        bail!(
+            "{} has no `tracks` topic: the tracker did not run",
+            path.display()
+        );
     }
     let model = ukf::eval::DetectionModel::default()
         .footprint_model(&stack::tracking::detection_cameras(&cfg));
-    let mut score = ukf::eval::RecordedScore::new(cfg.mission.tracking.tracker(&cfg.arena).reacquire_after);
+    let mut score =
+        ukf::eval::RecordedScore::new(cfg.mission.tracking.tracker(&cfg.arena).reacquire_after);
     let mut k = 0;
     let mut skipped = 0u64;
     for m in &tracks {

@@ -544,11 +544,18 @@ fn a_horizontal_acceleration_limit_holds_on_finite_differences_and_binds() {
             t += 5e-3;
         }
         assert!(peak <= limit * 1.01, "{limit} m/s²: peak {peak}");
-        assert!(peak >= limit * 0.95, "{limit} m/s²: peak {peak}, the limit does not bind");
+        assert!(
+            peak >= limit * 0.95,
+            "{limit} m/s²: peak {peak}, the limit does not bind"
+        );
         assert!((r.peak_horizontal_accel - peak).abs() < 0.05 * limit);
     }
     // The unlimited plan goes past the tighter limit (so the test above can fail).
-    assert!(free.peak_horizontal_accel > 4.0 * 1.2, "{}", free.peak_horizontal_accel);
+    assert!(
+        free.peak_horizontal_accel > 4.0 * 1.2,
+        "{}",
+        free.peak_horizontal_accel
+    );
     // A start state that already needs more than the limit is refused with a reason.
     let opts = MinTimeOptions {
         max_horizontal_accel: Some(0.5),

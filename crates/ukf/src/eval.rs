@@ -568,7 +568,8 @@ impl RecordedScore {
                 let (a, b, c) = (e.cov[0], e.cov[1], e.cov[4]);
                 let det = a * c - b * b;
                 // χ²(2) at 95 %: 5.991.
-                let hit = det > 0.0 && (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det <= 5.991;
+                let hit =
+                    det > 0.0 && (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det <= 5.991;
                 self.coverage.1 += 1;
                 self.coverage.0 += hit as u64;
             }
@@ -724,9 +725,13 @@ impl Evaluation {
             .iter()
             .filter(|e| e.status == Status::Confirmed)
             .collect();
-        let matched =
-            self.ids
-                .match_frame(t, &robots, &live, footprint, self.tracker.config.reacquire_after);
+        let matched = self.ids.match_frame(
+            t,
+            &robots,
+            &live,
+            footprint,
+            self.tracker.config.reacquire_after,
+        );
         // Errors.
         let mut frame_sq = (0.0, 0u32);
         let check_coverage = self.frames.is_multiple_of(15);

@@ -429,7 +429,10 @@ fn the_recorded_score_agrees_with_the_evaluation_on_the_same_game() {
     eprintln!("{b:#?}");
     assert_eq!(a.id_swaps, b.id_swaps);
     assert_eq!(a.robot_id_changes, b.robot_id_changes);
-    assert!(b.robot_id_changes > 0, "the game must exercise the identities");
+    assert!(
+        b.robot_id_changes > 0,
+        "the game must exercise the identities"
+    );
     assert!(
         (a.position_rmse_m - b.position_rmse_m).abs() < 1e-9,
         "{} {}",
@@ -480,12 +483,23 @@ fn the_recorded_score_counts_a_swap_and_the_ellipse() {
     };
     let mut s = ukf::eval::RecordedScore::new(1.0);
     let all = everywhere();
-    s.frame(&truth(1.0, [5.0, 8.0]), &[est(1, 5.1, 1.0), est(2, 8.0, 1.0)], &all);
+    s.frame(
+        &truth(1.0, [5.0, 8.0]),
+        &[est(1, 5.1, 1.0), est(2, 8.0, 1.0)],
+        &all,
+    );
     // Track 1 now on robot 1; robot 0 picked up by a new track 3.
-    s.frame(&truth(1.1, [5.0, 8.0]), &[est(1, 8.05, 1.1), est(3, 5.0, 1.1)], &all);
+    s.frame(
+        &truth(1.1, [5.0, 8.0]),
+        &[est(1, 8.05, 1.1), est(3, 5.0, 1.1)],
+        &all,
+    );
     let r = s.report();
     assert_eq!(r.id_swaps, 1, "track 1 moved to robot 1: {r:?}");
-    assert_eq!(r.robot_id_changes, 2, "robot 0 to track 3, robot 1 to track 1: {r:?}");
+    assert_eq!(
+        r.robot_id_changes, 2,
+        "robot 0 to track 3, robot 1 to track 1: {r:?}"
+    );
     // Coverage: robot 0 out of view, 0.2 m (2 σ) off: inside; then 0.3 m (3 σ): outside.
     let none = Footprint { polygons: vec![] };
     let mut c = ukf::eval::RecordedScore::new(1.0);
