@@ -70,6 +70,7 @@ def plan(
     keep_out=None,
     margin: float = 0.3,
     force_limits=None,
+    max_accel_xy: float | None = None,
     initial_time: float | None = None,
     step: float = 0.01,
     config: Mapping[str, Any] | None = None,
@@ -84,7 +85,9 @@ def plan(
     (w, x, y, z), ``body_rate`` [rad/s], ``thrust`` [N], ``motor_forces`` [N]).
 
     ``keep_out``: rows of x, y, radius [m] (obstacle poles); ``altitude``: (floor, ceiling)
-    [m]; ``force_limits``: (min, max) [N]. A problem the planner cannot solve raises
+    [m]; ``force_limits``: (min, max) [N]; ``max_accel_xy``: the largest horizontal specific
+    thrust, |horizontal acceleration + drag per mass × horizontal velocity| [m/s²] (the
+    result's ``peak_horizontal_accel_mps2``; default: only the force band limits it). A problem the planner cannot solve raises
     :class:`m7.M7Error` with its reason.
     """
     summary, data, columns = _m7.traj_plan(
@@ -97,6 +100,7 @@ def plan(
         keep_out=None if keep_out is None else _rows(keep_out, (3,), "keep_out"),
         margin=float(margin),
         force_limits=_vec(force_limits, 2, "force_limits"),
+        max_accel_xy=None if max_accel_xy is None else float(max_accel_xy),
         initial_time=initial_time,
         step=float(step),
         config_dir=None if config_dir is None else os.fspath(config_dir),

@@ -46,3 +46,17 @@ def test_bad_problems_raise_with_the_reason():
         m7.traj.plan([[1, 2]], config_dir=ASSETS)
     with pytest.raises(m7.M7Error):
         m7.traj.plan([[1, 1, 1], [1, 1, 1]], force_limits=[5.0, 4.0], config_dir=ASSETS)
+
+
+def test_a_horizontal_limit_holds_on_the_samples():
+    # The same problem within 3 m/s² of horizontal specific thrust: slower, and on the samples
+    # |a_xy + k v_xy| <= 3 with k = linear_drag / mass from vehicle.toml (0.35 N s/m, 4.5 kg).
+    free = m7.traj.plan(WAYPOINTS, step=0.01, config_dir=ASSETS)
+    r = m7.traj.plan(WAYPOINTS, max_accel_xy=3.0, step=0.01, config_dir=ASSETS)
+    assert r["duration_s"] > free["duration_s"]
+    assert free["peak_horizontal_accel_mps2"] > 3.3
+    s = r["samples"]
+    k = 0.35 / 4.5
+    h = np.hypot(*(s["acceleration"][:, :2] + k * s["velocity"][:, :2]).T)
+    assert h.max() <= 3.0 + 1e-6 and h.max() > 2.8
+    assert abs(r["peak_horizontal_accel_mps2"] - h.max()) < 0.01

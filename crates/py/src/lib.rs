@@ -326,7 +326,7 @@ fn tempdir() -> std::io::Result<PathBuf> {
 /// "x,y,z[,yaw]; ..."). Returns (the `--json` summary as JSON text, the samples every
 /// `step` seconds as little-endian f64 rows of `columns`, `columns` comma-separated).
 #[pyfunction]
-#[pyo3(signature = (waypoints, start_velocity=None, end_velocity=None, free_end=false, altitude=None, unbounded=false, keep_out=None, margin=0.3, force_limits=None, initial_time=None, step=0.01, config_dir=None, overrides=Vec::new()))]
+#[pyo3(signature = (waypoints, start_velocity=None, end_velocity=None, free_end=false, altitude=None, unbounded=false, keep_out=None, margin=0.3, force_limits=None, max_accel_xy=None, initial_time=None, step=0.01, config_dir=None, overrides=Vec::new()))]
 #[allow(clippy::too_many_arguments)]
 fn traj_plan<'py>(
     py: Python<'py>,
@@ -339,6 +339,7 @@ fn traj_plan<'py>(
     keep_out: Option<String>,
     margin: f64,
     force_limits: Option<String>,
+    max_accel_xy: Option<f64>,
     initial_time: Option<f64>,
     step: f64,
     config_dir: Option<PathBuf>,
@@ -354,6 +355,7 @@ fn traj_plan<'py>(
         keep_out,
         margin,
         force_limits,
+        max_accel_xy,
         initial_time,
         json: true,
         csv: None,
