@@ -306,6 +306,8 @@ fn sigterm_finishes_the_log_and_exits_zero() {
             "--log",
         ])
         .arg(&log)
+        // Its "simulating" line is at info.
+        .env("M7_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
