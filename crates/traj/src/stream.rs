@@ -289,10 +289,16 @@ impl Streamer {
             ..MinTimeOptions::default()
         };
         // The closed form first; the QP with the altitude limits only where its curve leaves
-        // them (checked at 1 ms).
+        // them (checked at 1 ms). The band is widened to take in the start: an estimate a
+        // little under the floor on the pad (z = −0.02 m in a rendered game flown on the VIO)
+        // made every plan from there infeasible.
+        let altitude = self
+            .cfg
+            .altitude
+            .map(|[lo, hi]| [lo.min(p[2]), hi.max(p[2])]);
         let solve = |problem: Problem| {
             let mut result = plan_min_time(&problem, &self.model, &opts);
-            if let (Ok(r), Some(limits)) = (&result, self.cfg.altitude)
+            if let (Ok(r), Some(limits)) = (&result, altitude)
                 && !within_altitude(&r.trajectory, limits)
             {
                 let mut p = problem.clone();
@@ -626,6 +632,23 @@ mod tests {
         );
         assert!(wanders(&carried, p, goal, v), "east to {}", reach(&carried));
         assert!(!wanders(&rest, p, goal, v), "east to {}", reach(&rest));
+    }
+
+    #[test]
+    fn a_start_a_little_under_the_floor_still_plans() {
+        // The pad's estimate 2 cm under the floor (a rendered game flown on the VIO): the
+        // plan starts there, inside a band widened to take it in, and stays above it.
+        let mut s = streamer([2.0, 14.0]);
+        s.on_local(&local([0.5, 0.5, -0.02], 0));
+        s.on_decision(&goto([0.5, 0.5, 0.8]));
+        let (_, plan) = s.tick(0);
+        assert!(plan.is_some(), "{:?}", s.report());
+        assert_eq!(s.report().plan_failures, 0, "{:?}", s.report());
+        let (tr, _) = s.active().unwrap();
+        let lowest = (0..=(tr.duration() / 0.01) as usize)
+            .map(|k| tr.sample(k as f64 * 0.01).position[2])
+            .fold(f64::INFINITY, f64::min);
+        assert!(lowest >= -0.02 - 1e-6, "{lowest}");
     }
 
     #[test]
