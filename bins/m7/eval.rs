@@ -70,6 +70,15 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     }
 }
 
+/// The configuration of `--config-dir` (else the shipped one) with the `--set` overrides.
+fn load_config(config: &ConfigArgs) -> Result<Config> {
+    let dir = config
+        .config_dir
+        .clone()
+        .unwrap_or_else(config::default_dir);
+    Config::load(&dir, &config.overrides)
+}
+
 /// What every `m7 eval` command starts from: the configuration, the seeds (`--seed`, else
 /// `arena.seed`) and the checked duration (`--duration`, else `default_duration`) `[s]`.
 pub(crate) fn setup(
@@ -78,11 +87,7 @@ pub(crate) fn setup(
     duration: Option<f64>,
     default_duration: impl FnOnce(&Config) -> f64,
 ) -> Result<(Config, Vec<u64>, f64)> {
-    let dir = config
-        .config_dir
-        .clone()
-        .unwrap_or_else(config::default_dir);
-    let cfg = Config::load(&dir, &config.overrides)?;
+    let cfg = load_config(config)?;
     let duration = duration.unwrap_or_else(|| default_duration(&cfg));
     if !(duration.is_finite() && duration > 0.0) {
         bail!("--duration must be a positive number of seconds, got {duration}");
@@ -373,7 +378,7 @@ fn track_on_vision(
 /// newest `truth` at most 20 ms before it, in the target footprint (the `ukf` stage's, at the
 /// truth's drone pose); `ukf::eval::RecordedScore` explains the scores.
 fn tracking_log(a: &TrackingArgs, path: &std::path::Path) -> Result<()> {
-    let (cfg, _, _) = setup(&a.config, &[], Some(1.0), |_| 1.0)?;
+    let cfg = load_config(&a.config)?;
     let reader = log::LogReader::open(path)
         .with_context(|| format!("cannot read the log {}", path.display()))?;
     let truth = reader

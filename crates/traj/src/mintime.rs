@@ -138,7 +138,7 @@ pub fn verify_with(
         while k <= n {
             let taus: [f64; 4] = std::array::from_fn(|l| ((k + l).min(n) as f64 * step).min(d));
             let (t, yr, sc) = seg.at_x4(taus);
-            let hor: [f64; 4] = std::array::from_fn(|l| t[0].x.extract(l).hypot(t[0].y.extract(l)));
+            let hor = horizontal_x4(&t);
             let forces = model.motor_forces_x4(t, yr, sc);
             for (l, f) in forces.iter().enumerate() {
                 if k + l > n {
@@ -182,6 +182,11 @@ pub fn verify_with(
     v
 }
 
+/// The horizontal specific thrust `|t_xy|` of four lanes of `ForceEval::at_x4`'s `t` `[m/s²]`.
+fn horizontal_x4(t: &[nalgebra::Vector3<simba::simd::WideF64x4>; 3]) -> [f64; 4] {
+    std::array::from_fn(|l| t[0].x.extract(l).hypot(t[0].y.extract(l)))
+}
+
 /// Worst motor excursion from hover per segment, as a fraction of the room to the limit
 /// (≤ 1 is within limits): the largest of `n` samples, refined around it (the peak usually
 /// falls between samples).
@@ -212,16 +217,13 @@ fn excursions(
                 None => e,
             }
         };
-        let horizontal = |t: &[nalgebra::Vector3<simba::simd::WideF64x4>; 3]| -> [f64; 4] {
-            std::array::from_fn(|l| t[0].x.extract(l).hypot(t[0].y.extract(l)))
-        };
         let dt = d / (n - 1) as f64;
         let (mut best, mut best_k) = (f64::NEG_INFINITY, 0);
         let mut k = 0;
         while k < n {
             let taus: [f64; 4] = std::array::from_fn(|l| dt * (k + l).min(n - 1) as f64);
             let (t, yr, sc) = seg.at_x4(taus);
-            let hor = horizontal(&t);
+            let hor = horizontal_x4(&t);
             for (l, f) in model.motor_forces_x4(t, yr, sc).iter().enumerate() {
                 let e = excursion(f, hor[l]);
                 if k + l < n && e > best {
@@ -240,7 +242,7 @@ fn excursions(
             let w = (b - a) / 5.0;
             let taus: [f64; 4] = std::array::from_fn(|l| a + w * (l + 1) as f64);
             let (t, yr, sc) = seg.at_x4(taus);
-            let hor = horizontal(&t);
+            let hor = horizontal_x4(&t);
             let (mut bl, mut be) = (0, f64::NEG_INFINITY);
             for (l, f) in model.motor_forces_x4(t, yr, sc).iter().enumerate() {
                 let e = excursion(f, hor[l]);

@@ -19,6 +19,13 @@ fn rig_cameras() -> Vec<camera::CameraModel> {
         .collect()
 }
 
+/// A Mission 7 arena of `seed` without the drone (its robots alone).
+fn passive_arena(seed: u64) -> Arena {
+    let mut cfg = ArenaConfig::mission7(seed);
+    cfg.drone = false;
+    Arena::new(cfg)
+}
+
 /// The whole field in view.
 fn everywhere() -> Footprint {
     Footprint {
@@ -29,9 +36,7 @@ fn everywhere() -> Footprint {
 #[test]
 fn a_simulated_game_is_tracked_to_the_position_phase_and_coverage_targets() {
     let seed = 3;
-    let mut cfg = ArenaConfig::mission7(seed);
-    cfg.drone = false;
-    let mut arena = Arena::new(cfg);
+    let mut arena = passive_arena(seed);
     let tracker = Tracker::new(TrackerConfig::mission7(), 0.0);
     let mut ev = Evaluation::new(tracker, rig_cameras(), seed);
     ev.run(600.0, |t_ns| {
@@ -286,9 +291,7 @@ fn obstacles_expected_at_the_rules_start_are_predicted_along_their_circle_unseen
     // them around their circle (the simulator's obstacles, nobody in their way: the targets
     // are on the field too, and an obstacle stops when it bumps one).
     let seed = 5;
-    let mut cfg = ArenaConfig::mission7(seed);
-    cfg.drone = false;
-    let mut arena = Arena::new(cfg);
+    let mut arena = passive_arena(seed);
     let truth0 = arena.truth();
     let starts: Vec<[f64; 2]> = truth0.robots[..truth0.robot_count as usize]
         .iter()
@@ -342,9 +345,7 @@ fn a_known_timer_start_is_the_phase_from_the_first_instant_and_stays_it() {
     // A simulated game seen everywhere: told the rules' start (the timer starts with the
     // game), the tracker knows the phase at once and keeps it through the spins it sees.
     let seed = 3;
-    let mut cfg = ArenaConfig::mission7(seed);
-    cfg.drone = false;
-    let mut arena = Arena::new(cfg);
+    let mut arena = passive_arena(seed);
     let mut told = Tracker::new(TrackerConfig::mission7(), 0.0);
     told.know_timer_offset(0.0, 0.01);
     assert_eq!(told.timer_offset(), Some((0.0, 0.01)));
@@ -402,9 +403,7 @@ fn a_known_timer_start_is_the_phase_from_the_first_instant_and_stays_it() {
 #[test]
 fn the_recorded_score_agrees_with_the_evaluation_on_the_same_game() {
     let seed = 3;
-    let mut cfg = ArenaConfig::mission7(seed);
-    cfg.drone = false;
-    let mut arena = Arena::new(cfg);
+    let mut arena = passive_arena(seed);
     let cams = rig_cameras();
     let tracker = Tracker::new(TrackerConfig::mission7(), 0.0);
     let reacquire = tracker.config.reacquire_after;
