@@ -709,22 +709,35 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
         } else {
             1.0
         };
-        // Revisit a stale track: fly to where it is in view (`view_distance` short of its
+        // Revisit a stale track: fly to where it is in view (`view_distance` from its
         // predicted position, on the line from the drone), worth the chance of finding it
         // there: the share of its belief within `view_radius` of the predicted position.
+        // Nearer than that, the drone backs off to the view distance: the oblique cameras see
+        // nothing under it, and a revisit that held the drone over the prediction never saw
+        // it and never ended (seed 62: 170 s hovering over a track of a robot gone).
         if tg.age > cfg.stale_after {
             candidates += 1;
-            let d = (tg.position[0] - sit.drone[0]).hypot(tg.position[1] - sit.drone[1]);
-            let aim = if d > cfg.view_distance {
-                let f = (d - cfg.view_distance) / d;
-                [
-                    sit.drone[0] + f * (tg.position[0] - sit.drone[0]),
-                    sit.drone[1] + f * (tg.position[1] - sit.drone[1]),
-                ]
+            let (dx, dy) = (tg.position[0] - sit.drone[0], tg.position[1] - sit.drone[1]);
+            let d = dx.hypot(dy);
+            let (ux, uy) = if d > 1e-3 {
+                (dx / d, dy / d)
             } else {
-                [sit.drone[0], sit.drone[1]]
+                // Right over it: back off toward the field's centre.
+                let c = 0.5 * sit.field_size;
+                let (cx, cy) = (tg.position[0] - c, tg.position[1] - c);
+                let n = cx.hypot(cy);
+                if n > 1e-3 {
+                    (cx / n, cy / n)
+                } else {
+                    (1.0, 0.0)
+                }
             };
-            let dur = flight_time(cfg, (d - cfg.view_distance).max(0.0));
+            let inside = |x: f64| x.clamp(0.5, (sit.field_size - 0.5).max(0.5));
+            let aim = [
+                inside(tg.position[0] - cfg.view_distance * ux),
+                inside(tg.position[1] - cfg.view_distance * uy),
+            ];
+            let dur = flight_time(cfg, (d - cfg.view_distance).abs());
             let found = found_probability(cfg, tg);
             let gain = cfg.revisit_weight * (tg.age / 20.0).min(1.0) * found;
             consider(

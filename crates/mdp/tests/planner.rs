@@ -286,6 +286,31 @@ fn a_stale_track_is_revisited_from_the_view_distance_worth_its_chance_of_being_f
     assert_eq!(ch.action, Action::Revisit { target: 5 }, "{ch:?}");
     assert!((ch.aim[0] - (14.0 - c.view_distance)).abs() < 1e-9 && (ch.aim[1] - 8.0).abs() < 1e-9);
     assert!((ch.gain - c.revisit_weight * mdp::found_probability(&c, &tg)).abs() < 1e-12);
+    // Nearer than the view distance (0.5 m west of it), or right over it: the revisit backs
+    // off to the view distance, where the cameras see it (they see nothing under the drone).
+    for (drone, back) in [
+        ([13.5, 8.0], [14.0 - c.view_distance, 8.0]),
+        ([14.0, 8.0], {
+            // Toward the field's centre (10, 10).
+            let n = 4f64.hypot(2.0);
+            [
+                14.0 - c.view_distance * 4.0 / n,
+                8.0 + c.view_distance * 2.0 / n,
+            ]
+        }),
+    ] {
+        sit.drone = [drone[0], drone[1], 1.0];
+        let ch = decide(&c, &sit);
+        assert_eq!(ch.action, Action::Revisit { target: 5 }, "{ch:?}");
+        let off = (ch.aim[0] - tg.position[0]).hypot(ch.aim[1] - tg.position[1]);
+        assert!((off - c.view_distance).abs() < 1e-9, "{ch:?}");
+        assert!(
+            (ch.aim[0] - back[0]).abs() < 1e-9 && (ch.aim[1] - back[1]).abs() < 1e-9,
+            "{ch:?}"
+        );
+        assert!(ch.duration > 0.0, "{ch:?}");
+    }
+    sit.drone = [8.0, 8.0, 1.0];
     // A wide belief is worth less than a narrow one.
     let mut wide = tg.clone();
     wide.covariance = [[9.0, 0.0, 0.0], [0.0, 9.0, 0.0], [0.0, 0.0, 0.01]];

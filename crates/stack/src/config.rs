@@ -126,6 +126,12 @@ pub struct TrackingSettings {
     pub stale_gate: f64,
     /// Detections that confirm a new track `[-]`.
     pub confirm_hits: u32,
+    /// A stale obstacle track with a predicted σ above this takes no detection directly:
+    /// a pole found again re-identifies it through a confirmed tentative track `[m]`.
+    pub obstacle_direct_sigma: f64,
+    /// A target missed in view 3 frames in a row widens by this σ per further missed frame
+    /// (negative information; 0 = off) `[m]`.
+    pub miss_spread: f64,
     /// Start with a confirmed track for each obstacle where the rules place them at the
     /// game's start (equally spaced on `arena.toml`'s obstacle circle): a pole the stereo pair
     /// has not seen yet is still predicted, not unknown.
@@ -150,6 +156,8 @@ impl TrackingSettings {
         t.gate = self.gate;
         t.stale_gate = self.stale_gate;
         t.confirm_hits = self.confirm_hits;
+        t.obstacle_direct_sigma = self.obstacle_direct_sigma;
+        t.miss_spread = self.miss_spread;
         t
     }
 }
@@ -792,6 +800,22 @@ impl Config {
             0.1,
             100.0,
             "",
+        );
+        c.range(
+            "mission",
+            "tracking.obstacle_direct_sigma",
+            tr.obstacle_direct_sigma,
+            0.05,
+            100.0,
+            "m",
+        );
+        c.range(
+            "mission",
+            "tracking.miss_spread",
+            tr.miss_spread,
+            0.0,
+            5.0,
+            "m",
         );
         c.range(
             "mission",

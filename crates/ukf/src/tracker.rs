@@ -272,7 +272,31 @@ pub struct TrackerConfig {
     pub spin_start_sigma: f64,
     /// The obstacle model.
     pub obstacle: ObstacleModel,
+    /// A stale obstacle track (not detected for `reacquire_after`) whose predicted position
+    /// σ (worst axis) exceeds this takes no detection directly: its angle on the circle is
+    /// too uncertain for the UKF's update (one false alarm 2 m from a track 170 s unseen
+    /// moved it a quarter circle the other way, and the pole it had lost hit the drone), and
+    /// its gate too wide to tell a false alarm from the pole. A pole found again then starts a
+    /// tentative track, whose `confirm_hits` detections re-identify a stale one `[m]`.
+    pub obstacle_direct_sigma: f64,
+    /// Negative information beyond the mixture's weights: a target whose whole mixture has
+    /// been in the footprint on the field for [`miss_run`] frames since its last detection
+    /// is not where the mixture says, and its published estimate ([`Tracker::estimates`];
+    /// not the mixture association uses) widens by this σ per further such frame (to 5 m). A phantom track then loses its value to the planner instead of holding the drone
+    /// over it; 0 = off `[m]`.
+    pub miss_spread: f64,
 }
+
+/// Consecutive in-view misses before [`TrackerConfig::miss_spread`] widens a target: the
+/// fewest that a robot really there is missed in a row with probability under 1e-5 at the
+/// configured detection probability (5 at 0.9, 3 at 0.99) `[-]`.
+pub fn miss_run(detection_probability: f64) -> u32 {
+    let q = (1.0 - detection_probability).clamp(1e-9, 0.999);
+    ((1e-5f64).ln() / q.ln()).ceil().clamp(1.0, 1000.0) as u32
+}
+
+/// Largest position variance [`TrackerConfig::miss_spread`] widens a component to `[m²]`.
+const MISS_SPREAD_MAX_VAR: f64 = 25.0;
 
 impl TrackerConfig {
     /// The Mission 7 arena and the competition firmware (`../shared/design.md`) with the
@@ -324,6 +348,8 @@ impl TrackerConfig {
             retire_probability: 0.95,
             spin_start_sigma: 0.08,
             obstacle: ObstacleModel::mission7([c, c], 0.10),
+            obstacle_direct_sigma: 1.0,
+            miss_spread: 0.3,
         }
     }
 }
@@ -375,6 +401,8 @@ pub struct Track {
     last_branch: f64,
     /// Where it was last detected, world ENU `[m]`.
     seen_at: [f64; 2],
+    /// Frames in a row its whole mixture was in the footprint and not detected `[-]`.
+    missed: u32,
 }
 
 /// A published estimate of one track.
@@ -711,6 +739,7 @@ impl Tracker {
                 acquired: t,
                 last_branch: t,
                 seen_at: p,
+                missed: 0,
             });
             self.next_id += 1;
             self.counters.confirmed += 1;
@@ -1052,6 +1081,9 @@ impl Tracker {
                 self.config.gate
             };
             miss[k] = at(&mut terms, &|_| gate);
+            if self.too_wide_for_direct(&self.tracks[i]) {
+                continue;
+            }
             for (c, &j) in free.iter().enumerate() {
                 let d = dets[j];
                 let z = Vector2::new(d.position[0], d.position[1]);
@@ -1069,6 +1101,18 @@ impl Tracker {
             .into_iter()
             .map(|a| a.map(|c| free[c]))
             .collect()
+    }
+
+    /// A stale obstacle track too uncertain to take a detection directly
+    /// ([`TrackerConfig::obstacle_direct_sigma`]).
+    fn too_wide_for_direct(&self, tr: &Track) -> bool {
+        if tr.obstacle.is_none() || self.t - tr.last_seen < self.config.reacquire_after {
+            return false;
+        }
+        let (_, p) = self.predicted_position(tr);
+        let l = 0.5 * (p[(0, 0)] + p[(1, 1)])
+            + (0.25 * (p[(0, 0)] - p[(1, 1)]).powi(2) + p[(0, 1)] * p[(1, 0)]).sqrt();
+        !(l.is_finite() && l <= self.config.obstacle_direct_sigma.powi(2))
     }
 
     /// Each component's `(weight, predicted position, innovation covariance)` with
@@ -1126,6 +1170,7 @@ impl Tracker {
         let unseen = t - tr.last_seen;
         tr.last_seen = t;
         tr.seen_at = z;
+        tr.missed = 0;
         if let Some(f) = &mut tr.obstacle {
             f.r = DMatrix::from_column_slice(2, 2, r.as_slice());
             let _ = self.config.obstacle.update_repaired(f, z);
@@ -1180,12 +1225,33 @@ impl Tracker {
 
     fn miss(&mut self, i: usize, footprint: &Footprint) {
         let pd = self.config.detection_probability;
+        let size = self.config.field_size;
         let tr = &mut self.tracks[i];
         if tr.obstacle.is_some() {
             return;
         }
-        for c in &mut tr.components {
-            if footprint.contains([c.mean[0], c.mean[1]]) {
+        let inside: Vec<bool> = tr
+            .components
+            .iter()
+            .map(|c| footprint.contains([c.mean[0], c.mean[1]]))
+            .collect();
+        let w_in: f64 = tr
+            .components
+            .iter()
+            .zip(&inside)
+            .filter(|(_, i)| **i)
+            .map(|(c, _)| c.weight)
+            .sum();
+        let total: f64 = tr.components.iter().map(|c| c.weight).sum();
+        // Counted while the whole mixture is in view on the field (a robot gone over an edge
+        // is not seen either); kept while out of view, reset by a detection.
+        let (pm, _) = position_moments(&tr.components);
+        let on_field = (0..2).all(|a| (0.0..=size).contains(&pm[a]));
+        if total > 0.0 && w_in >= 0.9 * total && on_field {
+            tr.missed = tr.missed.saturating_add(1);
+        }
+        for (c, &inside) in tr.components.iter_mut().zip(&inside) {
+            if inside {
                 c.weight *= 1.0 - pd;
             }
         }
@@ -1222,6 +1288,7 @@ impl Tracker {
             acquired: t,
             last_branch: t,
             seen_at: d.position,
+            missed: 0,
         });
     }
 
@@ -1320,11 +1387,9 @@ impl Tracker {
                 {
                     continue;
                 }
-                let score = if x.obstacle.is_some() {
-                    let (mu, p) = self.predicted_position(x);
-                    let s = p + p_new + extra.fixed_view::<2, 2>(0, 0);
-                    let d2 = mahalanobis2(&s, &(m - mu));
-                    0.5 * d2 + (std::f64::consts::TAU * s.determinant().max(1e-300).sqrt()).ln()
+                let score = if let (Some(fo), Some(fnew)) = (&x.obstacle, &self.tracks[i].obstacle)
+                {
+                    obstacle_match_score(fo, fnew, 0.0625)
                 } else {
                     mixture_overlap(&x.components, &self.tracks[i].components, &extra)
                 };
@@ -1498,6 +1563,20 @@ impl Tracker {
             cov[6 + a] = pxh[a] / w;
         }
         cov[8] = ph / w;
+        // Missed in view since its last detection: the robot is not where the mixture says,
+        // which its Gaussians cannot hold; the published belief widens (the mixture, which
+        // association uses, does not: widened, it took other robots' detections, 0 → 3 swaps
+        // in the evaluation game).
+        let run = miss_run(self.config.detection_probability);
+        if tr.missed >= run
+            && self.config.miss_spread > 0.0
+            && !matches!(tr.status, Status::Retired(_))
+        {
+            let extra = self.config.miss_spread.powi(2) * f64::from(tr.missed - run + 1);
+            for k in [0, 4] {
+                cov[k] = cov[k].max((cov[k] + extra).min(MISS_SPREAD_MAX_VAR));
+            }
+        }
         let mut tim = [0.0f64; 7];
         if !matches!(tr.status, Status::Retired(_)) {
             let offset = self.timer_offset().map(|o| o.0);
@@ -1626,6 +1705,30 @@ fn in_noise_window(cfg: &TrackerConfig, t: f64, offset: f64) -> bool {
     since < cfg.noise_duration
         && (k as f64 * cfg.noise_period).rem_euclid(cfg.period) > 1e-6
         && k > 0
+}
+
+/// How unlikely it is that obstacle filters `old` and `new` follow one pole: the negative log
+/// density of their difference in the circle's own coordinates, the angle as a wrapped normal
+/// (a Gaussian in x, y puts a track unseen for minutes, its angle spread over the circle, at
+/// the circle's centre), the radius as a normal, with `extra` `[m²]` of unmodelled motion
+/// along and across the circle. Lower is likelier; the scale matches a 2-D position density
+/// up to a term common to every candidate.
+pub(crate) fn obstacle_match_score(old: &Ukf, new: &Ukf, extra: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let r = new.x[1].max(0.5);
+    let s_a = (old.p[(0, 0)] + new.p[(0, 0)] + extra / (r * r)).max(1e-12);
+    let s_r = (old.p[(1, 1)] + new.p[(1, 1)] + extra).max(1e-12);
+    let da = (new.x[0] - old.x[0] + PI).rem_euclid(TAU) - PI;
+    let dr = new.x[1] - old.x[1];
+    let wrapped: f64 = (-3..=3)
+        .map(|k| {
+            let d = da + TAU * f64::from(k);
+            (-0.5 * d * d / s_a).exp() / (TAU * s_a).sqrt()
+        })
+        .sum::<f64>()
+        .max(1e-300);
+    // Per metre along the circle: the angle's density over the radius.
+    -(wrapped / r).ln() + 0.5 * dr * dr / s_r + 0.5 * (TAU * s_r).ln()
 }
 
 fn obstacle_position(model: &ObstacleModel, f: &Ukf) -> (Vector2<f64>, Matrix2<f64>) {
@@ -2056,6 +2159,7 @@ mod tests {
             acquired: 0.0,
             last_branch: 0.0,
             seen_at: [0.0; 2],
+            missed: 0,
         });
         tr.fuse(0, [3.3, 4.1], Matrix2::identity() * 0.01);
         let c = &tr.tracks[0].components[0];

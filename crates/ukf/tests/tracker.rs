@@ -509,3 +509,174 @@ fn the_recorded_score_counts_a_swap_and_the_ellipse() {
     assert_eq!(r.coverage_samples, 2);
     assert!((r.coverage_95_gaussian - 0.5).abs() < 1e-12, "{r:?}");
 }
+
+/// The four obstacle tracks the rules' start gives, run for `unseen` `[s]` at 10 Hz: the
+/// first never detected, the other three detected every frame where they are predicted (as
+/// the stereo pair keeps seeing them), so only the first is stale.
+fn one_obstacle_unseen(cfg: TrackerConfig, unseen: f64) -> Tracker {
+    let starts: Vec<[f64; 2]> = (0..4)
+        .map(|k| {
+            let a = f64::from(k) * std::f64::consts::FRAC_PI_2;
+            [10.0 + 5.0 * a.cos(), 10.0 + 5.0 * a.sin()]
+        })
+        .collect();
+    let mut tr = Tracker::new(cfg, 0.0);
+    tr.expect_obstacles(&starts);
+    for _ in 0..(unseen * 10.0).round() as u32 {
+        step_obstacles(&mut tr, &[]);
+    }
+    tr
+}
+
+/// 0.1 s on: the obstacle tracks but the lowest id detected at their predicted positions,
+/// plus `extra`.
+fn step_obstacles(tr: &mut Tracker, extra: &[Detection]) {
+    tr.predict(0.1);
+    let first = obstacle_means(tr)[0].0;
+    let mut d: Vec<Detection> = obstacle_means(tr)
+        .iter()
+        .filter(|x| x.0 != first)
+        .map(|x| pole(x.1))
+        .collect();
+    d.extend_from_slice(extra);
+    tr.update(Frame {
+        detections: &d,
+        footprint: &Footprint::empty(),
+        classes: &[Class::Obstacle],
+    });
+}
+
+fn obstacle_means(tr: &Tracker) -> Vec<(u32, [f64; 2], f64)> {
+    let mut v: Vec<_> = tr
+        .estimates()
+        .iter()
+        .filter(|e| e.class == Class::Obstacle)
+        .map(|e| (e.id, [e.mean[0], e.mean[1]], e.cov[0].max(e.cov[4]).sqrt()))
+        .collect();
+    v.sort_by_key(|x| x.0);
+    v
+}
+
+fn pole(p: [f64; 2]) -> Detection {
+    Detection {
+        class: Class::Obstacle,
+        position: p,
+        covariance: [0.0121, 0.0, 0.0, 0.0121],
+    }
+}
+
+#[test]
+fn a_false_alarm_beside_an_obstacle_lost_for_minutes_leaves_it_and_the_pole_seen_again_takes_it() {
+    // 170 s unseen: the first obstacle track's angle is spread over metres of its circle.
+    let unseen = 170.0;
+    let on_circle = |a: f64| [10.0 + 5.0 * a.cos(), 10.0 + 5.0 * a.sin()];
+    let angle = |p: [f64; 2]| (p[1] - 10.0).atan2(p[0] - 10.0);
+    let run = |direct_sigma: f64| {
+        let mut cfg = TrackerConfig::mission7();
+        cfg.obstacle_direct_sigma = direct_sigma;
+        let mut tr = one_obstacle_unseen(cfg.clone(), unseen);
+        let mut twin = one_obstacle_unseen(cfg, unseen);
+        let lost = obstacle_means(&tr)[0];
+        assert!(lost.2 > 1.5, "{lost:?}");
+        // One false alarm on the circle 1.5 m (arc) from its mean's angle.
+        let fa = pole(on_circle(angle(lost.1) + 1.5 / 5.0));
+        step_obstacles(&mut tr, &[fa]);
+        step_obstacles(&mut twin, &[]);
+        let moved = obstacle_means(&tr)
+            .iter()
+            .zip(&obstacle_means(&twin))
+            .map(|(a, b)| (a.1[0] - b.1[0]).hypot(a.1[1] - b.1[1]))
+            .fold(0.0, f64::max);
+        (tr, moved)
+    };
+    let (_, moved_before) = run(100.0);
+    assert!(
+        moved_before > 0.5,
+        "taken directly, as before, the false alarm moves the track ({moved_before} m)"
+    );
+    let (mut tr, moved) = run(1.0);
+    assert!(moved < 1e-9, "a single false alarm moved a track {moved} m");
+    // The pole itself seen again, 40° (3.5 m) up its circle from the lost track's mean:
+    // six detections at 10 Hz as it drives on re-identify the lost track, at the pole.
+    let before = obstacle_means(&tr);
+    let a0 = angle(before[0].1) + 40f64.to_radians();
+    let mut p = [0.0; 2];
+    for k in 0..6 {
+        p = on_circle(a0 - 0.33 / 5.0 * 0.1 * f64::from(k));
+        step_obstacles(&mut tr, &[pole(p)]);
+    }
+    let now = obstacle_means(&tr);
+    assert_eq!(now.len(), 4, "{now:?}");
+    let on_pole: Vec<_> = now
+        .iter()
+        .filter(|x| (x.1[0] - p[0]).hypot(x.1[1] - p[1]) < 0.3)
+        .collect();
+    assert_eq!(on_pole.len(), 1, "one track on the pole: {now:?}");
+    // The three seen all along keep their identities.
+    for b in &before[1..] {
+        assert!(now.iter().any(|x| x.0 == b.0), "{b:?} kept: {now:?}");
+    }
+}
+
+#[test]
+fn a_target_missed_in_view_frame_after_frame_widens_and_a_detection_narrows_it_again() {
+    let run = |spread: f64| {
+        let mut cfg = TrackerConfig::mission7();
+        cfg.miss_spread = spread;
+        let mut tr = Tracker::new(cfg, 0.0);
+        let all = everywhere();
+        let red = |x: f64| Detection {
+            class: Class::Red,
+            position: [x, 10.0],
+            covariance: [4e-4, 0.0, 0.0, 4e-4],
+        };
+        // Driving east at 0.33 m/s, seen for 3 s.
+        for k in 0..30 {
+            tr.predict(0.1);
+            tr.update(Frame {
+                detections: &[red(5.0 + 0.033 * f64::from(k))],
+                footprint: &all,
+                classes: &[Class::Red, Class::Green],
+            });
+        }
+        let var = |tr: &Tracker| {
+            let e = tr.estimates();
+            let e = e.iter().find(|e| e.class == Class::Red).expect("the track");
+            e.cov[0].max(e.cov[4])
+        };
+        // In view and not detected: 4 frames (at P_d 0.9 a robot there is missed so), then 12
+        // more.
+        let mut seen = Vec::new();
+        for k in 0..16 {
+            tr.predict(0.1);
+            tr.update(Frame {
+                detections: &[],
+                footprint: &all,
+                classes: &[Class::Red, Class::Green],
+            });
+            if k == 3 || k == 15 {
+                seen.push(var(&tr));
+            }
+        }
+        // Found again where it drove to.
+        tr.predict(0.1);
+        tr.update(Frame {
+            detections: &[red(5.0 + 0.033 * 46.0)],
+            footprint: &all,
+            classes: &[Class::Red, Class::Green],
+        });
+        (seen[0], seen[1], var(&tr))
+    };
+    let (two_off, many_off, found_off) = run(0.0);
+    let (two, many, found) = run(0.3);
+    assert!(
+        (two - two_off).abs() < 1e-12,
+        "four misses change nothing: {two} vs {two_off}"
+    );
+    // Misses 5..16 widen by 0.3² each (12 × 0.09 = 1.08 m² beyond the prediction).
+    assert!(
+        many > many_off + 1.0 && many < many_off + 1.1,
+        "{many} vs {many_off} without the spread"
+    );
+    assert!(found < 0.01 && found_off < 0.01, "{found}, {found_off}");
+}
