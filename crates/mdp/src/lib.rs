@@ -73,6 +73,13 @@ pub struct PlannerConfig {
     /// Standard deviations of an obstacle track's position added to every clearance from it
     /// (at most `MAX_CLEARANCE_MARGIN`) `[-]`.
     pub clearance_sigmas: f64,
+    /// An obstacle track's position is also kept clear of along its circle ([`plausible_arc`]):
+    /// this many σ of its angle either side of its mean; 0 = off `[-]`.
+    pub arc_sigmas: f64,
+    /// …and behind it (counter-clockwise, where it comes from) by the road it may have lost
+    /// standing against something since its last detection: `robot_speed` × its age, at
+    /// most this `[m]`.
+    pub stop_lag: f64,
     /// Value of a target lost over a non-green edge `[-]` (negative of).
     pub loss_penalty: f64,
     /// Value of a field's length of northward progress `[-]`.
@@ -119,6 +126,8 @@ impl Default for PlannerConfig {
             touch_reach: 0.3,
             clearance: 1.5,
             clearance_sigmas: 1.0,
+            arc_sigmas: 2.0,
+            stop_lag: 3.0,
             loss_penalty: 1.0,
             progress_weight: 1.0,
             heading_diffusion: 0.002,
@@ -173,6 +182,8 @@ impl PlannerConfig {
         r("touch_reach", self.touch_reach, 0.01, 3.0, "m");
         r("clearance", self.clearance, 0.0, 10.0, "m");
         r("clearance_sigmas", self.clearance_sigmas, 0.0, 10.0, "");
+        r("arc_sigmas", self.arc_sigmas, 0.0, 10.0, "");
+        r("stop_lag", self.stop_lag, 0.0, 30.0, "m");
         r("loss_penalty", self.loss_penalty, 0.0, 100.0, "");
         r("progress_weight", self.progress_weight, 0.0, 100.0, "");
         r(
@@ -234,10 +245,87 @@ pub struct Obstacle {
     /// worst axis, at most `MAX_CLEARANCE_MARGIN` `[m]` (a track seen long ago, or only ever
     /// predicted from the rules' start, is kept farther from).
     pub margin: f64,
+    /// σ of its angle on its circle about the field's centre (the tracker's) `[rad]`.
+    pub angle_sigma: f64,
+    /// Time since its last detection (infinite: never detected) `[s]`.
+    pub age: f64,
 }
 
 /// The most an obstacle's uncertainty adds to a clearance `[m]`.
 pub const MAX_CLEARANCE_MARGIN: f64 = 2.0;
+
+/// Most points [`plausible_arc`] puts on one obstacle's arc `[-]`.
+const ARC_POINTS: usize = 24;
+
+/// Where else on its circle (about `centre`, nominal `radius`, world ENU `[m]`) obstacle `o`
+/// may be: points every metre (or the arc over [`ARC_POINTS`]) of the arc from `arc_sigmas`
+/// σ of its angle ahead of its mean (clockwise, the way it drives) to as many σ plus the
+/// stop lag behind it, each a keep-clear obstacle moving along the circle with it, with a
+/// margin of half the spacing. Empty when the arc is under a metre (a track seen just now),
+/// with `arc_sigmas` 0, or for an obstacle not on a circle about `centre`.
+///
+/// Why: a track unseen for a minute was 6–7 m off at a σ of 2 m (the obstacles stop while
+/// something stands in front of them, which the tracker's circle model spreads only as
+/// diffusion), and its position σ in x, y, a margin round one point capped at
+/// [`MAX_CLEARANCE_MARGIN`], cannot hold an angle spread over the circle: the crashes at the
+/// detector level were into such poles.
+pub fn plausible_arc(
+    cfg: &PlannerConfig,
+    o: &Obstacle,
+    centre: [f64; 2],
+    radius: f64,
+) -> Vec<Obstacle> {
+    use std::f64::consts::TAU;
+    if cfg.arc_sigmas <= 0.0 || !(radius > 0.5) {
+        return Vec::new();
+    }
+    let (dx, dy) = (o.position[0] - centre[0], o.position[1] - centre[1]);
+    let rho = dx.hypot(dy);
+    if !(rho > 0.5) {
+        return Vec::new();
+    }
+    let sa = if o.angle_sigma.is_finite() {
+        o.angle_sigma.max(0.0)
+    } else {
+        TAU
+    };
+    // The mean of an angle spread σ lies inside the circle (exp(−σ²/2) of the radius for a
+    // wrapped normal; the UKF's sigma points put it anywhere in): the track's own distance
+    // while the spread is small, else the nominal circle.
+    let r = if sa < 0.3 { rho } else { radius }.clamp(radius - 1.0, radius + 1.0);
+    let lag = if o.age.is_finite() {
+        (cfg.robot_speed * o.age).min(cfg.stop_lag)
+    } else {
+        cfg.stop_lag
+    }
+    .max(0.0);
+    let theta = dy.atan2(dx);
+    let ahead = cfg.arc_sigmas * sa;
+    let behind = cfg.arc_sigmas * sa + lag / r;
+    let span = (ahead + behind).min(TAU);
+    let length = span * r;
+    if !(length >= 1.0) {
+        return Vec::new();
+    }
+    let n = ((length / 1.0).ceil() as usize).clamp(2, ARC_POINTS);
+    let step = span / (n - 1) as f64;
+    let speed = o.velocity[0].hypot(o.velocity[1]);
+    (0..n)
+        .map(|k| {
+            // From ahead (clockwise, smaller angles) to behind.
+            let a = theta - ahead + step * k as f64;
+            let heading = a - std::f64::consts::FRAC_PI_2;
+            Obstacle {
+                position: [centre[0] + r * a.cos(), centre[1] + r * a.sin()],
+                velocity: [speed * heading.cos(), speed * heading.sin()],
+                heading,
+                margin: (0.5 * step * r).min(MAX_CLEARANCE_MARGIN),
+                angle_sigma: 0.0,
+                age: o.age,
+            }
+        })
+        .collect()
+}
 
 impl Obstacle {
     /// Where it will be `dt` `[s]` from now turning about `centre` (world ENU `[m]`) at the
@@ -1013,11 +1101,26 @@ pub fn beliefs(
             } else {
                 MAX_CLEARANCE_MARGIN
             };
+            // The message's heading variance is the angle's on the circle (the heading is
+            // the tangent's).
+            let va = f64::from(c[8]);
+            let angle_sigma = if va.is_finite() && va > 0.0 {
+                va.sqrt()
+            } else {
+                0.0
+            };
+            let age = if t.last_seen_ns == 0 {
+                f64::INFINITY
+            } else {
+                (now - t.last_seen_ns as f64 * 1e-9).max(0.0)
+            };
             obstacles.push(Obstacle {
                 position: pos,
                 velocity: [s * h.cos(), s * h.sin()],
                 heading: h,
                 margin,
+                angle_sigma,
+                age,
             });
             continue;
         }

@@ -186,6 +186,8 @@ fn no_maneuver_is_planned_within_the_clearance_of_an_obstacle() {
         velocity: [0.0, -c.robot_speed],
         heading: -FRAC_PI_2,
         margin: 0.0,
+        angle_sigma: 0.0,
+        age: 0.0,
     };
     let ch = decide(&c, &situation(vec![tg], vec![o], 2.0));
     assert_eq!(ch.action, Action::Wait, "{ch:?}");
@@ -351,9 +353,91 @@ fn an_obstacle_track_is_kept_clear_of_by_its_uncertainty_too() {
         velocity: [0.0, -c.robot_speed],
         heading: -FRAC_PI_2,
         margin,
+        angle_sigma: 0.0,
+        age: 0.0,
     };
     let sure = decide(&c, &situation(vec![tg.clone()], vec![beside(0.0)], 2.0));
     let unsure = decide(&c, &situation(vec![tg], vec![beside(0.5)], 2.0));
     assert_ne!(sure.action, Action::Wait, "{sure:?}");
     assert_eq!(unsure.action, Action::Wait, "{unsure:?}");
+}
+
+#[test]
+fn an_obstacle_unseen_is_kept_clear_of_along_its_plausible_arc() {
+    use mdp::plausible_arc;
+    let c = cfg();
+    let centre = [10.0, 10.0];
+    let at = |a: f64, sa: f64, age: f64| Obstacle {
+        position: [10.0 + 5.0 * a.cos(), 10.0 + 5.0 * a.sin()],
+        // Clockwise along the circle.
+        velocity: [c.robot_speed * a.sin(), -c.robot_speed * a.cos()],
+        heading: a - FRAC_PI_2,
+        margin: 0.0,
+        angle_sigma: sa,
+        age,
+    };
+    // Seen just now: nothing more.
+    assert!(plausible_arc(&c, &at(0.3, 0.01, 0.0), centre, 5.0).is_empty());
+    // σ 0.3 rad, 20 s unseen: from 2σ ahead (clockwise) to 2σ plus the 3 m stop lag behind,
+    // on the circle (the mean of a spread angle lies inside it: exp(−σ²/2) of the radius),
+    // each point driving clockwise with it, spaced at most twice its margin.
+    let sa: f64 = 0.3;
+    let shrunk = 5.0 * (-0.5 * sa * sa).exp();
+    let mut o = at(0.0, sa, 20.0);
+    o.position = [10.0 + shrunk, 10.0];
+    let pts = plausible_arc(&c, &o, centre, 5.0);
+    let r = 5.0;
+    let ang = |p: [f64; 2]| (p[1] - 10.0).atan2(p[0] - 10.0);
+    assert!(pts.len() >= 9, "{}", pts.len());
+    assert!(
+        (ang(pts[0].position) + 2.0 * sa).abs() < 1e-9,
+        "{:?}",
+        pts[0]
+    );
+    let last = pts.last().unwrap();
+    assert!(
+        (ang(last.position) - (2.0 * sa + c.stop_lag / r)).abs() < 1e-9,
+        "{last:?}"
+    );
+    for w in pts.windows(2) {
+        let gap = (w[0].position[0] - w[1].position[0]).hypot(w[0].position[1] - w[1].position[1]);
+        assert!(gap <= 2.0 * w[0].margin + 1e-9, "{gap} vs {}", w[0].margin);
+    }
+    for p in &pts {
+        let d = (p.position[0] - 10.0).hypot(p.position[1] - 10.0);
+        assert!((d - r).abs() < 1e-9, "{p:?}");
+        let radial =
+            (p.position[0] - 10.0) * p.velocity[0] + (p.position[1] - 10.0) * p.velocity[1];
+        let cross = (p.position[0] - 10.0) * p.velocity[1] - (p.position[1] - 10.0) * p.velocity[0];
+        assert!(
+            radial.abs() < 1e-9 && cross < 0.0,
+            "clockwise along the circle: {p:?}"
+        );
+    }
+    // Unseen for minutes (σ over a radian): the whole circle.
+    let wide = plausible_arc(&c, &at(1.0, 3.0, f64::INFINITY), centre, 5.0);
+    for k in 0..72 {
+        let a = f64::from(k) * 5f64.to_radians();
+        let q = [10.0 + 5.0 * a.cos(), 10.0 + 5.0 * a.sin()];
+        assert!(
+            wide.iter()
+                .any(|p| (p.position[0] - q[0]).hypot(p.position[1] - q[1]) <= p.margin + 1e-9),
+            "{a} rad uncovered"
+        );
+    }
+    // A target on the circle opposite an obstacle lost for minutes: no maneuver while its
+    // arc is kept clear of, one without it (arc_sigmas = 0).
+    let tg = target(3, 15.0, 10.0, -FRAC_PI_2, 0.05);
+    let mut sit = situation(vec![tg], vec![], 2.0);
+    sit.obstacles = vec![at(PI, 3.0, f64::INFINITY)];
+    sit.obstacles[0].position = [9.0, 10.0];
+    let without = decide(&c, &sit);
+    assert!(
+        matches!(without.action, Action::Touch { .. } | Action::Block { .. }),
+        "{without:?}"
+    );
+    let arc = plausible_arc(&c, &sit.obstacles[0], centre, 5.0);
+    sit.obstacles.extend(arc);
+    let with = decide(&c, &sit);
+    assert_eq!(with.action, Action::Wait, "{with:?}");
 }

@@ -649,6 +649,15 @@ impl Mission {
             sit.now = t;
             sit.game_time = t;
         }
+        // Where else on their circle the obstacles may be (`mdp::plausible_arc`): every check
+        // below, and the planner's, keeps clear of those points too.
+        let centre = [0.5 * self.field.size, 0.5 * self.field.size];
+        let arcs: Vec<mdp::Obstacle> = sit
+            .obstacles
+            .iter()
+            .flat_map(|o| mdp::plausible_arc(pc, o, centre, self.field.obstacle_circle_radius))
+            .collect();
+        sit.obstacles.extend(arcs);
         Some(sit)
     }
 
