@@ -50,6 +50,24 @@ fn planner(c: &mut Criterion) {
     g.bench_function("decide: 10 targets, 4 obstacles", |b| {
         b.iter(|| std::hint::black_box(decide(&pc, &sit)))
     });
+    // The worst case the mission gives it: every obstacle unseen for minutes (angle σ 1 rad),
+    // each with its plausible arc (`mdp::plausible_arc`, 24 points: the whole circle).
+    let mut wide = sit.clone();
+    for o in &mut wide.obstacles {
+        o.angle_sigma = 1.0;
+        o.age = 300.0;
+    }
+    let arcs: Vec<_> = wide
+        .obstacles
+        .iter()
+        .flat_map(|o| mdp::plausible_arc(&pc, o, [10.0, 10.0], 5.0))
+        .collect();
+    wide.obstacles.extend(arcs);
+    println!("with arcs: {} obstacles", wide.obstacles.len());
+    g.bench_function(
+        "decide: 10 targets, 4 obstacles and their arcs (100 in all)",
+        |b| b.iter(|| std::hint::black_box(decide(&pc, &wide))),
+    );
     g.finish();
 }
 

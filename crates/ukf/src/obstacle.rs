@@ -9,6 +9,16 @@
 //! at 5 m). A random walk on the speed (0.002 (m/s)²/s before) grows the position spread as
 //! t^1.5 (σ 4 m after 30 s unseen, half the spacing of two obstacles) where the stops grow it as
 //! t^0.5 (σ 0.65 m): with it, obstacle tracks swapped 21–27 times a game, now 0–7.
+//!
+//! Recalibrated (issue 17) against the tracks of whole detector-level games, the error along
+//! the circle against the simulator's truth by time unseen (seeds 3, 5, 8: 7000 samples): with
+//! 5.6e-4 rad²/s, a speed σ of 0.03 m/s at the start and a speed random walk of 1e-5
+//! (m/s)²/s, the median |error|/σ was 0.24–0.33 at every age (a Gaussian's is 0.67), σ 3.3 m
+//! and 8 m at 90 s and 200 s unseen against a p95 error of 3.5 m and 4.3 m (the mean speed,
+//! stops included, is known better than 0.03 m/s), while 10–30 s unseen had 7 % beyond 2 σ
+//! (the stops' lag is heavier-tailed than 0.014 m²/s). Now 2e-3 rad²/s (0.05 m²/s at 5 m), a
+//! start σ of 0.01 m/s and 1e-6 (m/s)²/s: 98–100 % within 2 σ at every age, σ 2.4 m at 90 s
+//! and 4.1 m at 200 s. The planner keeps clear of 2 σ of the angle (`mdp::plausible_arc`).
 //! Measurement: position world ENU `[m]`.
 
 use crate::unscented::{MerweScaled, Ukf, UkfError};
@@ -34,9 +44,9 @@ impl ObstacleModel {
     pub fn mission7(centre: [f64; 2], position_sigma: f64) -> ObstacleModel {
         ObstacleModel {
             centre,
-            angle_diffusion: 5.6e-4,
+            angle_diffusion: 2.0e-3,
             radius_diffusion: 1e-4,
-            speed_diffusion: 1e-5,
+            speed_diffusion: 1e-6,
             position_sigma,
         }
     }
@@ -51,7 +61,7 @@ impl ObstacleModel {
         f.p = DMatrix::from_diagonal(&DVector::from_vec(vec![
             sa * sa,
             self.position_sigma.powi(2),
-            0.03f64.powi(2),
+            0.01f64.powi(2),
         ]));
         f.r = DMatrix::identity(2, 2) * self.position_sigma.powi(2);
         f.state_angles = vec![0];

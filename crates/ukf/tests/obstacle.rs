@@ -90,3 +90,55 @@ fn a_filter_whose_covariance_lost_definiteness_is_repaired_not_frozen() {
     // A non-finite detection is refused, not repaired around.
     assert!(m.update_repaired(&mut f, [f64::NAN, 1.0]).is_err());
 }
+
+#[test]
+fn an_obstacle_predicted_unseen_from_the_rules_start_stays_within_two_sigma_of_its_angle() {
+    // The arena's own obstacles (stopping when a target is in front of them), never detected:
+    // filters started where the rules place them, predicted for 150 s. The angle's 2 σ (the
+    // arc the planner keeps clear of) holds the pole at nearly every second, and σ is not
+    // inflated far beyond the error (the median error is at least a tenth of σ).
+    let model = ObstacleModel::mission7([10.0, 10.0], 0.10);
+    let (mut inside, mut n) = (0usize, 0usize);
+    let mut z = Vec::new();
+    for seed in 1..=6 {
+        let mut cfg = ArenaConfig::mission7(seed);
+        cfg.drone = false;
+        let mut arena = Arena::new(cfg);
+        let t0 = arena.truth();
+        let obstacles: Vec<usize> = (0..t0.robot_count as usize)
+            .filter(|&i| t0.robots[i].kind == msgs::robot_kind::OBSTACLE)
+            .collect();
+        let mut filters: Vec<ukf::Ukf> = obstacles
+            .iter()
+            .map(|&i| {
+                let p = t0.robots[i].position;
+                model.start([f64::from(p[0]), f64::from(p[1])], 0.318)
+            })
+            .collect();
+        for s in 1..=150u64 {
+            while arena.time_ns() < s * 1_000_000_000 {
+                arena.step();
+            }
+            let t = arena.truth();
+            for (f, &i) in filters.iter_mut().zip(&obstacles) {
+                model.predict_repaired(f, 1.0).unwrap();
+                let p = t.robots[i].position;
+                let a = (f64::from(p[1]) - 10.0).atan2(f64::from(p[0]) - 10.0);
+                let d = (a - f.x[0] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                let sa = f.p[(0, 0)].sqrt();
+                if s >= 10 {
+                    n += 1;
+                    inside += usize::from(d.abs() <= 2.0 * sa);
+                    z.push(d.abs() / sa);
+                }
+            }
+        }
+    }
+    z.sort_by(f64::total_cmp);
+    let share = inside as f64 / n as f64;
+    let median = z[z.len() / 2];
+    eprintln!("within 2 sigma {share:.3} of {n}; median |error|/sigma {median:.2}");
+    assert!(share >= 0.95, "{share}");
+    assert!(median >= 0.1, "sigma inflated: median |z| {median}");
+}
