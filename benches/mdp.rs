@@ -65,7 +65,7 @@ fn planner(c: &mut Criterion) {
     wide.obstacles.extend(arcs);
     println!("with arcs: {} obstacles", wide.obstacles.len());
     g.bench_function(
-        "decide: 10 targets, 4 obstacles and their arcs (100 in all)",
+        "decide: 10 targets, 4 obstacles and their arcs (96 in all)",
         |b| b.iter(|| std::hint::black_box(decide(&pc, &wide))),
     );
     g.finish();
