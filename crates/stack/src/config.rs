@@ -132,6 +132,9 @@ pub struct TrackingSettings {
     /// A target missed in view 3 frames in a row widens by this σ per further missed frame
     /// (negative information; 0 = off) `[m]`.
     pub miss_spread: f64,
+    /// An obstacle track missed where the stereo pair looked moves into the gap between
+    /// its neighbours on the circle (negative information for obstacles).
+    pub obstacle_release: bool,
     /// Start with a confirmed track for each obstacle where the rules place them at the
     /// game's start (equally spaced on `arena.toml`'s obstacle circle): a pole the stereo pair
     /// has not seen yet is still predicted, not unknown.
@@ -158,6 +161,7 @@ impl TrackingSettings {
         t.confirm_hits = self.confirm_hits;
         t.obstacle_direct_sigma = self.obstacle_direct_sigma;
         t.miss_spread = self.miss_spread;
+        t.obstacle_release = self.obstacle_release;
         t
     }
 }

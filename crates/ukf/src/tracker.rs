@@ -90,7 +90,7 @@ use crate::footprint::Footprint;
 use crate::obstacle::ObstacleModel;
 use crate::phase::{Sample, SharedPhase};
 use crate::unscented::{MerweScaled, Ukf, wrap_angle};
-use nalgebra::{DMatrix, Matrix2, Matrix3, SMatrix, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, SMatrix, Vector2, Vector3};
 
 /// A component's `(weight, predicted position, innovation covariance)`.
 type Part = (f64, Vector2<f64>, Matrix2<f64>);
@@ -285,6 +285,15 @@ pub struct TrackerConfig {
     /// not the mixture association uses) widens by this σ per further such frame (to 5 m). A phantom track then loses its value to the planner instead of holding the drone
     /// over it; 0 = off `[m]`.
     pub miss_spread: f64,
+    /// Negative information for obstacles: a confirmed obstacle track predicted inside the
+    /// obstacle footprint and missed [`miss_run`] frames since its last detection is not
+    /// there. Its pole is then somewhere in the widest gap between the other obstacles' tracks
+    /// (the poles drive one circle in a fixed order): the track moves to the gap's middle with
+    /// a quarter of the gap as its angle's σ, so its plausible arc covers the gap. Two tracks
+    /// on one pole, after which the pole left without a track hit the drone (seed 67), end so.
+    /// Off by default: over seeds 1–100 at the detector level it scored 3.68 (1 crash)
+    /// against 3.90 (1 crash) without, the released tracks' wide arcs blocking more maneuvers.
+    pub obstacle_release: bool,
 }
 
 /// Consecutive in-view misses before [`TrackerConfig::miss_spread`] widens a target: the
@@ -350,6 +359,7 @@ impl TrackerConfig {
             obstacle: ObstacleModel::mission7([c, c], 0.10),
             obstacle_direct_sigma: 1.0,
             miss_spread: 0.3,
+            obstacle_release: false,
         }
     }
 }
@@ -495,6 +505,9 @@ pub struct Counters {
     /// Re-acquisitions not sure enough to keep the stale track's identity: the robot took
     /// its place under a new identity.
     pub relabelled: u32,
+    /// Obstacle tracks missed where the stereo pair looked, moved to the widest gap between
+    /// the others ([`TrackerConfig::obstacle_release`]) `[-]`.
+    pub released: u32,
 }
 
 /// Six driving hypotheses at `z` `[m]` with headings 60° apart (σ 30°) and position
@@ -1226,10 +1239,15 @@ impl Tracker {
     fn miss(&mut self, i: usize, footprint: &Footprint) {
         let pd = self.config.detection_probability;
         let size = self.config.field_size;
-        let tr = &mut self.tracks[i];
-        if tr.obstacle.is_some() {
+        if self.tracks[i].obstacle.is_some() {
+            let (m, _) = self.predicted_position(&self.tracks[i]);
+            let tr = &mut self.tracks[i];
+            if tr.status == Status::Confirmed && footprint.contains([m[0], m[1]]) {
+                tr.missed = tr.missed.saturating_add(1);
+            }
             return;
         }
+        let tr = &mut self.tracks[i];
         let inside: Vec<bool> = tr
             .components
             .iter()
@@ -1292,8 +1310,75 @@ impl Tracker {
         });
     }
 
+    /// Moves obstacle tracks missed where they were predicted in view to the widest gap
+    /// between the other obstacle tracks ([`TrackerConfig::obstacle_release`]).
+    fn release_missed_obstacles(&mut self) {
+        use std::f64::consts::TAU;
+        if !self.config.obstacle_release {
+            return;
+        }
+        let run = miss_run(self.config.detection_probability);
+        for i in 0..self.tracks.len() {
+            let tr = &self.tracks[i];
+            if tr.obstacle.is_none() || tr.status != Status::Confirmed || tr.missed < run {
+                continue;
+            }
+            let mut others: Vec<f64> = self
+                .tracks
+                .iter()
+                .enumerate()
+                .filter(|(j, x)| *j != i && x.status == Status::Confirmed)
+                .filter_map(|(_, x)| x.obstacle.as_ref().map(|f| f.x[0].rem_euclid(TAU)))
+                .collect();
+            if others.is_empty() {
+                continue;
+            }
+            others.sort_by(f64::total_cmp);
+            // The gaps between the others, counter-clockwise: (width, start).
+            let mut gaps: Vec<(f64, f64)> =
+                others.windows(2).map(|w| (w[1] - w[0], w[0])).collect();
+            gaps.push((
+                others[0] + TAU - others[others.len() - 1],
+                others[others.len() - 1],
+            ));
+            // The poles keep their order on the circle: this one is in the gap its track is in,
+            // unless the track sits on another's pole (within 15°), when the pole without a
+            // track is likeliest in the widest gap.
+            let own = self.tracks[i]
+                .obstacle
+                .as_ref()
+                .map_or(0.0, |f| f.x[0].rem_euclid(TAU));
+            let near = |a: f64, b: f64| ((a - b + 0.5 * TAU).rem_euclid(TAU) - 0.5 * TAU).abs();
+            let duplicate = others.iter().any(|&a| near(a, own) < 15f64.to_radians());
+            let widest = gaps
+                .iter()
+                .copied()
+                .fold((0.0, 0.0), |b, g| if g.0 > b.0 { g } else { b });
+            let containing = gaps
+                .iter()
+                .copied()
+                .find(|&(w, from)| (own - from).rem_euclid(TAU) < w)
+                .unwrap_or(widest);
+            let (gap, from) = if duplicate { widest } else { containing };
+            let tr = &mut self.tracks[i];
+            if let Some(f) = &mut tr.obstacle {
+                f.x[0] = (from + 0.5 * gap).rem_euclid(TAU);
+                f.x[2] = OBSTACLE_MEAN_SPEED;
+                let r_var = f.p[(1, 1)];
+                f.p = DMatrix::from_diagonal(&DVector::from_vec(vec![
+                    (0.25 * gap).powi(2),
+                    r_var,
+                    0.01f64.powi(2),
+                ]));
+            }
+            tr.missed = 0;
+            self.counters.released += 1;
+        }
+    }
+
     /// Drops duplicates, confirms, re-identifies and drops tentative tracks.
     fn manage(&mut self) {
+        self.release_missed_obstacles();
         let t = self.t;
         // Two tracks of one class closer than a robot radius follow one robot: keep the one
         // detected last.

@@ -680,3 +680,65 @@ fn a_target_missed_in_view_frame_after_frame_widens_and_a_detection_narrows_it_a
     );
     assert!(found < 0.01 && found_off < 0.01, "{found}, {found_off}");
 }
+
+#[test]
+fn an_obstacle_track_missed_where_the_stereo_pair_looked_moves_into_the_gap_between_its_neighbours()
+{
+    let run = |release: bool| {
+        let mut cfg = TrackerConfig::mission7();
+        cfg.obstacle_release = release;
+        // 20 s: the first track unseen (its σ along the circle about a metre), the other three
+        // seen every frame.
+        let mut tr = one_obstacle_unseen(cfg, 20.0);
+        let lost = obstacle_means(&tr)[0];
+        // Now the stereo pair looks where the first is predicted and sees nothing there, for
+        // 8 frames (the others still seen).
+        let around = |p: [f64; 2]| Footprint {
+            polygons: vec![vec![
+                [p[0] - 1.0, p[1] - 1.0],
+                [p[0] + 1.0, p[1] - 1.0],
+                [p[0] + 1.0, p[1] + 1.0],
+                [p[0] - 1.0, p[1] + 1.0],
+            ]],
+        };
+        for _ in 0..8 {
+            tr.predict(0.1);
+            let means = obstacle_means(&tr);
+            let d: Vec<Detection> = means[1..].iter().map(|x| pole(x.1)).collect();
+            tr.update(Frame {
+                detections: &d,
+                footprint: &around(means[0].1),
+                classes: &[Class::Obstacle],
+            });
+        }
+        (tr, lost)
+    };
+    let (kept, lost) = run(false);
+    assert_eq!(kept.counters().released, 0);
+    let still = obstacle_means(&kept)[0];
+    assert!(
+        (still.1[0] - lost.1[0]).hypot(still.1[1] - lost.1[1]) < 0.5,
+        "{still:?} vs {lost:?}"
+    );
+    let (tr, _) = run(true);
+    assert_eq!(tr.counters().released, 1);
+    // Its pole is between its neighbours on the circle (they keep their order): the track
+    // is at the middle of that gap, a quarter of the gap its angle's σ.
+    let angle = |p: [f64; 2]| (p[1] - 10.0).atan2(p[0] - 10.0);
+    let m = obstacle_means(&tr);
+    let tau = std::f64::consts::TAU;
+    let (a1, a3) = (angle(m[1].1), angle(m[3].1));
+    // Started at 0°, 90°, 180°, 270°: the first's neighbours are the second (ccw) and the
+    // fourth (cw); the gap runs counter-clockwise from the fourth to the second.
+    let gap = (a1 - a3).rem_euclid(tau);
+    let mid = a3 + 0.5 * gap;
+    let e = tr.estimates();
+    let first = e.iter().find(|x| x.id == m[0].0).unwrap();
+    let off = (angle([first.mean[0], first.mean[1]]) - mid + 0.5 * tau).rem_euclid(tau) - 0.5 * tau;
+    assert!(off.abs() < 0.05, "{off} rad from the gap's middle");
+    let sa = first.cov[8].sqrt();
+    assert!(
+        (sa - 0.25 * gap).abs() < 0.05 * gap,
+        "angle σ {sa} vs gap {gap}"
+    );
+}
