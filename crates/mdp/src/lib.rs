@@ -30,7 +30,7 @@
 #![warn(missing_docs)]
 #![allow(clippy::too_many_arguments)]
 
-use msgs::{Tracks, robot_kind, robot_mode};
+use msgs::{RobotTrack, Tracks, robot_kind, robot_mode};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_4, PI};
@@ -307,7 +307,7 @@ pub fn plausible_arc(
     if !(length >= 1.0) {
         return Vec::new();
     }
-    let n = ((length / 1.0).ceil() as usize).clamp(2, ARC_POINTS);
+    let n = (length.ceil() as usize).clamp(2, ARC_POINTS);
     let step = span / (n - 1) as f64;
     let speed = o.velocity[0].hypot(o.velocity[1]);
     (0..n)
@@ -1077,6 +1077,14 @@ pub fn beliefs(
 ) -> (Vec<Target>, Vec<Obstacle>, f64, f64) {
     let mut targets = Vec::new();
     let mut obstacles = Vec::new();
+    // Time since a track's last detection (infinite: never detected) `[s]`.
+    let age_of = |t: &RobotTrack| {
+        if t.last_seen_ns == 0 {
+            f64::INFINITY
+        } else {
+            (now - t.last_seen_ns as f64 * 1e-9).max(0.0)
+        }
+    };
     let n = (tracks.count as usize).min(tracks.tracks.len());
     let rate = cfg.spin_rate();
     for t in &tracks.tracks[..n] {
@@ -1109,11 +1117,7 @@ pub fn beliefs(
             } else {
                 0.0
             };
-            let age = if t.last_seen_ns == 0 {
-                f64::INFINITY
-            } else {
-                (now - t.last_seen_ns as f64 * 1e-9).max(0.0)
-            };
+            let age = age_of(t);
             obstacles.push(Obstacle {
                 position: pos,
                 velocity: [s * h.cos(), s * h.sin()],
@@ -1147,11 +1151,7 @@ pub fn beliefs(
                 *c = if v.is_finite() { v } else { 0.0 };
             }
         }
-        let age = if t.last_seen_ns == 0 {
-            f64::INFINITY
-        } else {
-            (now - t.last_seen_ns as f64 * 1e-9).max(0.0)
-        };
+        let age = age_of(t);
         targets.push(Target {
             id: t.id,
             position: pos,

@@ -129,8 +129,9 @@ pub struct TrackingSettings {
     /// A stale obstacle track with a predicted σ above this takes no detection directly:
     /// a pole found again re-identifies it through a confirmed tentative track `[m]`.
     pub obstacle_direct_sigma: f64,
-    /// A target missed in view 3 frames in a row widens by this σ per further missed frame
-    /// (negative information; 0 = off) `[m]`.
+    /// A target missed in view since its last detection (5 frames at the tracker's P_d 0.9)
+    /// publishes an estimate widened by this σ per further missed frame (negative
+    /// information; 0 = off) `[m]`.
     pub miss_spread: f64,
     /// An obstacle track missed where the stereo pair looked moves into the gap between
     /// its neighbours on the circle (negative information for obstacles).

@@ -11,7 +11,8 @@
 //! t^0.5 (σ 0.65 m): with it, obstacle tracks swapped 21–27 times a game, now 0–7.
 //!
 //! Recalibrated (issue 17) against the tracks of whole detector-level games, the error along
-//! the circle against the simulator's truth by time unseen (seeds 3, 5, 8: 7000 samples): with
+//! the circle against the simulator's truth by time unseen (seeds 3, 5, 8: 7000 samples;
+//! `python3 python/scripts/obstacle_calibration.py` on their logs): with
 //! 5.6e-4 rad²/s, a speed σ of 0.03 m/s at the start and a speed random walk of 1e-5
 //! (m/s)²/s, the median |error|/σ was 0.24–0.33 at every age (a Gaussian's is 0.67), σ 3.3 m
 //! and 8 m at 90 s and 200 s unseen against a p95 error of 3.5 m and 4.3 m (the mean speed,

@@ -282,14 +282,16 @@ pub struct TrackerConfig {
     /// Negative information beyond the mixture's weights: a target whose whole mixture has
     /// been in the footprint on the field for [`miss_run`] frames since its last detection
     /// is not where the mixture says, and its published estimate ([`Tracker::estimates`];
-    /// not the mixture association uses) widens by this σ per further such frame (to 5 m). A phantom track then loses its value to the planner instead of holding the drone
-    /// over it; 0 = off `[m]`.
+    /// not the mixture association uses) widens by this σ per further such frame (to 5 m).
+    /// A phantom track then loses its value to the planner instead of holding the drone over
+    /// it; 0 = off `[m]`.
     pub miss_spread: f64,
     /// Negative information for obstacles: a confirmed obstacle track predicted inside the
     /// obstacle footprint and missed [`miss_run`] frames since its last detection is not
-    /// there. Its pole is then somewhere in the widest gap between the other obstacles' tracks
-    /// (the poles drive one circle in a fixed order): the track moves to the gap's middle with
-    /// a quarter of the gap as its angle's σ, so its plausible arc covers the gap. Two tracks
+    /// there. Its pole is then somewhere in the gap between its neighbours on the circle (the
+    /// poles drive one circle in a fixed order; the widest gap when the track sat on another
+    /// track's pole): the track moves to the gap's middle with a quarter of the gap as its
+    /// angle's σ, so its plausible arc covers the gap. Two tracks
     /// on one pole, after which the pole left without a track hit the drone (seed 67), end so.
     /// Off by default: over seeds 1–100 at the detector level it scored 3.68 (1 crash)
     /// against 3.90 (1 crash) without, the released tracks' wide arcs blocking more maneuvers.
@@ -304,7 +306,7 @@ pub fn miss_run(detection_probability: f64) -> u32 {
     ((1e-5f64).ln() / q.ln()).ceil().clamp(1.0, 1000.0) as u32
 }
 
-/// Largest position variance [`TrackerConfig::miss_spread`] widens a component to `[m²]`.
+/// Largest position variance [`TrackerConfig::miss_spread`] widens an estimate to `[m²]`.
 const MISS_SPREAD_MAX_VAR: f64 = 25.0;
 
 impl TrackerConfig {
@@ -411,7 +413,8 @@ pub struct Track {
     last_branch: f64,
     /// Where it was last detected, world ENU `[m]`.
     seen_at: [f64; 2],
-    /// Frames in a row its whole mixture was in the footprint and not detected `[-]`.
+    /// Frames since its last detection that it was predicted in the footprint (a target: its
+    /// whole mixture, on the field; an obstacle: its mean) `[-]`.
     missed: u32,
 }
 
@@ -505,8 +508,8 @@ pub struct Counters {
     /// Re-acquisitions not sure enough to keep the stale track's identity: the robot took
     /// its place under a new identity.
     pub relabelled: u32,
-    /// Obstacle tracks missed where the stereo pair looked, moved to the widest gap between
-    /// the others ([`TrackerConfig::obstacle_release`]) `[-]`.
+    /// Obstacle tracks missed where the stereo pair looked, moved into the gap between their
+    /// neighbours ([`TrackerConfig::obstacle_release`]) `[-]`.
     pub released: u32,
 }
 
@@ -1123,8 +1126,7 @@ impl Tracker {
             return false;
         }
         let (_, p) = self.predicted_position(tr);
-        let l = 0.5 * (p[(0, 0)] + p[(1, 1)])
-            + (0.25 * (p[(0, 0)] - p[(1, 1)]).powi(2) + p[(0, 1)] * p[(1, 0)]).sqrt();
+        let l = p.symmetric_eigenvalues().max();
         !(l.is_finite() && l <= self.config.obstacle_direct_sigma.powi(2))
     }
 
@@ -1310,8 +1312,8 @@ impl Tracker {
         });
     }
 
-    /// Moves obstacle tracks missed where they were predicted in view to the widest gap
-    /// between the other obstacle tracks ([`TrackerConfig::obstacle_release`]).
+    /// Moves obstacle tracks missed where they were predicted in view into the gap between
+    /// their neighbours ([`TrackerConfig::obstacle_release`]).
     fn release_missed_obstacles(&mut self) {
         use std::f64::consts::TAU;
         if !self.config.obstacle_release {
