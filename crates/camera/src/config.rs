@@ -39,8 +39,80 @@ pub struct CameraFile {
     pub cy: f64,
     /// Radial-tangential distortion `[k1, k2, p1, p2, k3]` (OpenCV) `[-]`.
     pub distortion: [f64; 5],
-    /// Exposure time `[ms]`.
+    /// Exposure time `[ms]` (also the real camera's fixed exposure, see [`DeviceFile`]).
     pub exposure: f64,
+    /// The real camera behind this topic on the vehicle (`m7 fly`); absent: `m7 fly` has no
+    /// such camera and does not publish its topic. `m7 sim` ignores it (it renders).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<DeviceFile>,
+}
+
+/// `[NAME.device]` of `cameras.toml`: which real camera `m7 fly` reads for this topic and how.
+/// The table's `rate`, `width`, `height`, `exposure` and intrinsics apply to it as they are;
+/// its frames are converted to the table's `pixel_format`. Checked by `camera_io`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceFile {
+    /// `"aravis"` (GenICam: USB3 Vision and GigE Vision cameras) or `"v4l2"` (UVC webcams,
+    /// CSI cameras).
+    pub backend: String,
+    /// Which device: for `aravis` its serial number, its Aravis id (`Vendor-Model-Serial`, as
+    /// `m7 cameras list` prints it) or a GigE camera's IP address; for `v4l2` a device path
+    /// (`/dev/video0`, or a stable `/dev/v4l/by-id/...` link).
+    pub id: String,
+    /// Pixel format on the wire: a GenICam PFNC name for `aravis` (`Mono8`, `Mono16`, `RGB8`,
+    /// `BGR8`, `BayerRG8`, `BayerGB8`, `BayerGR8`, `BayerBG8`, `YUV422_8`, `YUV422_8_UYVY`) or a
+    /// V4L2 fourcc for `v4l2` (`GREY`, `Y16 `, `RGB3`, `BGR3`, `RGGB`, `GBRG`, `GRBG`, `BGGR`,
+    /// `YUYV`, `UYVY`).
+    pub pixel_format: String,
+    /// Automatic exposure (`false`: fixed at the table's `exposure`) `[-]`.
+    #[serde(default)]
+    pub auto_exposure: bool,
+    /// Gain: a fixed value `[dB]` (aravis) or the device's own units (v4l2); absent: automatic
+    /// gain where the camera has it, else the camera's current gain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<f64>,
+    /// Hardware trigger source (GenICam `TriggerSource`, e.g. `"Line0"`); empty: free-running
+    /// at the table's `rate` `[-]`. Aravis only.
+    #[serde(default)]
+    pub trigger: String,
+    /// Where a frame's stamp comes from: `"device"` (the camera's own timestamp of the
+    /// exposure's start, mapped onto the companion clock by the least observed delay) or
+    /// `"arrival"` (the frame's arrival minus `latency`) `[-]`.
+    #[serde(default = "default_timestamps")]
+    pub timestamps: String,
+    /// `"device"`: the least delay from the camera's timestamp to the frame's arrival
+    /// (exposure, readout, transfer of the quickest frame); `"arrival"`: the delay from the
+    /// middle of the exposure to the arrival `[ms]`.
+    #[serde(default = "default_latency")]
+    pub latency: f64,
+    /// `false`: `m7 fly` runs on without this camera when it is absent at start (a warning),
+    /// `true`: its absence is an error `[-]`.
+    #[serde(default = "default_true")]
+    pub required: bool,
+    /// Driver buffers in flight `[-]` (2 ..= 64).
+    #[serde(default = "default_buffers")]
+    pub buffers: u32,
+    /// No frame for this long counts as a stall `[ms]`; ten times as long (or the device's own
+    /// loss signal) as a lost device, which is then reopened once a second.
+    #[serde(default = "default_stall")]
+    pub stall_timeout: f64,
+}
+
+fn default_timestamps() -> String {
+    "device".into()
+}
+fn default_latency() -> f64 {
+    1.0
+}
+fn default_true() -> bool {
+    true
+}
+fn default_buffers() -> u32 {
+    8
+}
+fn default_stall() -> f64 {
+    500.0
 }
 
 /// One camera's mount in `vehicle.toml` (`[cameras.NAME]`).

@@ -673,6 +673,62 @@ pub mod link_state {
     pub const LOST: u8 = 2;
 }
 
+/// Camera stream states ([`CameraStatus::state`]).
+pub mod camera_state {
+    /// Opening the device, or not yet delivering.
+    pub const STARTING: u8 = 0;
+    /// Frames arrive.
+    pub const STREAMING: u8 = 1;
+    /// The device is open but no frame came for longer than the stall timeout.
+    pub const STALLED: u8 = 2;
+    /// The device is gone (unplugged, control lost); reopening it periodically.
+    pub const DISCONNECTED: u8 = 3;
+}
+
+/// Camera back ends ([`CameraStatus::backend`]).
+pub mod camera_backend {
+    /// The simulator's renderer.
+    pub const RENDERER: u8 = 0;
+    /// A GenICam camera (USB3 Vision, GigE Vision) through Aravis.
+    pub const ARAVIS: u8 = 1;
+    /// A Video4Linux2 device.
+    pub const V4L2: u8 = 2;
+}
+
+pod_struct! {
+    /// Health of one camera stream (`m7 fly`), like PX4's `vehicle_status` for a sensor:
+    /// counters since the start of the run.
+    pub struct CameraStatus: "m7_msgs/CameraStatus" {
+        /// `stamp_ns`: time of this status.
+        pub header: Header,
+        /// Which camera ([`camera_id`]).
+        pub camera_id: u32,
+        /// Stream state ([`camera_state`]).
+        pub state: u8,
+        /// Back end ([`camera_backend`]).
+        pub backend: u8,
+        /// Reserved, always 0.
+        pub reserved: u16,
+        /// Frames published on the camera's topic `[-]`.
+        pub frames: u64,
+        /// Frames the device sent that never arrived (gaps in its frame counter) `[-]`.
+        pub dropped: u64,
+        /// Frames that arrived incomplete or malformed and were skipped `[-]`.
+        pub incomplete: u64,
+        /// Times the stream stalled (no frame for longer than the stall timeout) `[-]`.
+        pub stalls: u32,
+        /// Times the device was opened again after it was lost `[-]`.
+        pub reconnects: u32,
+        /// Stamp of the last published frame (middle of its exposure) `[ns]`; 0 = none yet.
+        pub last_frame_ns: u64,
+        /// Frames per second published since the previous status `[Hz]`.
+        pub rate: f32,
+        /// Mean delay from the middle of the exposure to the frame's arrival since the previous
+        /// status `[s]`; NaN = no frame.
+        pub latency: f32,
+    }
+}
+
 pod_struct! {
     /// Autopilot and link status.
     pub struct VehicleStatus: "m7_msgs/VehicleStatus" {
@@ -968,6 +1024,7 @@ messages! {
     Trajectory = "m7_msgs/Trajectory" v 1,
     Setpoint = "m7_msgs/Setpoint" v 1,
     VehicleStatus = "m7_msgs/VehicleStatus" v 1,
+    CameraStatus = "m7_msgs/CameraStatus" v 1,
     VehicleCommand = "m7_msgs/VehicleCommand" v 1,
     VehicleCommandAck = "m7_msgs/VehicleCommandAck" v 1,
     VehicleLocalPosition = "m7_msgs/VehicleLocalPosition" v 1,

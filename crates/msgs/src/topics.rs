@@ -156,6 +156,8 @@ topic_table! {
         VEHICLE_COMMAND: VehicleCommand = "vehicle_command", "on demand", "mission", "mavlink_link, log", default=true, input=false;
         /// Outcomes of the commands.
         VEHICLE_COMMAND_ACK: VehicleCommandAck = "vehicle_command_ack", "on demand", "mavlink_link", "mission, log", default=true, input=false;
+        /// Health of each real camera's stream.
+        CAMERA_STATUS: CameraStatus = "camera_status", "1 Hz per camera + on change", "camera driver (`m7 fly`)", "log, tools", default=true, input=false;
         /// Operator messages: the autopilot's STATUSTEXT.
         LOG_TEXT: LogText = "log_text", "on event", "mavlink_link", "log", default=true, input=false;
         /// MAVLink frames companion → autopilot (in-process link of `m7 sim`).
