@@ -3,6 +3,7 @@
 //! `m7` (or `m7 sim`) runs a simulated mission; `m7 fly` runs on the companion computer;
 //! `m7 replay`, `m7 info` work on MCAP logs; `m7 topics` attaches to a running stack.
 
+mod cameras_cmd;
 mod campaign;
 mod eval;
 mod grid_eval;
@@ -61,6 +62,11 @@ enum Command {
         /// Also print each channel's schema text.
         #[arg(long)]
         schemas: bool,
+    },
+    /// The vehicle's real cameras: `list` what is attached, `test` the configured ones.
+    Cameras {
+        #[command(subcommand)]
+        cmd: cameras_cmd::CamerasCmd,
     },
     /// Attach to a running stack's topics.
     Topics {
@@ -167,6 +173,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             schemas,
         }) => tools::info(&log_file, json, schemas),
         Some(Command::Topics { cmd }) => tools::topics(cmd),
+        Some(Command::Cameras { cmd }) => cameras_cmd::run(cmd),
         Some(Command::Eval { cmd }) => eval::run(cmd),
         Some(Command::Traj(a)) => traj_cmd::run(a),
         Some(Command::Campaign(a)) => campaign::run(a),

@@ -197,7 +197,12 @@ impl Driver for AravisDriver {
         if self.lost.load(Ordering::SeqCst) {
             return Got::Lost("Aravis lost control of the device".into());
         }
-        let Some(buf) = self.stream.timeout_pop_buffer(timeout.as_micros() as u64) else {
+        let popped = if timeout.is_zero() {
+            self.stream.try_pop_buffer()
+        } else {
+            self.stream.timeout_pop_buffer(timeout.as_micros() as u64)
+        };
+        let Some(buf) = popped else {
             return if self.lost.load(Ordering::SeqCst) {
                 Got::Lost("Aravis lost control of the device".into())
             } else {
@@ -249,8 +254,8 @@ impl Driver for AravisDriver {
     }
 }
 
-/// The GenICam devices Aravis sees (USB3 Vision; GigE Vision by broadcast discovery, which
-/// does not reach cameras on the loopback interface: open those by address).
+/// The GenICam devices Aravis sees (USB3 Vision; GigE Vision by broadcast discovery on every
+/// interface, the loopback included).
 pub fn list() -> Vec<Attached> {
     let _g = LIST_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     // SAFETY: the lock above serialises this crate's use of Aravis's global device list.

@@ -134,7 +134,10 @@ impl Health {
         if quiet > 10 * self.stall_ns {
             return Watch::Lost;
         }
-        if quiet > self.stall_ns && self.state == camera_state::STREAMING {
+        // A stream that never starts stalls too.
+        if quiet > self.stall_ns
+            && (self.state == camera_state::STREAMING || self.state == camera_state::STARTING)
+        {
             self.state = camera_state::STALLED;
             self.stalls += 1;
             return Watch::Stalled;
@@ -251,6 +254,15 @@ mod tests {
             v.on_frame(Some(id), 0, 0);
         }
         assert_eq!(v.counts().1, 1);
+    }
+
+    #[test]
+    fn a_stream_that_never_starts_stalls() {
+        let mut h = Health::new(0, 1, IdWrap::Gev16, 500 * MS, 0);
+        assert_eq!(h.poll(400 * MS), Watch::Fine);
+        assert_eq!(h.poll(600 * MS), Watch::Stalled);
+        assert_eq!(h.state(), camera_state::STALLED);
+        assert_eq!(h.poll(5_100 * MS), Watch::Lost);
     }
 
     #[test]

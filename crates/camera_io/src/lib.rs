@@ -441,6 +441,7 @@ pub struct Source {
     next_reopen_ns: u64,
     opener: Opener,
     last_error: Option<String>,
+    last_device_ns: Option<u64>,
 }
 
 /// How long a lost device waits between attempts to reopen it `[ns]`.
@@ -491,6 +492,7 @@ impl Source {
             next_reopen_ns: now_ns + REOPEN_NS,
             opener,
             last_error,
+            last_device_ns: None,
             settings,
             driver,
         })
@@ -544,7 +546,8 @@ impl Source {
         };
         let s = &self.settings;
         let mut result = None;
-        let (stamps, health) = (&mut self.stamps, &mut self.health);
+        let (stamps, health, last_device) =
+            (&mut self.stamps, &mut self.health, &mut self.last_device_ns);
         let got = driver.next(timeout, &mut |f: &Frame<'_>| {
             let t = now();
             let arrival = match f.arrival_realtime_ns {
@@ -565,6 +568,7 @@ impl Source {
                 return;
             }
             let stamp = stamps.stamp(f.device_ns, arrival);
+            *last_device = f.device_ns;
             let mut h = s.header;
             h.header.stamp_ns = stamp;
             let image = f.image;
@@ -613,6 +617,11 @@ impl Source {
     /// The counters: frames, lost, incomplete, stalls, reconnections.
     pub fn counts(&self) -> (u64, u64, u64, u32, u32) {
         self.health.counts()
+    }
+
+    /// The device's own timestamp of the last published frame `[ns]` (its clock).
+    pub fn last_device_ns(&self) -> Option<u64> {
+        self.last_device_ns
     }
 
     /// The device id of the last frame.

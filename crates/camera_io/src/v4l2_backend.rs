@@ -190,7 +190,7 @@ impl Driver for V4l2Driver {
         let Some(stream) = self.stream.as_mut() else {
             return Got::Lost("the stream is closed".into());
         };
-        stream.set_timeout(timeout.max(Duration::from_millis(1)));
+        stream.set_timeout(timeout);
         match stream.next() {
             Ok((data, meta)) => {
                 let id = Some(meta.sequence as u64);

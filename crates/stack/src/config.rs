@@ -385,7 +385,8 @@ fn parse_value(s: &str) -> toml::Value {
     }
 }
 
-/// Applies `file.key[.sub]=value` to the loaded tables; the key must exist in the file.
+/// Applies `file.key[.sub]=value` to the loaded tables; the key must exist in the file (but
+/// for cameras.toml's optional `[NAME.device]` tables).
 fn apply_override(
     tables: &mut BTreeMap<&'static str, toml::Table>,
     dir: &Path,
@@ -412,7 +413,18 @@ fn apply_override(
     }
     let file_path = dir.join(format!("{file}.toml"));
     let mut t = table;
+    // cameras.toml's optional `[NAME.device]` tables (the real cameras of `m7 fly`) and their
+    // optional keys may be created by --set; the typed check names any key they do not have.
+    let optional = |i: usize| file == "cameras" && i >= 1 && keys.get(1) == Some(&"device");
     for (i, k) in keys.iter().enumerate() {
+        if optional(i) && !t.contains_key(*k) {
+            let v = if i + 1 == keys.len() {
+                toml::Value::Boolean(false)
+            } else {
+                toml::Value::Table(toml::Table::new())
+            };
+            t.insert(k.to_string(), v);
+        }
         let known: Vec<String> = t.keys().cloned().collect();
         if i + 1 == keys.len() {
             let slot = t.get_mut(*k).ok_or_else(|| {

@@ -11,6 +11,7 @@
 //! and the Python bindings drive the same functions the vehicle runs; [`mission_stage`] around
 //! `mission::Mission`, which decides with the `mdp` planner.
 
+pub mod camera_stage;
 pub mod cameras;
 pub mod companion;
 pub mod config;

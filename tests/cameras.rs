@@ -1,0 +1,179 @@
+//! `m7 fly` with a real camera: Aravis's simulated GigE Vision camera (`arv-fake-gv-camera-0.8`)
+//! serving on the loopback interface as the `down` camera. The frames in the log must be the
+//! fake camera's test pattern (`arvfakecamera.c`: pixel `(x, y)` of frame `id` is
+//! `((x + id + y) mod 255) · s`, `s = 1 + gain + log10(exposure / 10 ms)`), with the topic's
+//! header and stamps on the companion clock 150 Hz apart; `camera_status` counts them; and
+//! `m7 cameras list` sees the camera.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+fn m7() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_m7"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("M7_LOG", "warn");
+    c
+}
+
+struct Fake(std::process::Child);
+impl Drop for Fake {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn pattern(x: usize, y: usize, id: u64, scale: f64) -> u8 {
+    ((((x as u64 + id + y as u64) % 255) as f64) * scale).clamp(0.0, 255.0) as u8
+}
+
+#[test]
+fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
+    let fake = Fake(
+        Command::new("arv-fake-gv-camera-0.8")
+            .args(["-i", "127.0.0.1", "-s", "M7FLY01"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("arv-fake-gv-camera-0.8 (Debian's aravis-tools; .ci/install-deps installs it)"),
+    );
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let list = m7().args(["cameras", "list", "--json"]).output().unwrap();
+    let listed = String::from_utf8_lossy(&list.stdout);
+    assert!(
+        list.status.success() && listed.contains("Aravis-Fake-M7FLY01"),
+        "{listed}"
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("fly.mcap");
+    let summary = dir.path().join("fly.json");
+    // No autopilot answers: the mission waits for the link while the cameras stream.
+    let out = m7()
+        .args([
+            "fly",
+            "--mavlink",
+            "udpout://127.0.0.1:45998",
+            "--duration",
+            "3",
+        ])
+        .arg("--log")
+        .arg(&log)
+        .arg("--summary-json")
+        .arg(&summary)
+        .args(["--set", "mission.log_profile=replay"])
+        .args(["--set", "cameras.down.device.backend=aravis"])
+        // By address: opened by its Aravis id, the fake camera (found by the broadcast that
+        // reaches it through the host's other interface) would be told to stream there, where
+        // its loopback socket cannot send.
+        .args(["--set", "cameras.down.device.id=127.0.0.1"])
+        .args(["--set", "cameras.down.device.pixel_format=Mono8"])
+        .args(["--set", "cameras.down.device.gain=0"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    drop(fake);
+
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let cams = s["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|st| st["name"] == "cameras")
+        .expect("a cameras stage");
+    let down = &cams["detail"]["down"];
+    assert!(
+        down["device"]
+            .as_str()
+            .unwrap()
+            .contains("Aravis Fake serial M7FLY01"),
+        "{down}"
+    );
+    let published = down["frames"].as_u64().unwrap();
+    assert!(published >= 300, "{published} frames in 3 s at 150 Hz");
+
+    let r = log::LogReader::open(&log).unwrap();
+    let rig = camera::Rig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")).unwrap();
+    let k = &rig.get("down").unwrap().model.intrinsics;
+    // 2 ms exposure, gain 0.
+    let scale = 1.0 + (2000.0f64 / 10000.0).log10();
+    let mut stamps = Vec::new();
+    let mut phases = Vec::new();
+    let mut statuses = Vec::new();
+    for m in r.messages() {
+        let m = m.unwrap();
+        if m.topic == "camera_status" {
+            statuses.push(m.get(msgs::topics::CAMERA_STATUS).unwrap().unwrap());
+        }
+        if m.topic != "camera/down" {
+            continue;
+        }
+        let (h, px) = m.image().unwrap();
+        assert_eq!(
+            (
+                h.camera_id,
+                h.width,
+                h.height,
+                h.stride,
+                h.pixel_format,
+                h.exposure_ns
+            ),
+            (0, 640, 480, 640, msgs::pixel_format::MONO8, 2_000_000)
+        );
+        assert_eq!(
+            (h.fx, h.cx, h.distortion[0]),
+            (k.fx as f32, k.cx as f32, k.distortion[0] as f32)
+        );
+        // The frame's id modulo 255, from its first row; then every sampled pixel.
+        let p = (0..255u64)
+            .find(|&p| (0..640).all(|x| px[x] == pattern(x, 0, p, scale)))
+            .expect("a frame of the fake camera's pattern");
+        for i in (0..px.len()).step_by(61) {
+            assert_eq!(px[i], pattern(i % 640, i / 640, p, scale), "pixel {i}");
+        }
+        // On the companion clock (nanoseconds since the run started), not the camera's.
+        assert!(
+            h.header.stamp_ns > 0 && h.header.stamp_ns < 10_000_000_000,
+            "{}",
+            h.header.stamp_ns
+        );
+        stamps.push(h.header.stamp_ns);
+        phases.push(p);
+    }
+    assert!(
+        stamps.len() as u64 + 2 >= published,
+        "{} logged of {published}",
+        stamps.len()
+    );
+    // Consecutive frames are consecutive ids (mod 255), but where camera_status counts a loss.
+    let steps = phases
+        .windows(2)
+        .filter(|w| (w[0] + 1) % 255 != w[1])
+        .count() as u64;
+    let last = statuses.last().expect("camera_status in the log");
+    assert_eq!(last.camera_id, 0);
+    assert!(last.frames >= stamps.len() as u64, "{last:?}");
+    assert_eq!(
+        steps > 0,
+        last.dropped + last.incomplete > 0,
+        "{steps} jumps, {last:?}"
+    );
+    assert!(
+        statuses
+            .iter()
+            .any(|s| s.state == msgs::camera_state::STREAMING && s.rate > 140.0),
+        "{statuses:?}"
+    );
+    let mut dt: Vec<u64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
+    dt.sort();
+    let median = dt[dt.len() / 2];
+    assert!(
+        median.abs_diff(6_666_000) < 100_000,
+        "median frame interval {median} ns"
+    );
+    assert!(stamps.windows(2).all(|w| w[1] > w[0]), "stamps increase");
+}
