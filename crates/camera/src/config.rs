@@ -56,9 +56,9 @@ pub struct DeviceFile {
     /// `"aravis"` (GenICam: USB3 Vision and GigE Vision cameras) or `"v4l2"` (UVC webcams,
     /// CSI cameras).
     pub backend: String,
-    /// Which device: for `aravis` its serial number, its Aravis id (`Vendor-Model-Serial`, as
-    /// `m7 cameras list` prints it) or a GigE camera's IP address; for `v4l2` a device path
-    /// (`/dev/video0`, or a stable `/dev/v4l/by-id/...` link).
+    /// Which device: for `aravis` its Aravis id as `m7 cameras list` prints it, `Vendor-Serial`,
+    /// its user-defined name, or a GigE Vision camera's IP or MAC address; for `v4l2` a device
+    /// path (`/dev/video0`, or a stable `/dev/v4l/by-id/...` link).
     pub id: String,
     /// Pixel format on the wire: a GenICam PFNC name for `aravis` (`Mono8`, `Mono16`, `RGB8`,
     /// `BGR8`, `BayerRG8`, `BayerGB8`, `BayerGR8`, `BayerBG8`, `YUV422_8`, `YUV422_8_UYVY`) or a

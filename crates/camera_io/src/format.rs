@@ -428,10 +428,57 @@ fn demosaic(src: &RawImage<'_>, cfa: Cfa, mono: bool, dst: &mut [u8]) {
         }
         (s + n / 2) / n
     };
+    // The site kinds at the four parities, for the interior's fixed formulas: 0 R, 2 B, and a
+    // green site whose horizontal neighbours are red (1) or blue (3).
+    let kind: [u8; 4] = core::array::from_fn(|p| {
+        let (x, y) = (2 + (p & 1), 2 + (p >> 1));
+        match cfa.channel(x, y) {
+            1 if cfa.channel(x + 1, y) == 0 => 1,
+            1 => 3,
+            c => c as u8,
+        }
+    });
+    for y in 1..h.saturating_sub(1) {
+        let (up, row, down) = (
+            &src.data[(y - 1) * src.stride..(y - 1) * src.stride + w],
+            &src.data[y * src.stride..y * src.stride + w],
+            &src.data[(y + 1) * src.stride..(y + 1) * src.stride + w],
+        );
+        let k = [kind[(y & 1) << 1], kind[((y & 1) << 1) | 1]];
+        for x in 1..w - 1 {
+            let c = row[x] as u32;
+            let h2 = (row[x - 1] as u32 + row[x + 1] as u32 + 1) >> 1;
+            let v2 = (up[x] as u32 + down[x] as u32 + 1) >> 1;
+            let rgb = match k[x & 1] {
+                0 | 2 => {
+                    let cross =
+                        (row[x - 1] as u32 + row[x + 1] as u32 + up[x] as u32 + down[x] as u32 + 2)
+                            >> 2;
+                    let diag = (up[x - 1] as u32
+                        + up[x + 1] as u32
+                        + down[x - 1] as u32
+                        + down[x + 1] as u32
+                        + 2)
+                        >> 2;
+                    if k[x & 1] == 0 {
+                        [c, cross, diag]
+                    } else {
+                        [diag, cross, c]
+                    }
+                }
+                1 => [h2, c, v2],
+                _ => [v2, c, h2],
+            };
+            write(x, y, rgb);
+        }
+    }
     for y in 0..h {
         let edge_row = y == 0 || y + 1 == h;
         for x in 0..w {
             let interior = !edge_row && x > 0 && x + 1 < w;
+            if interior {
+                continue;
+            }
             let p = &plan[(x & 1) | ((y & 1) << 1)];
             write(
                 x,
