@@ -48,12 +48,40 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("fly.mcap");
     let summary = dir.path().join("fly.json");
-    // No autopilot answers: the mission waits for the link while the cameras stream.
+    // The simulated PX4 (`m7 sitl`) on free ports as the autopilot.
+    let free = || {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let (sitl_port, fly_port) = (free(), free());
+    let mut sitl = m7()
+        .args(["sitl", "--duration", "12", "--log"])
+        .arg(dir.path().join("sitl.mcap"))
+        .args([
+            "--set",
+            &format!("mavlink.sitl_onboard_bind=\"127.0.0.1:{sitl_port}\""),
+        ])
+        .args([
+            "--set",
+            &format!("mavlink.sitl_onboard_remote=\"127.0.0.1:{fly_port}\""),
+        ])
+        .args(["--set", "mavlink.sitl_gcs_bind=\"127.0.0.1:0\""])
+        .args([
+            "--set",
+            &format!("mavlink.sitl_gcs_remote=\"127.0.0.1:{}\"", free()),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let out = m7()
         .args([
             "fly",
             "--mavlink",
-            "udpout://127.0.0.1:45998",
+            &format!("udp://127.0.0.1:{fly_port}"),
             "--duration",
             "3",
         ])
@@ -71,6 +99,8 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
         .args(["--set", "cameras.down.device.gain=0"])
         .output()
         .unwrap();
+    let _ = sitl.kill();
+    let _ = sitl.wait();
     assert!(
         out.status.success(),
         "{}",
@@ -176,4 +206,55 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
         "median frame interval {median} ns"
     );
     assert!(stamps.windows(2).all(|w| w[1] > w[0]), "stamps increase");
+    let from_autopilot = r
+        .messages()
+        .filter(|m| {
+            m.as_ref()
+                .is_ok_and(|m| m.topic == "mavlink/from_autopilot")
+        })
+        .count();
+    assert!(
+        from_autopilot > 100,
+        "the link's input is logged: {from_autopilot} frames"
+    );
+
+    // The flight's log replays: the recorded frames and MAVLink bytes feed the companion again.
+    let replayed = dir.path().join("replay.mcap");
+    let out = m7()
+        .arg("replay")
+        .arg(&log)
+        .arg("--log")
+        .arg(&replayed)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let frames_of = |r: &log::LogReader| {
+        let mut v = Vec::new();
+        let mut status = 0;
+        for m in r.messages() {
+            let m = m.unwrap();
+            if m.topic == "camera/down" {
+                let (h, px) = m.image().unwrap();
+                v.push((h.header.stamp_ns, px.to_vec()));
+            } else if m.topic == "vehicle_status" {
+                status += 1;
+            }
+        }
+        (v, status)
+    };
+    let (original, _) = frames_of(&r);
+    let (again, status) = frames_of(&log::LogReader::open(&replayed).unwrap());
+    assert_eq!(again.len(), original.len());
+    assert!(
+        again == original,
+        "the replay re-publishes the flight's frames as they were"
+    );
+    assert!(
+        status > 10,
+        "the link re-ran on the recorded bytes: {status} vehicle_status"
+    );
 }

@@ -292,9 +292,9 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
     let reader = LogReader::open(log_file)?;
     let info = reader.info().clone();
     let command = info.metadata.get("command").cloned().unwrap_or_default();
-    if command != "sim" && command != "replay" {
+    if !["sim", "fly", "replay"].contains(&command.as_str()) {
         bail!(
-            "{} was recorded by `m7 {command}`: only `m7 sim` logs (and their replays) can be replayed; `m7 fly` does not yet log the autopilot's MAVLink bytes, the link's input",
+            "{} was recorded by `m7 {command}`: only logs of `m7 sim` and `m7 fly` (and their replays) can be replayed; `m7 {command}` runs no companion",
             log_file.display()
         );
     }
@@ -321,9 +321,10 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
         );
     }
     let mut cfg = Config::from_run_toml(recorded, log_file, &args.config.overrides)?;
-    // Vision re-runs only on recorded frames (the replay profile); a log without them replays
-    // the detections vision published then.
-    if cfg.vision.runs() {
+    // Vision re-runs only on recorded frames (the replay profile); a log of `m7 sim` without
+    // them replays the detections vision published then. `m7 fly` has no stand-in detector:
+    // vision re-runs on the frames the flight recorded (those it lacked were absent then too).
+    if cfg.vision.runs() && command != "fly" {
         use bus::Stage as _;
         let frames: Vec<&str> = stack::vision_stage::VisionStage::new(&cfg)?
             .inputs()

@@ -933,6 +933,17 @@ fn run_worker(
         && result.is_ok()
         && let Ok(s) = rx.recv()
     {
+        // Every other stage has finished now: what they published since this sink's last
+        // step (their last messages and whatever `finish` published) is taken before its own
+        // finish, so the log loses nothing.
+        inputs.drain(&mut inbox).map_err(StageError::from)?;
+        if !inbox.is_empty() {
+            inbox.sort();
+            stage
+                .step(&inbox, &mut outbox)
+                .map_err(|e| in_stage(&name, e))?;
+            inbox.clear();
+        }
         stage.on_summary(&s).map_err(|e| in_stage(&name, e))?;
     }
     let finish = stage.finish(&mut outbox);

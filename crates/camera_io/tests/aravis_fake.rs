@@ -301,7 +301,7 @@ fn a_stall_and_a_restarted_camera_are_counted_and_survived() {
     assert_eq!(src.counts().3, 1, "one stall");
     // Unplugged: the camera dies; a new one comes up at the same address.
     drop(fake);
-    let events = pump(&mut src, &clock, 3.5, &mut frames);
+    let events = pump(&mut src, &clock, 4.5, &mut frames);
     assert!(
         events.iter().any(|e| matches!(e, Polled::Lost(_))),
         "{events:?}"

@@ -3,7 +3,10 @@
 //! Its timer is the link's next deadline ([`Link::next_due_ns`]). Inputs: `setpoint`, `vehicle_command`, `odometry`, and with the
 //! in-process pipe `mavlink/from_autopilot`. Outputs: `vehicle_status`,
 //! `vehicle_local_position`, `vehicle_command_ack`, `log_text` (STATUSTEXT), `imu` and `range` when the link
-//! publishes the autopilot's sensors, and with the pipe `mavlink/to_autopilot`.
+//! publishes the autopilot's sensors, and `mavlink/to_autopilot`; over UDP or serial (`m7 fly`)
+//! also `mavlink/from_autopilot`: every message received, re-encoded as MAVLink 2 with its own
+//! header, so the log holds the link's input and `m7 replay` can feed a real flight's log
+//! through the in-process pipe.
 
 use crate::link::{Link, LinkConfig, LinkOutput};
 use crate::transport::Transport;
@@ -40,10 +43,24 @@ impl LinkStage {
                 .send(sys, comp, m)
                 .map_err(|e| StageError::Failed(e.to_string()))?;
         }
+        let now = out.now_ns();
         if let Some(p) = self.transport.as_pipe() {
-            let now = out.now_ns();
             for bytes in p.take_outgoing() {
                 out.publish(MAVLINK_TO_AUTOPILOT, &MavlinkFrame::new(now, &bytes))?;
+            }
+        } else {
+            // What went out over UDP or serial, for the log (rust-mavlink numbers the frames
+            // itself: sequence 0 here).
+            let header = mavlink::MavHeader {
+                system_id: u32::from(sys),
+                component_id: comp,
+                sequence: 0,
+            };
+            let mut buf = Vec::with_capacity(64);
+            for m in &o.send {
+                buf.clear();
+                crate::codec::encode(header, m, &mut buf);
+                out.publish(MAVLINK_TO_AUTOPILOT, &MavlinkFrame::new(now, &buf))?;
             }
         }
         if let Some(s) = &o.status {
@@ -98,8 +115,9 @@ impl Stage for LinkStage {
         if self.link.config().publish_sensors {
             v.extend([IMU.info, RANGE.info]);
         }
-        if self.is_pipe() {
-            v.push(MAVLINK_TO_AUTOPILOT.info);
+        v.push(MAVLINK_TO_AUTOPILOT.info);
+        if !self.is_pipe() {
+            v.push(MAVLINK_FROM_AUTOPILOT.info);
         }
         v
     }
@@ -125,6 +143,11 @@ impl Stage for LinkStage {
             .try_recv()
             .map_err(|e| StageError::Failed(e.to_string()))?
         {
+            if !self.is_pipe() {
+                let mut buf = Vec::with_capacity(64);
+                crate::codec::encode(h, &m, &mut buf);
+                out.publish(MAVLINK_FROM_AUTOPILOT, &MavlinkFrame::new(now, &buf))?;
+            }
             self.link.receive(now, &h, &m, &mut o);
         }
         self.link.poll(now, &mut o);

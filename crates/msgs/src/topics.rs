@@ -162,8 +162,9 @@ topic_table! {
         LOG_TEXT: LogText = "log_text", "on event", "mavlink_link", "log", default=true, input=false;
         /// MAVLink frames companion → autopilot (in-process link of `m7 sim`).
         MAVLINK_TO_AUTOPILOT: MavlinkFrame = "mavlink/to_autopilot", "≈ 60 Hz", "mavlink_link", "arena_sim (autopilot), log", default=true, input=false;
-        /// MAVLink frames autopilot → companion (in-process link of `m7 sim`).
-        MAVLINK_FROM_AUTOPILOT: MavlinkFrame = "mavlink/from_autopilot", "≈ 200 Hz", "arena_sim (autopilot) / m7 replay", "mavlink_link, log", default=true, input=true;
+        /// MAVLink frames autopilot → companion (in-process link of `m7 sim`; in `m7 fly` what
+        /// the link received, for the log).
+        MAVLINK_FROM_AUTOPILOT: MavlinkFrame = "mavlink/from_autopilot", "≈ 200 Hz", "arena_sim (autopilot) / mavlink_link (`m7 fly`, logged) / m7 replay", "mavlink_link, log", default=true, input=true;
         /// Simulator ground truth.
         TRUTH: Truth = "truth", "50 Hz", "arena_sim", "log, tests", default=true, input=false;
         /// Game events and score.
