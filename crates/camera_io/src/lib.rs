@@ -255,24 +255,9 @@ impl Settings {
             ));
         }
         let k = &cam.model.intrinsics;
-        let bpp = format::destination_bpp(cam.pixel_format)
-            .map_err(|e| bad("pixel_format", cam.pixel_format.to_string(), &e.to_string()))?
-            as u32;
-        let header = FrameHeader {
-            header: Header::default(),
-            camera_id: cam.model.id,
-            width: k.width,
-            height: k.height,
-            stride: k.width * bpp,
-            pixel_format: cam.pixel_format,
-            exposure_ns: (cam.exposure * 1e9).round() as u32,
-            fx: k.fx as f32,
-            fy: k.fy as f32,
-            cx: k.cx as f32,
-            cy: k.cy as f32,
-            distortion: k.distortion.map(|d| d as f32),
-            reserved: 0,
-        };
+        format::destination_bpp(cam.pixel_format)
+            .map_err(|e| bad("pixel_format", cam.pixel_format.to_string(), &e.to_string()))?;
+        let header = frame_header(cam.model.id, k, cam.pixel_format, cam.exposure);
         Ok(Settings {
             name,
             camera_id: cam.model.id,
@@ -314,6 +299,38 @@ impl Settings {
             got: got.into(),
             want: want.into(),
         }
+    }
+}
+
+/// The header of camera `camera_id`'s frames (stamp and seq 0), as the renderer and the real
+/// cameras both fill it: `intrinsics` (the renderer's, whose distortion is zero when it draws
+/// none), packed rows of `pixel_format`, the exposure `[s]`.
+pub fn frame_header(
+    camera_id: u32,
+    intrinsics: &camera::Intrinsics,
+    pixel_format: u32,
+    exposure_s: f64,
+) -> FrameHeader {
+    let bpp = if pixel_format == msgs::pixel_format::RGB8 {
+        3
+    } else {
+        1
+    };
+    let k = intrinsics;
+    FrameHeader {
+        header: Header::default(),
+        camera_id,
+        width: k.width,
+        height: k.height,
+        stride: k.width * bpp,
+        pixel_format,
+        exposure_ns: (exposure_s * 1e9).round() as u32,
+        fx: k.fx as f32,
+        fy: k.fy as f32,
+        cx: k.cx as f32,
+        cy: k.cy as f32,
+        distortion: k.distortion.map(|d| d as f32),
+        reserved: 0,
     }
 }
 

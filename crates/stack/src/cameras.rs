@@ -19,7 +19,7 @@ use anyhow::{Context, Result};
 use arena_sim::Arena;
 use bus::Outbox;
 use camera::{CameraPose, world_from_camera};
-use msgs::{FrameHeader, Header, ImageTopic};
+use msgs::{FrameHeader, ImageTopic};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use render::{ArenaLook, RenderCamera, Renderer, Request, Scene};
 
@@ -144,27 +144,12 @@ impl SimCameras {
             let k = renderer
                 .intrinsics(i)
                 .with_context(|| format!("camera {i}"))?;
-            let bpp = if c.pixel_format == msgs::pixel_format::RGB8 {
-                3
-            } else {
-                1
-            };
-            let d = k.distortion.map(|x| x as f32);
-            headers.push(FrameHeader {
-                header: Header::default(),
-                camera_id: c.model.id,
-                width: k.width,
-                height: k.height,
-                stride: k.width * bpp,
-                pixel_format: c.pixel_format,
-                exposure_ns: (c.exposure * 1e9).round() as u32,
-                fx: k.fx as f32,
-                fy: k.fy as f32,
-                cx: k.cx as f32,
-                cy: k.cy as f32,
-                distortion: d,
-                reserved: 0,
-            });
+            headers.push(camera_io::frame_header(
+                c.model.id,
+                &k,
+                c.pixel_format,
+                c.exposure,
+            ));
         }
         let n = cams.len();
         let demand: Vec<Demand> = cams
