@@ -45,6 +45,70 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
         "{listed}"
     );
 
+    // `m7 cameras test` streams it into its topic and measures it.
+    let cam_set = [
+        "--set",
+        "cameras.down.device.backend=aravis",
+        "--set",
+        "cameras.down.device.id=127.0.0.1",
+        "--set",
+        "cameras.down.device.pixel_format=Mono8",
+    ];
+    let t = m7()
+        .args(["cameras", "test", "--seconds", "1", "--json"])
+        .args(cam_set)
+        .output()
+        .unwrap();
+    assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    let t: serde_json::Value = serde_json::from_slice(&t.stdout).unwrap();
+    let c = &t["cameras"][0];
+    assert_eq!(c["camera"], "down");
+    assert!(c["frames_per_s"].as_f64().unwrap() > 100.0, "{t}");
+    assert!(
+        c["exposure_middle_to_topic_median_ms"].as_f64().unwrap() > 0.0,
+        "{t}"
+    );
+    assert!(t["cpu_per_frame_ms"].as_f64().unwrap().is_finite(), "{t}");
+    // A required camera that is not there stops `m7 fly` before it starts, naming it.
+    let e = m7()
+        .args([
+            "fly",
+            "--mavlink",
+            "udpout://127.0.0.1:9",
+            "--duration",
+            "1",
+            "--log",
+            "/dev/null",
+        ])
+        .args([
+            "--set",
+            "cameras.front.device.backend=v4l2",
+            "--set",
+            "cameras.front.device.id=/dev/video-m7-none",
+        ])
+        .args(["--set", "cameras.front.device.pixel_format=YUYV"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&e.stderr);
+    assert!(
+        !e.status.success()
+            && text.contains("camera `front`")
+            && text.contains("/dev/video-m7-none"),
+        "{text}"
+    );
+    // A key the device table does not have, named with its file.
+    let e = m7()
+        .args(["cameras", "test", "--seconds", "1"])
+        .args(cam_set)
+        .args(["--set", "cameras.down.device.exposure_auto=true"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&e.stderr);
+    assert!(
+        !e.status.success() && text.contains("cameras.toml") && text.contains("exposure_auto"),
+        "{text}"
+    );
+
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("fly.mcap");
     let summary = dir.path().join("fly.json");

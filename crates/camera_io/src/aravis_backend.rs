@@ -31,6 +31,7 @@ pub struct AravisDriver {
     wire: crate::SourceFormat,
     describe: String,
     gev: bool,
+    pixel: aravis::PixelFormat,
 }
 
 fn is_address(id: &str) -> bool {
@@ -72,6 +73,8 @@ impl AravisDriver {
                     format!("pixel_format = {:?}", s.wire.genicam()),
                 )
             })?;
+        // The format on the wire, as the camera reports it: frames in any other are skipped.
+        let pixel = camera.pixel_format().map_err(|e| field("PixelFormat", e))?;
         let (w, h) = (s.header.width as i32, s.header.height as i32);
         let (sw, sh) = camera
             .sensor_size()
@@ -171,6 +174,7 @@ impl AravisDriver {
         );
         Ok(AravisDriver {
             gev: camera.is_gv_device(),
+            pixel,
             camera,
             stream,
             lost,
@@ -211,6 +215,15 @@ impl Driver for AravisDriver {
         };
         let id = Some(buf.frame_id());
         let got = match buf.status() {
+            BufferStatus::Success if buf.image_pixel_format() != self.pixel => Got::Incomplete(
+                id,
+                format!(
+                    "a frame in pixel format {:#010x}, not the configured {} ({:#010x})",
+                    buf.image_pixel_format().raw(),
+                    self.wire.genicam(),
+                    self.pixel.raw()
+                ),
+            ),
             BufferStatus::Success => {
                 let (ptr, len) = buf.data();
                 let (bw, bh) = (
