@@ -134,10 +134,14 @@ impl Health {
         if quiet > 10 * self.stall_ns {
             return Watch::Lost;
         }
-        // A stream that never starts stalls too.
-        if quiet > self.stall_ns
-            && (self.state == camera_state::STREAMING || self.state == camera_state::STARTING)
-        {
+        // A stream that never starts stalls too, after a grace of four stall timeouts for the
+        // device's start of acquisition.
+        let stalled = match self.state {
+            camera_state::STREAMING => quiet > self.stall_ns,
+            camera_state::STARTING => quiet > 4 * self.stall_ns,
+            _ => false,
+        };
+        if stalled {
             self.state = camera_state::STALLED;
             self.stalls += 1;
             return Watch::Stalled;
@@ -259,8 +263,12 @@ mod tests {
     #[test]
     fn a_stream_that_never_starts_stalls() {
         let mut h = Health::new(0, 1, IdWrap::Gev16, 500 * MS, 0);
-        assert_eq!(h.poll(400 * MS), Watch::Fine);
-        assert_eq!(h.poll(600 * MS), Watch::Stalled);
+        assert_eq!(
+            h.poll(1_900 * MS),
+            Watch::Fine,
+            "a grace for the start of acquisition"
+        );
+        assert_eq!(h.poll(2_100 * MS), Watch::Stalled);
         assert_eq!(h.state(), camera_state::STALLED);
         assert_eq!(h.poll(5_100 * MS), Watch::Lost);
     }

@@ -436,6 +436,26 @@ pub enum Polled {
     Reopened,
 }
 
+/// The companion clock `now()` and `CLOCK_REALTIME` at one instant `[ns]`: the realtime clock
+/// read on both sides of the companion's, the tightest of three tries (a preemption between two
+/// reads would otherwise shift a driver's realtime stamps on the companion clock).
+pub fn clock_pair(now: &dyn Fn() -> u64) -> (u64, u64) {
+    let mut best = (u64::MAX, 0, 0);
+    for _ in 0..3 {
+        let r1 = realtime_ns();
+        let t = now();
+        let r2 = realtime_ns();
+        let spread = r2.saturating_sub(r1);
+        if spread < best.0 {
+            best = (spread, t, r1 + spread / 2);
+        }
+        if spread < 20_000 {
+            break;
+        }
+    }
+    (best.1, best.2)
+}
+
 /// `CLOCK_REALTIME` now `[ns]`.
 pub fn realtime_ns() -> u64 {
     SystemTime::now()
@@ -566,10 +586,12 @@ impl Source {
         let (stamps, health, last_device) =
             (&mut self.stamps, &mut self.health, &mut self.last_device_ns);
         let got = driver.next(timeout, &mut |f: &Frame<'_>| {
-            let t = now();
             let arrival = match f.arrival_realtime_ns {
-                Some(a) => t.saturating_sub(realtime_ns().saturating_sub(a)),
-                None => t,
+                Some(a) => {
+                    let (t, r) = clock_pair(now);
+                    t.saturating_sub(r.saturating_sub(a))
+                }
+                None => now(),
             };
             if f.image.width != s.header.width as usize
                 || f.image.height != s.header.height as usize

@@ -145,6 +145,9 @@ impl Clock {
 struct Published {
     stamp_ns: u64,
     arrival_ns: u64,
+    /// `CLOCK_REALTIME` − the companion clock when it was published `[ns]` (the realtime clock
+    /// may be slewed: this maps the fake camera's realtime stamps at the frame's own time).
+    offset_ns: i64,
     id: u64,
     pixels: Vec<u8>,
 }
@@ -161,9 +164,11 @@ fn pump(src: &mut Source, clock: &Clock, seconds: f64, out: &mut Vec<Published>)
             frame = Some((h.header.stamp_ns, px));
         });
         if let (Polled::Published { .. }, Some((stamp_ns, pixels))) = (&p, frame) {
+            let (t, r) = camera_io::clock_pair(&now);
             out.push(Published {
                 stamp_ns,
-                arrival_ns: clock.now(),
+                arrival_ns: t,
+                offset_ns: r as i64 - t as i64,
                 id: src.last_id().unwrap(),
                 pixels,
             });
@@ -193,8 +198,6 @@ fn the_fake_gige_camera_streams_its_pattern_at_150_hz_with_stamps_on_the_compani
     let seen = Arc::new(Mutex::new(Vec::new()));
     let mut src = open_when_up(&s, &clock, seen.clone());
     assert!(src.describe().contains("Aravis Fake"), "{}", src.describe());
-    // The realtime clock against the test's companion clock, to map the fake's stamps.
-    let offset = camera_io::realtime_ns() as i64 - clock.now() as i64;
     let mut frames = Vec::new();
     let events = pump(&mut src, &clock, 4.0, &mut frames);
     let (n, lost, incomplete, stalls, reconnects) = src.counts();
@@ -237,15 +240,17 @@ fn the_fake_gige_camera_streams_its_pattern_at_150_hz_with_stamps_on_the_compani
             .find(|v| v.id == Some(f.id))
             .and_then(|v| v.device_ns)
             .expect("the fake stamps every frame");
-        let want = d as i64 - offset + 1_000_000;
+        let want = d as i64 - f.offset_ns + 1_000_000;
         late.push(f.stamp_ns as i64 - want);
         assert!(f.stamp_ns <= f.arrival_ns);
     }
     late.sort();
-    let (lo, hi) = (late[0], late[late.len() - 1]);
+    let (lo, hi, mid) = (late[0], late[late.len() - 1], late[late.len() / 2]);
+    // Late by the least transfer delay (about 1 ms for 300 kB over loopback), more for the
+    // first frames before the quickest one arrived; never early by more than the clocks' read.
     assert!(
-        lo >= -200_000 && hi < 3_000_000,
-        "stamp − truth in [{lo}, {hi}] ns"
+        lo >= -200_000 && mid < 2_500_000 && hi < 10_000_000,
+        "stamp − truth in [{lo}, {hi}] ns, median {mid}"
     );
     let mut dt: Vec<i64> = frames
         .windows(2)
@@ -260,7 +265,7 @@ fn the_fake_gige_camera_streams_its_pattern_at_150_hz_with_stamps_on_the_compani
     );
     eprintln!(
         "fake camera, 4 s: {n} frames, {lost} lost, {incomplete} incomplete; stamp − truth {lo} ..= {hi} ns (median {} ns); median interval {median} ns",
-        late[late.len() / 2]
+        mid
     );
     let status = src.status(clock.now()).unwrap();
     assert_eq!(status.state, camera_state::STREAMING);
