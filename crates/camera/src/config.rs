@@ -93,8 +93,9 @@ pub struct DeviceFile {
     /// Driver buffers in flight `[-]` (2 ..= 64).
     #[serde(default = "default_buffers")]
     pub buffers: u32,
-    /// No frame for this long counts as a stall `[ms]`; ten times as long (or the device's own
-    /// loss signal) as a lost device, which is then reopened once a second.
+    /// No frame for this long counts as a stall `[ms]` (four times as long before the first
+    /// frame); ten times as long (or the device's own loss signal) as a lost device, which is
+    /// then reopened once a second.
     #[serde(default = "default_stall")]
     pub stall_timeout: f64,
 }

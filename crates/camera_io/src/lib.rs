@@ -27,6 +27,7 @@ pub use format::{FormatError, RawImage, SourceFormat};
 pub use health::{Health, IdWrap, Watch};
 use msgs::{CameraStatus, FrameHeader, Header, camera_backend, camera_state};
 pub use stamp::{StampMapper, StampMode};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use thiserror::Error;
 
@@ -476,7 +477,8 @@ pub struct Source {
     stamps: StampMapper,
     health: Health,
     next_reopen_ns: u64,
-    opener: Opener,
+    opener: Arc<Mutex<Opener>>,
+    pending: Option<std::sync::mpsc::Receiver<Result<Box<dyn Driver>, CameraIoError>>>,
     last_error: Option<String>,
     last_device_ns: Option<u64>,
 }
@@ -527,7 +529,8 @@ impl Source {
             ),
             health,
             next_reopen_ns: now_ns + REOPEN_NS,
-            opener,
+            opener: Arc::new(Mutex::new(opener)),
+            pending: None,
             last_error,
             last_device_ns: None,
             settings,
@@ -558,28 +561,7 @@ impl Source {
         publish: &mut Publish<'_>,
     ) -> Polled {
         let Some(driver) = self.driver.as_mut() else {
-            let t = now();
-            if t < self.next_reopen_ns {
-                std::thread::sleep(timeout.min(Duration::from_nanos(self.next_reopen_ns - t)));
-                return Polled::Idle;
-            }
-            self.next_reopen_ns = t + REOPEN_NS;
-            return match (self.opener)(&self.settings) {
-                Ok(d) => {
-                    tracing::info!(camera = %self.settings.name, "camera back: {}", d.describe());
-                    self.health.on_reopened(now());
-                    self.driver = Some(d);
-                    Polled::Reopened
-                }
-                Err(e) => {
-                    let e = e.to_string();
-                    if self.last_error.as_deref() != Some(&e) {
-                        tracing::warn!(camera = %self.settings.name, "cannot reopen: {e}");
-                    }
-                    self.last_error = Some(e);
-                    Polled::Idle
-                }
-            };
+            return self.reopen(now, timeout);
         };
         let s = &self.settings;
         let mut result = None;
@@ -641,9 +623,68 @@ impl Source {
         }
     }
 
+    /// A lost device: tries to open it again once a second, on a thread of its own, so that a
+    /// driver that blocks while it looks (discovery, timeouts) holds up no other camera of the
+    /// stage.
+    fn reopen(&mut self, now: &dyn Fn() -> u64, timeout: Duration) -> Polled {
+        if let Some(rx) = &self.pending {
+            let r = match rx.try_recv() {
+                Ok(r) => r,
+                Err(std::sync::mpsc::TryRecvError::Empty) => {
+                    std::thread::sleep(timeout.min(Duration::from_millis(5)));
+                    return Polled::Idle;
+                }
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => Err(self
+                    .settings
+                    .device_error("the thread reopening the device ended without an answer")),
+            };
+            self.pending = None;
+            return match r {
+                Ok(d) => {
+                    tracing::info!(camera = %self.settings.name, "camera back: {}", d.describe());
+                    self.health.on_reopened(now());
+                    self.driver = Some(d);
+                    Polled::Reopened
+                }
+                Err(e) => {
+                    let e = e.to_string();
+                    if self.last_error.as_deref() != Some(&e) {
+                        tracing::warn!(camera = %self.settings.name, "cannot reopen: {e}");
+                    }
+                    self.last_error = Some(e);
+                    Polled::Idle
+                }
+            };
+        }
+        let t = now();
+        if t < self.next_reopen_ns {
+            std::thread::sleep(timeout.min(Duration::from_nanos(self.next_reopen_ns - t)));
+            return Polled::Idle;
+        }
+        self.next_reopen_ns = t + REOPEN_NS;
+        let (tx, rx) = std::sync::mpsc::channel();
+        let (opener, settings) = (self.opener.clone(), self.settings.clone());
+        let spawned = std::thread::Builder::new()
+            .name(format!("reopen-{}", self.settings.name))
+            .spawn(move || {
+                let mut open = opener.lock().unwrap_or_else(|e| e.into_inner());
+                let _ = tx.send(open(&settings));
+            });
+        match spawned {
+            Ok(_) => self.pending = Some(rx),
+            Err(e) => self.last_error = Some(format!("cannot start a thread to reopen it: {e}")),
+        }
+        Polled::Idle
+    }
+
     fn lose(&mut self, why: String, now_ns: u64) -> Polled {
         self.health.on_lost();
-        self.driver = None;
+        // Closing a device that is gone can block on its timeouts: elsewhere.
+        if let Some(d) = self.driver.take() {
+            let _ = std::thread::Builder::new()
+                .name(format!("close-{}", self.settings.name))
+                .spawn(move || drop(d));
+        }
         self.next_reopen_ns = now_ns + REOPEN_NS;
         Polled::Lost(why)
     }

@@ -302,3 +302,62 @@ fn a_webcams_yuyv_frames_reach_an_rgb_topic_with_their_losses_counted() {
         assert_eq!(frames[k].0.header.stamp_ns, want, "frame {k}");
     }
 }
+
+#[test]
+fn a_device_that_takes_long_to_reopen_holds_up_nothing() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicU32, Ordering};
+    let cam = rig_camera("front");
+    let mut d = device("/dev/video0", "YUYV");
+    d.required = false;
+    let s = Settings::new(&cam, &d).unwrap();
+    // Absent at start; then every attempt blocks 600 ms (a driver's discovery timeout) and the
+    // third one finds it.
+    let tries = Arc::new(AtomicU32::new(0));
+    let t2 = tries.clone();
+    let mut src = Source::with_opener(
+        s.clone(),
+        0,
+        Box::new(move |s| {
+            let n = t2.fetch_add(1, Ordering::SeqCst);
+            if n > 0 {
+                std::thread::sleep(Duration::from_millis(600));
+            }
+            if n < 3 {
+                return Err(CameraIoError::Absent {
+                    camera: s.name.clone(),
+                    backend: "v4l2",
+                    id: s.id.clone(),
+                    detail: "unplugged".into(),
+                });
+            }
+            Ok(Box::new(Webcam::new()) as Box<dyn Driver>)
+        }),
+    )
+    .unwrap();
+    assert_eq!(src.state(), camera_state::DISCONNECTED);
+    let t0 = std::time::Instant::now();
+    let now = move || t0.elapsed().as_nanos() as u64;
+    let mut longest = Duration::ZERO;
+    let mut reopened = None;
+    while t0.elapsed() < Duration::from_secs(6) && reopened.is_none() {
+        let t = std::time::Instant::now();
+        let p = src.poll(&now, Duration::ZERO, &mut |_, _| {});
+        longest = longest.max(t.elapsed());
+        if p == Polled::Reopened {
+            reopened = Some(t0.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(reopened.is_some(), "{} tries", tries.load(Ordering::SeqCst));
+    // The 600 ms attempts ran elsewhere: no poll waited on one.
+    assert!(
+        longest < Duration::from_millis(100),
+        "a poll took {longest:?}"
+    );
+    assert_eq!(src.counts().4, 1);
+    assert!(matches!(
+        src.poll(&now, Duration::ZERO, &mut |_, _| {}),
+        Polled::Published { .. }
+    ));
+}
