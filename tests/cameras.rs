@@ -321,4 +321,20 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
         status > 10,
         "the link re-ran on the recorded bytes: {status} vehicle_status"
     );
+    // And its replay replays again (it remembers it came from a flight).
+    let twice = dir.path().join("replay2.mcap");
+    let out = m7()
+        .arg("replay")
+        .arg(&replayed)
+        .arg("--log")
+        .arg(&twice)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (third, _) = frames_of(&log::LogReader::open(&twice).unwrap());
+    assert!(third == original);
 }

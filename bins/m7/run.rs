@@ -324,7 +324,13 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
     // Vision re-runs only on recorded frames (the replay profile); a log of `m7 sim` without
     // them replays the detections vision published then. `m7 fly` has no stand-in detector:
     // vision re-runs on the frames the flight recorded (those it lacked were absent then too).
-    if cfg.vision.runs() && command != "fly" {
+    // What recorded the run first (a replay keeps its original's `origin`).
+    let origin = info
+        .metadata
+        .get("origin")
+        .cloned()
+        .unwrap_or_else(|| command.clone());
+    if cfg.vision.runs() && origin != "fly" {
         use bus::Stage as _;
         let frames: Vec<&str> = stack::vision_stage::VisionStage::new(&cfg)?
             .inputs()
@@ -396,6 +402,7 @@ pub fn replay(log_file: &Path, args: RunArgs) -> Result<()> {
             ("command", "replay".into()),
             ("seed", cfg.arena.seed.to_string()),
             ("replayed_from", log_file.display().to_string()),
+            ("origin", origin.clone()),
             ("config", cfg.to_toml()?),
         ],
     )?;

@@ -247,9 +247,10 @@ fn the_fake_gige_camera_streams_its_pattern_at_150_hz_with_stamps_on_the_compani
     late.sort();
     let (lo, hi, mid) = (late[0], late[late.len() - 1], late[late.len() / 2]);
     // Late by the least transfer delay (about 1 ms for 300 kB over loopback), more for the
-    // first frames before the quickest one arrived; never early by more than the clocks' read.
+    // first frames before the quickest one arrived; early by at most 0.23 ms seen (a debug
+    // build in CI beside another build), which the 1 ms bound covers.
     assert!(
-        lo >= -200_000 && mid < 2_500_000 && hi < 10_000_000,
+        lo >= -1_000_000 && mid < 2_500_000 && hi < 10_000_000,
         "stamp − truth in [{lo}, {hi}] ns, median {mid}"
     );
     let mut dt: Vec<i64> = frames
@@ -370,4 +371,13 @@ fn a_camera_that_is_absent_or_refuses_a_setting_is_a_clear_error() {
         text.contains("YUV422_8") && text.contains("Mono8"),
         "{text}"
     );
+    // A trigger source it does not have.
+    let mut dev = device(addr);
+    dev.trigger = "Line9".into();
+    let e = Source::open(Settings::new(&cam, &dev).unwrap(), 0)
+        .err()
+        .expect("no Line9");
+    let text = e.to_string();
+    assert!(matches!(e, CameraIoError::Device { .. }), "{text}");
+    assert!(text.contains("`down`") && text.contains("Line9"), "{text}");
 }
