@@ -284,6 +284,16 @@ pub fn fly(url: Option<String>, args: RunArgs) -> Result<()> {
     let transport = Transport::open(&endpoint)?;
     let describe = transport.describe();
     let clock = Arc::new(MonotonicClock::new());
+    // The vehicle's cameras (cameras.toml [NAME.device]), opened before anything starts: a
+    // camera that is absent or refuses its settings stops the flight before its log begins.
+    let cameras = stack::camera_stage::CameraStage::new(&cfg, clock.clone()).context(
+        "the cameras (cameras.toml [NAME.device]; `m7 cameras list` shows what is attached)",
+    )?;
+    if cameras.is_none() {
+        tracing::info!(
+            "no camera configured (cameras.toml has no [NAME.device] table): flying without cameras"
+        );
+    }
     let mut run = Run::start(
         &args,
         Mode::Realtime,
@@ -299,17 +309,9 @@ pub fn fly(url: Option<String>, args: RunArgs) -> Result<()> {
     )?;
     tracing::info!(instance = %run.instance, log = %run.log_path.display(), "companion stack on {} ({})", endpoint, describe);
     run.spawn_all(companion(&cfg, AutopilotLink::Transport(transport))?)?;
-    // The vehicle's cameras (cameras.toml [NAME.device]) into the camera/* topics.
-    match stack::camera_stage::CameraStage::new(&cfg, clock.clone()).context(
-        "the cameras (cameras.toml [NAME.device]; `m7 cameras list` shows what is attached)",
-    )? {
-        Some(cams) => {
-            tracing::info!("cameras: {}", cams.names().join(", "));
-            run.graph.spawn(Box::new(cams))?;
-        }
-        None => tracing::info!(
-            "no camera configured (cameras.toml has no [NAME.device] table): flying without cameras"
-        ),
+    if let Some(cams) = cameras {
+        tracing::info!("cameras: {}", cams.names().join(", "));
+        run.graph.spawn(Box::new(cams))?;
     }
     let mut source = run.graph.source("fly", &[], &[VEHICLE_STATUS.info])?;
     let total = Duration::from_secs_f64(cfg.mission.duration);

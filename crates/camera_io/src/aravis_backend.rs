@@ -32,6 +32,7 @@ pub struct AravisDriver {
     describe: String,
     gev: bool,
     pixel: aravis::PixelFormat,
+    acquiring: bool,
 }
 
 fn is_address(id: &str) -> bool {
@@ -151,9 +152,9 @@ impl AravisDriver {
             let flag = lost.clone();
             device.connect_control_lost(move |_| flag.store(true, Ordering::SeqCst));
         }
-        camera
-            .start_acquisition()
-            .map_err(|e| field("AcquisitionStart", e))?;
+        // Acquisition starts at the first wait for a frame ([`Driver::next`]), so that frames
+        // do not pile up in the buffers while the rest of the stack starts (a burst the topic's
+        // subscribers, four frames deep, would lose).
         let text =
             |r: Result<glib::GString, glib::Error>| r.map(|g| g.to_string()).unwrap_or_default();
         let describe = format!(
@@ -175,6 +176,7 @@ impl AravisDriver {
         Ok(AravisDriver {
             gev: camera.is_gv_device(),
             pixel,
+            acquiring: false,
             camera,
             stream,
             lost,
@@ -188,7 +190,9 @@ impl AravisDriver {
 
 impl Drop for AravisDriver {
     fn drop(&mut self) {
-        let _ = self.camera.stop_acquisition();
+        if self.acquiring {
+            let _ = self.camera.stop_acquisition();
+        }
     }
 }
 
@@ -200,6 +204,12 @@ impl Driver for AravisDriver {
     fn next(&mut self, timeout: Duration, on_frame: &mut dyn FnMut(&Frame<'_>)) -> Got {
         if self.lost.load(Ordering::SeqCst) {
             return Got::Lost("Aravis lost control of the device".into());
+        }
+        if !self.acquiring {
+            if let Err(e) = self.camera.start_acquisition() {
+                return Got::Lost(format!("AcquisitionStart: {e}"));
+            }
+            self.acquiring = true;
         }
         let popped = if timeout.is_zero() {
             self.stream.try_pop_buffer()
