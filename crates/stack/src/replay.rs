@@ -23,7 +23,7 @@ pub struct ReplayPlan {
     pub inputs: Vec<&'static TopicInfo>,
     /// The lockstep tick `[ns]`.
     pub tick_ns: u64,
-    /// The last tick to run `[ns]`.
+    /// The log's last message `[ns]`: the replay runs to the first tick at or after it.
     pub end_ns: u64,
 }
 
@@ -102,9 +102,12 @@ pub fn run(
     let mut next = messages.next().transpose()?;
     let mut done = Replayed::default();
     let mut k = 0u64;
+    // The first tick at or after the log's last message: a realtime log (`m7 fly`) does not end
+    // on a tick, and its last messages must not be left out.
+    let last_tick = plan.end_ns.div_ceil(plan.tick_ns.max(1)) * plan.tick_ns;
     loop {
         let t = k * plan.tick_ns;
-        if t > plan.end_ns {
+        if t > last_tick {
             break;
         }
         if stop.load(Ordering::SeqCst) {
