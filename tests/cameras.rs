@@ -283,19 +283,22 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
     );
 
     // The flight's log replays: the recorded frames and MAVLink bytes feed the companion again.
+    let replay = |from: &Path, to: &Path| {
+        let out = m7()
+            .arg("replay")
+            .arg(from)
+            .arg("--log")
+            .arg(to)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
     let replayed = dir.path().join("replay.mcap");
-    let out = m7()
-        .arg("replay")
-        .arg(&log)
-        .arg("--log")
-        .arg(&replayed)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    replay(&log, &replayed);
     let frames_of = |r: &log::LogReader| {
         let mut v = Vec::new();
         let mut status = 0;
@@ -323,18 +326,7 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
     );
     // And its replay replays again (it remembers it came from a flight).
     let twice = dir.path().join("replay2.mcap");
-    let out = m7()
-        .arg("replay")
-        .arg(&replayed)
-        .arg("--log")
-        .arg(&twice)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    replay(&replayed, &twice);
     let (third, _) = frames_of(&log::LogReader::open(&twice).unwrap());
     assert!(third == original);
 }
