@@ -112,7 +112,8 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("fly.mcap");
     let summary = dir.path().join("fly.json");
-    // The simulated PX4 (`m7 sitl`) on free ports as the autopilot.
+    // The simulated PX4 (`m7 sitl`) on free ports as the autopilot: its MAVLink stream is the
+    // link's input that the log keeps and the replay feeds back.
     let free = || {
         std::net::UdpSocket::bind("127.0.0.1:0")
             .unwrap()
@@ -154,6 +155,9 @@ fn fly_streams_a_gige_camera_into_the_bus_and_the_log() {
         .arg("--summary-json")
         .arg(&summary)
         .args(["--set", "mission.log_profile=replay"])
+        // The drone stays on its pad: what is tested is the cameras, the log and its replay, not
+        // a flight a slow debug-built `m7 sitl` could cut short (a heartbeat 1 s late ends it).
+        .args(["--set", "mission.flight.mode=off"])
         .args(["--set", "cameras.down.device.backend=aravis"])
         // By address: opened by its Aravis id, the fake camera (found by the broadcast that
         // reaches it through the host's other interface) would be told to stream there, where
