@@ -8,6 +8,8 @@
 //!   those on the same files and runs this bench beside them for the ratio.
 //! - `vision/plates_detect/<camera>`: the whole plate detector (components, filters, world
 //!   positions, covariances).
+//! - `vision/oblique_poles/<camera>`: obstacle poles in one colour frame
+//!   ([`vision::oblique::ObliqueScanner`]).
 //! - `vision/stereo_pair`: rectification, disparity, point cloud and pole clustering, over
 //!   the rows the pipeline matches (`stereo.crop_rows`: at the fixtures' 2 m, all of them).
 //! - `vision/stereo_pair_cruise`, `…_cruise_whole`: the same at the cruise height (2.9 m,
@@ -20,6 +22,7 @@ use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use vision::Frame;
 use vision::cluster::{ClusterConfig, poles};
+use vision::oblique::{ObliqueConfig, ObliqueScanner};
 use vision::plates::{PlateConfig, PlateDetector, PoseCovariance};
 use vision::stereo::{StereoConfig, StereoMatcher};
 
@@ -121,6 +124,14 @@ fn bench(c: &mut Criterion) {
             b.iter(|| black_box(det.blobs(black_box(&frame)).unwrap().len()))
         });
         let p = pose(&cams, *i);
+        let scanner = ObliqueScanner::new(&cams[*i].model, ObliqueConfig::default()).unwrap();
+        eprintln!(
+            "{name}: {} oblique poles",
+            scanner.detect(&frame, &p).unwrap().len()
+        );
+        g.bench_function(format!("oblique_poles/{name}"), |b| {
+            b.iter(|| black_box(scanner.detect(black_box(&frame), &p).unwrap()))
+        });
         g.bench_function(format!("plates_detect/{name}"), |b| {
             b.iter(|| {
                 black_box(

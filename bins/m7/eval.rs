@@ -326,20 +326,30 @@ fn track_on_vision(
         let mut poles = Vec::new();
         for s in seen {
             match s.output {
-                Some(vision::pipeline::Output::Plates(p)) => {
+                Some(vision::pipeline::Output::Colour {
+                    plates: p,
+                    poles: q,
+                }) => {
                     let id = rig.cams[s.camera].model.id;
                     plates.extend(p.into_iter().map(|p| (id, p)));
+                    poles.extend(q);
                 }
-                Some(vision::pipeline::Output::Poles(p)) => poles = p,
+                Some(vision::pipeline::Output::Poles(p)) => poles.extend(p),
                 _ => {}
             }
         }
         let targets = stack::tracking::detections_of_targets(&vision::pipeline::targets_message(
             t_ns, &plates, merge,
         ));
-        let obstacles = stack::tracking::detections_of_obstacles(
-            &vision::pipeline::obstacles_message(t_ns, &poles),
-        );
+        let obstacles =
+            stack::tracking::detections_of_obstacles(&vision::pipeline::obstacles_message(
+                t_ns,
+                &vision::pipeline::merge_poles(
+                    poles,
+                    stack::vision_stage::POLE_MERGE_RADIUS,
+                    [pos.x, pos.y],
+                ),
+            ));
         // False alarms: detections farther than 0.5 m from every robot on the field.
         let robots: Vec<[f64; 2]> = truth
             .robots

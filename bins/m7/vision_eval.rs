@@ -56,6 +56,7 @@ fn flight(t: f64) -> (Vector3<f64>, UnitQuaternion<f64>) {
 fn figures_json(s: &Scorer) -> Value {
     let p = s.figures("plate", None, None);
     let o = s.figures("pole", None, None);
+    let q = s.figures("oblique_pole", None, None);
     let mut cams = serde_json::Map::new();
     let mut names: Vec<&str> = s.plate_frames.iter().map(|(c, _)| c.as_str()).collect();
     names.sort();
@@ -101,6 +102,14 @@ fn figures_json(s: &Scorer) -> Value {
         "obstacle_position_error_p95_m": nan(o.error_p95),
         "obstacle_false_alarms_per_pair": nan(o.false_alarms_per_frame),
         "stereo_pairs": o.frames,
+        "oblique_obstacle_precision": nan(q.precision),
+        "oblique_obstacle_recall": nan(q.recall),
+        "oblique_obstacle_recall_count": q.recall_count,
+        "oblique_obstacle_detections": q.detections,
+        "oblique_obstacle_missed_inside_3m": q.missed_inside_3m,
+        "oblique_obstacle_position_error_median_m": nan(q.error_median),
+        "oblique_obstacle_position_error_p95_m": nan(q.error_p95),
+        "oblique_obstacle_false_alarms_per_frame": nan(q.false_alarms_per_frame),
         "per_camera": cams,
         "per_distance": bins,
     })
@@ -151,7 +160,51 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                 let (ci, pose) = (*ci, *pose);
                 let k = rig.renderer.intrinsics(ci).context("camera intrinsics")?;
                 match out {
-                    Some(Output::Plates(plates)) => {
+                    Some(Output::Colour { plates, poles }) => {
+                        // Poles: every obstacle with pixels of its pole, its foot (the body's
+                        // top at the axis) in view when it projects 8 px inside the image and
+                        // the body shows.
+                        let model = &rig.cams[ci].model;
+                        let truth: Vec<(u32, [f64; 2], f64, u32, bool)> =
+                            render::truth::pole_visibility(ids, &pose, &scene)
+                                .into_iter()
+                                .filter_map(|v| {
+                                    let r = scene.robots.iter().find(|r| r.id == v.robot)?;
+                                    let body = ids
+                                        .iter()
+                                        .filter(|&&i| {
+                                            render::id::split(i) == (render::id::OBSTACLE, v.robot)
+                                        })
+                                        .count();
+                                    let foot = nalgebra::Point3::new(
+                                        r.position[0],
+                                        r.position[1],
+                                        r.height,
+                                    );
+                                    let inside =
+                                        model.project_world(&pose, foot).is_some_and(|p| {
+                                            p[0] >= 8.0
+                                                && p[1] >= 8.0
+                                                && p[0] <= k.width as f64 - 9.0
+                                                && p[1] <= k.height as f64 - 9.0
+                                        });
+                                    Some((
+                                        v.robot,
+                                        [v.world[0], v.world[1]],
+                                        v.range,
+                                        v.pixels,
+                                        inside && body >= 30,
+                                    ))
+                                })
+                                .collect();
+                        let dets: Vec<Scored> = poles
+                            .iter()
+                            .map(|p| Scored {
+                                color: 0,
+                                position: [p.position[0], p.position[1]],
+                            })
+                            .collect();
+                        scorer.oblique_poles(t, &model.name, &truth, &dets);
                         let truth: Vec<TruthPlate> =
                             render::truth::plate_visibility(ids, &k, &pose, &scene)
                                 .into_iter()
@@ -240,6 +293,18 @@ pub fn vision(a: VisionArgs) -> Result<()> {
         let wall = wall.elapsed().as_secs_f64();
         let p = scorer.figures("plate", None, None);
         let o = scorer.figures("pole", None, None);
+        let q = scorer.figures("oblique_pole", None, None);
+        println!(
+            "seed {seed}: oblique poles precision {:.4} recall {:.4} ({} in recall, {} missed inside 3 m), \
+             error median {:.3} m p95 {:.3} m, {:.4} false alarms/frame",
+            q.precision,
+            q.recall,
+            q.recall_count,
+            q.missed_inside_3m,
+            q.error_median,
+            q.error_p95,
+            q.false_alarms_per_frame
+        );
         let (_, found) = vis.counts();
         println!(
             "seed {seed}: plates precision {:.4} recall {:.4} ({} in recall), error median {:.3} m p95 {:.3} m, \

@@ -326,6 +326,9 @@ pub struct Mission {
     now_s: f64,
     /// The yaw the last far goal was flown with, world ENU `[rad]`.
     travel_yaw: Option<f64>,
+    /// The keep-clear layer is moving the drone away from an obstacle at the cruise height
+    /// (it was high when the threat began): it stays there until the threat is over.
+    clear_high: bool,
 }
 
 /// Standard gravity `[m/s^2]`.
@@ -432,6 +435,7 @@ impl Mission {
             last_goal: None,
             last_choice: None,
             travel_yaw: None,
+            clear_high: false,
             report: MissionReport {
                 phase: "wait_link".into(),
                 ..Default::default()
@@ -742,6 +746,7 @@ impl Mission {
             .filter(|(d, _, _)| *d < c)
             .min_by(|a, b| a.0.total_cmp(&b.0));
         let Some((d, at, margin)) = threat else {
+            self.clear_high = false;
             return g;
         };
         if p[2] >= z_cruise - 0.1 && g.position[2] >= z_cruise - 0.1 {
@@ -774,7 +779,11 @@ impl Mission {
             position: [
                 at[0] + away[0] / n * r,
                 at[1] + away[1] / n * r,
-                if p[2] >= z_cruise - 0.5 {
+                // Once high, high until the threat is over: a drone sagging in a hard turn at
+                // the cruise height below 0.5 m under it had its goal lowered to where it was,
+                // tick after tick, down into a 1.77 m pole (seed 16, 389 s).
+                if self.clear_high || p[2] >= z_cruise - 0.5 {
+                    self.clear_high = true;
                     z_cruise
                 } else {
                     p[2].max(self.z_of(self.cfg.hover_height))

@@ -196,6 +196,8 @@ pub struct VisionSettings {
     pub stereo: vision::stereo::StereoConfig,
     /// `[cluster]`: poles from the point cloud.
     pub cluster: vision::cluster::ClusterConfig,
+    /// `[oblique]`: poles in the colour cameras.
+    pub oblique: vision::oblique::ObliqueConfig,
     /// `[model]`: the stand-in detector of runs without rendering.
     pub model: DetectorModel,
 }
@@ -218,6 +220,11 @@ pub struct DetectorModel {
     pub obstacle_sigma: f64,
     /// Mean false obstacles per pair `[-]`.
     pub obstacle_false_alarms: f64,
+    /// Probability an obstacle inside the colour cameras' footprint is detected in a frame
+    /// (`[oblique]` poles) `[-]`.
+    pub oblique_probability: f64,
+    /// Their position noise σ per axis `[m]`.
+    pub oblique_sigma: f64,
 }
 
 impl VisionSettings {
@@ -227,6 +234,7 @@ impl VisionSettings {
             plates: self.plates,
             stereo: self.stereo,
             cluster: self.cluster,
+            oblique: self.oblique,
             pose_sigma_position: self.pose_sigma_position,
             pose_sigma_attitude: self.pose_sigma_attitude.to_radians(),
             max_pose_age: self.max_pose_age,
@@ -943,6 +951,14 @@ impl Config {
                 10.0,
                 "",
             ),
+            (
+                "model.oblique_probability",
+                m.oblique_probability,
+                0.0,
+                1.0,
+                "",
+            ),
+            ("model.oblique_sigma", m.oblique_sigma, 0.0, 2.0, "m"),
         ] {
             c.range("vision", k, x, lo, hi, u);
         }

@@ -27,7 +27,7 @@ use serde_json::json;
 use std::net::UdpSocket;
 use ukf::eval::DetectionModel;
 use ukf::footprint::FootprintModel;
-use ukf::tracker::Class;
+use ukf::tracker::{Class, Detection};
 
 /// The component id of the simulated autopilot (`MAV_COMP_ID_AUTOPILOT1`).
 pub const AUTOPILOT_COMPONENT: u8 = 1;
@@ -100,6 +100,8 @@ pub struct SimDetector {
     obstacles: DetectionModel,
     footprint: FootprintModel,
     obstacle_footprint: FootprintModel,
+    /// Poles in the colour cameras (`vision.oblique`): their model and footprint.
+    oblique: Option<(DetectionModel, FootprintModel)>,
     rng: rand_pcg::Pcg64Mcg,
     next_ns: u64,
     frame: u64,
@@ -135,7 +137,25 @@ impl SimDetector {
         };
         SimDetector {
             footprint: plates.footprint_model(&detection_cameras(cfg)),
-            obstacle_footprint: crate::tracking::obstacle_footprint_model(cfg),
+            obstacle_footprint: crate::tracking::obstacle_footprint_of(
+                &cfg.rig
+                    .get("stereo_left")
+                    .filter(|_| cfg.vision.obstacles)
+                    .map(|c| vec![c.model.clone()])
+                    .unwrap_or_default(),
+            ),
+            oblique: (cfg.vision.obstacles && cfg.vision.oblique.enabled).then(|| {
+                (
+                    DetectionModel {
+                        probability: m.oblique_probability,
+                        sigma: m.oblique_sigma,
+                        false_alarms: 0.0,
+                        max_range: crate::tracking::OBSTACLE_FOOTPRINT_RANGE,
+                        ..obstacles.clone()
+                    },
+                    crate::tracking::obstacle_footprint_of(&detection_cameras(cfg)),
+                )
+            }),
             plates,
             obstacles,
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(cfg.arena.seed ^ 0x7669_7369_6f6e),
@@ -161,8 +181,27 @@ impl SimDetector {
         let fo = footprint(&self.obstacle_footprint, d.position, d.orientation);
         let (mut dets, _) = self.plates.detect(truth, &fp, &mut self.rng);
         dets.retain(|d| d.class != Class::Obstacle);
-        let (obs, _) = self.obstacles.detect(truth, &fo, &mut self.rng);
-        dets.extend(obs.into_iter().filter(|d| d.class == Class::Obstacle));
+        let (mut obs, _) = self.obstacles.detect(truth, &fo, &mut self.rng);
+        obs.retain(|d| d.class == Class::Obstacle);
+        if let Some((model, fm)) = &self.oblique {
+            let f = footprint(fm, d.position, d.orientation);
+            let (o, _) = model.detect(truth, &f, &mut self.rng);
+            obs.extend(o.into_iter().filter(|d| d.class == Class::Obstacle));
+            // One pole seen by both: one detection, the better one (vision merges the same way).
+            let trace = |d: &Detection| d.covariance[0] + d.covariance[3];
+            obs.sort_by(|a, b| trace(a).total_cmp(&trace(b)));
+            let mut kept: Vec<Detection> = Vec::new();
+            for o in obs {
+                if kept.iter().all(|k| {
+                    (k.position[0] - o.position[0]).hypot(k.position[1] - o.position[1])
+                        > crate::vision_stage::POLE_MERGE_RADIUS
+                }) {
+                    kept.push(o);
+                }
+            }
+            obs = kept;
+        }
+        dets.extend(obs);
         let header = Header {
             stamp_ns: truth.header.stamp_ns,
             ..Default::default()

@@ -31,16 +31,22 @@ pub fn detection_cameras(cfg: &Config) -> Vec<CameraModel> {
         .collect()
 }
 
-/// The cameras whose footprint counts for obstacles: the stereo pair's left eye (vision's
-/// poles come from the pair), none with `vision.obstacles = false`.
+/// The cameras whose footprint counts for obstacles: the stereo pair's left eye and, with
+/// `vision.oblique.enabled`, the colour cameras (vision's poles come from both), none with
+/// `vision.obstacles = false`.
 pub fn obstacle_cameras(cfg: &Config) -> Vec<CameraModel> {
     if !cfg.vision.obstacles {
         return Vec::new();
     }
-    cfg.rig
+    let mut v: Vec<CameraModel> = cfg
+        .rig
         .get("stereo_left")
         .map(|c| vec![c.model.clone()])
-        .unwrap_or_default()
+        .unwrap_or_default();
+    if cfg.vision.oblique.enabled {
+        v.extend(detection_cameras(cfg));
+    }
+    v
 }
 
 /// The classes of a `targets` message.
@@ -51,10 +57,15 @@ pub const OBSTACLE_FOOTPRINT_HEIGHT: f64 = 0.5;
 /// The range cut of the obstacle footprint (vision's recall range) `[m]`.
 pub const OBSTACLE_FOOTPRINT_RANGE: f64 = 6.0;
 
-/// The obstacle footprint model of `cfg`.
+/// The obstacle footprint model of `cfg` (every camera vision finds poles in).
 pub fn obstacle_footprint_model(cfg: &Config) -> FootprintModel {
+    obstacle_footprint_of(&obstacle_cameras(cfg))
+}
+
+/// The obstacle footprint model of `cameras`.
+pub fn obstacle_footprint_of(cameras: &[CameraModel]) -> FootprintModel {
     FootprintModel::new(
-        &obstacle_cameras(cfg),
+        cameras,
         OBSTACLE_FOOTPRINT_HEIGHT,
         OBSTACLE_FOOTPRINT_RANGE,
         12,

@@ -14,7 +14,35 @@ use bus::{Inbox, Outbox, Stage, StageError};
 use msgs::TopicInfo;
 use msgs::topics::*;
 use serde_json::{Value, json};
-use vision::pipeline::{BodyPose, Output, Vision, obstacles_message, targets_message};
+use vision::cluster::Pole;
+use vision::pipeline::{BodyPose, Output, Vision, merge_poles, obstacles_message, targets_message};
+
+/// Poles from two sources of one stamp closer than this are one pole `[m]`.
+pub const POLE_MERGE_RADIUS: f64 = 0.5;
+
+/// What the frames of one stamp found.
+struct Cycle {
+    stamp: u64,
+    /// The vehicle's position then, world ENU `[m]` (poles sorted by distance from it).
+    from: [f64; 2],
+    colour: bool,
+    stereo: bool,
+    plates: Vec<(u32, Plate)>,
+    poles: Vec<Pole>,
+}
+
+impl Cycle {
+    fn new(stamp: u64, from: [f64; 2]) -> Self {
+        Cycle {
+            stamp,
+            from,
+            colour: false,
+            stereo: false,
+            plates: Vec::new(),
+            poles: Vec::new(),
+        }
+    }
+}
 use vision::plates::Plate;
 
 /// The stage.
@@ -81,16 +109,25 @@ impl Stage for VisionStage {
     }
 
     fn step(&mut self, inbox: &Inbox, out: &mut Outbox) -> Result<(), StageError> {
-        // Colour frames of one stamp make one `targets` message (the inbox is in stamp order).
-        let mut cycle: Option<(u64, Vec<(u32, Plate)>)> = None;
-        let flush = |cycle: &mut Option<(u64, Vec<(u32, Plate)>)>,
+        // Colour frames of one stamp make one `targets` message (the inbox is in stamp order),
+        // and with the stereo pair's poles of that stamp one `obstacles` message.
+        let mut cycle: Option<Cycle> = None;
+        let oblique = self.core.config().oblique.enabled;
+        let flush = |cycle: &mut Option<Cycle>,
                      out: &mut Outbox,
                      published: &mut [u64; 2],
                      merge: f64|
          -> Result<(), StageError> {
-            if let Some((stamp, plates)) = cycle.take() {
-                out.publish(TARGETS, &targets_message(stamp, &plates, merge))?;
-                published[0] += 1;
+            if let Some(c) = cycle.take() {
+                if c.colour {
+                    out.publish(TARGETS, &targets_message(c.stamp, &c.plates, merge))?;
+                    published[0] += 1;
+                }
+                if c.stereo || (c.colour && oblique) {
+                    let poles = merge_poles(c.poles, POLE_MERGE_RADIUS, c.from);
+                    out.publish(OBSTACLES, &obstacles_message(c.stamp, &poles))?;
+                    published[1] += 1;
+                }
             }
             Ok(())
         };
@@ -115,16 +152,25 @@ impl Stage for VisionStage {
             let faults = |s: vision::pipeline::Skipped| s.bad_frame + s.unknown_camera;
             let before = faults(self.core.skipped());
             match self.core.on_frame(header, pixels) {
-                Some(Output::Plates(plates)) => {
-                    if cycle.as_ref().is_some_and(|(s, _)| *s != stamp) {
+                Some(out_frame @ (Output::Colour { .. } | Output::Poles(_))) => {
+                    if cycle.as_ref().is_some_and(|c| c.stamp != stamp) {
                         flush(&mut cycle, out, &mut self.published, self.merge_radius)?;
                     }
-                    let c = cycle.get_or_insert_with(|| (stamp, Vec::new()));
-                    c.1.extend(plates.into_iter().map(|p| (header.camera_id, p)));
-                }
-                Some(Output::Poles(poles)) => {
-                    out.publish(OBSTACLES, &obstacles_message(stamp, &poles))?;
-                    self.published[1] += 1;
+                    let from = self.core.position().unwrap_or([0.0; 2]);
+                    let c = cycle.get_or_insert_with(|| Cycle::new(stamp, from));
+                    match out_frame {
+                        Output::Colour { plates, poles } => {
+                            c.colour = true;
+                            c.plates
+                                .extend(plates.into_iter().map(|p| (header.camera_id, p)));
+                            c.poles.extend(poles);
+                        }
+                        Output::Poles(poles) => {
+                            c.stereo = true;
+                            c.poles.extend(poles);
+                        }
+                        Output::Waiting => {}
+                    }
                 }
                 Some(Output::Waiting) => {}
                 None => {

@@ -17,7 +17,10 @@
 //! - If planning fails the error is kept, counted and logged, and the stream falls back to a
 //!   plain position setpoint at the goal (zero velocity feed-forward), so the autopilot's own
 //!   position controller flies there: the vehicle is never left without setpoints while a
-//!   goal stands. A goal the vehicle is already at (within 1 mm) is held the same way.
+//!   goal stands. A goal the vehicle is already at (within 1 mm) is held the same way. A goal
+//!   farther than [`FAR_FALLBACK`] is not flown so: the vehicle holds where it is and the plan
+//!   is tried again every [`RETRY_PERIOD`] (a 12 m position step at the cruise height made the
+//!   autopilot tilt to its limit and sink 1.2 m, into a pole's height: m7 sim seed 16, 388 s).
 //! - The tracking error (reference position − estimate) is accumulated while a plan runs and
 //!   for 1 s after it ends.
 
@@ -128,6 +131,13 @@ const FOLLOW_DISTANCE: f64 = 0.6;
 /// Deceleration of a braking plan `[m/s^2]` (within the 4.2 m/s² the default force band gives).
 const BRAKE_ACCELERATION: f64 = 2.5;
 
+/// A goal this far or farther whose plan failed is not given to the autopilot as a position
+/// setpoint; the vehicle holds where it is instead `[m]`.
+pub const FAR_FALLBACK: f64 = 3.0;
+
+/// How often a failed plan to a far goal is tried again `[ns]`.
+pub const RETRY_PERIOD: u64 = 500_000_000;
+
 /// Whether `traj` leaves the box spanned by its start `from` and goal `to` `[m]`, widened by
 /// 1 m and by the braking distance of the start velocity `v` `[m/s]` (at
 /// `BRAKE_ACCELERATION`), on any axis (sampled every 50 ms).
@@ -151,6 +161,9 @@ pub struct Streamer {
     plan: Option<Active>,
     /// A goal held by a plain position setpoint (already there, or planning failed).
     hold: Option<Goal>,
+    /// Planning to a far goal failed: the position held instead (world ENU `[m]`) and when
+    /// to try again `[ns]`.
+    hold_here: Option<([f64; 3], u64)>,
     local: Option<VehicleLocalPosition>,
     last_setpoint_ns: Option<u64>,
     report: StreamReport,
@@ -179,6 +192,7 @@ impl Streamer {
             goal: None,
             plan: None,
             hold: None,
+            hold_here: None,
             local: None,
             last_setpoint_ns: None,
             report: StreamReport::default(),
@@ -388,12 +402,14 @@ impl Streamer {
                     interim,
                 });
                 self.hold = None;
+                self.hold_here = None;
                 Some(msg)
             }
             Err(crate::PlanError::DuplicateWaypoint { .. }) => {
                 // Already there: hold.
                 self.plan = None;
                 self.hold = Some(g);
+                self.hold_here = None;
                 None
             }
             Err(e) => {
@@ -404,6 +420,7 @@ impl Streamer {
                 self.report.last_error = Some(e.to_string());
                 self.plan = None;
                 self.hold = Some(g);
+                self.hold_here = (dist(goal, p) >= FAR_FALLBACK).then_some((p, now + RETRY_PERIOD));
                 None
             }
         }
@@ -440,7 +457,7 @@ impl Streamer {
                 differs(&a.goal)
                     || a.interim && now >= a.start_ns + (a.trajectory.duration() * 1e9) as u64
             }
-            (None, Some(h)) => differs(h),
+            (None, Some(h)) => differs(h) || self.hold_here.is_some_and(|(_, t)| now >= t),
             (None, None) => true,
         };
         if stale {
@@ -497,6 +514,11 @@ impl Streamer {
                     .map(|x| x as f32);
                 sp.velocity = h.velocity.map(|x| x as f32);
                 sp.yaw = h.yaw.map_or(f32::NAN, |y| y as f32);
+                if let Some((here, _)) = self.hold_here {
+                    // A far goal that could not be planned: stay here until a plan is made.
+                    sp.position = here.map(|x| x as f32);
+                    sp.velocity = [0.0; 3];
+                }
             }
         }
         (Some(sp), planned)
@@ -771,6 +793,25 @@ mod tests {
         // A goal that is not finite is ignored.
         s.on_decision(&goto([f32::NAN, 0.0, 0.0]));
         assert_eq!(s.tick(40_000_000).0.unwrap().position, [12.0, 10.0, 2.0]);
+    }
+
+    #[test]
+    fn a_failed_plan_to_a_far_goal_holds_where_it_is_and_tries_again() {
+        let mut s = streamer([0.1, 30.0]);
+        s.on_local(&local([10.0, 10.0, 2.0], 0));
+        s.on_decision(&goto([2.0, 4.0, 3.0]));
+        let (sp, plan) = s.tick(0);
+        assert!(plan.is_none());
+        let sp = sp.unwrap();
+        assert_eq!(sp.position, [10.0, 10.0, 2.0], "held where it is");
+        assert_eq!(sp.velocity, [0.0; 3]);
+        assert_eq!(s.report().plan_failures, 1);
+        // Not retried before the retry period, then retried (and failing again, held).
+        s.tick(RETRY_PERIOD - 20_000_000);
+        assert_eq!(s.report().plan_failures, 1);
+        let (sp, _) = s.tick(RETRY_PERIOD);
+        assert_eq!(s.report().plan_failures, 2);
+        assert_eq!(sp.unwrap().position, [10.0, 10.0, 2.0]);
     }
 
     #[test]

@@ -27,6 +27,8 @@ pub const RECALL_RANGE: f64 = 6.0;
 pub const POLE_MATCH_RADIUS: f64 = 0.5;
 /// Fewest pole pixels for a pole to count as seen `[px]`.
 pub const POLE_MIN_PIXELS: u32 = 20;
+/// Fewest pixels of a pole in a colour frame for it to count in the oblique recall `[px]`.
+pub const OBLIQUE_MIN_PIXELS: u32 = 60;
 /// Range bins of the per-distance breakdown `[m]`.
 pub const RANGE_BINS: [f64; 5] = [2.0, 4.0, 6.0, 8.0, f64::INFINITY];
 
@@ -213,6 +215,44 @@ impl Scorer {
             if !near_any {
                 self.rows.push(Row::false_alarm(t, "stereo", "pole", d));
             }
+        }
+    }
+
+    /// Scores one colour frame's poles ([`crate::oblique`]) at `t` `[s]`: truth poles `(robot,
+    /// floor xy [m], horizontal range [m], pole pixels [px], whether its foot is in view)`
+    /// (kind `oblique_pole`; in the recall within [`RECALL_RANGE`] with the foot in view and
+    /// at least [`OBLIQUE_MIN_PIXELS`]).
+    pub fn oblique_poles(
+        &mut self,
+        t: f64,
+        camera: &str,
+        truth: &[(u32, [f64; 2], f64, u32, bool)],
+        dets: &[Scored],
+    ) {
+        let tp: Vec<_> = truth.iter().map(|p| (0, p.1)).collect();
+        let m = assign(&tp, dets, POLE_MATCH_RADIUS);
+        let mut used = vec![false; dets.len()];
+        for (p, m) in truth.iter().zip(&m) {
+            if let Some((j, _)) = m {
+                used[*j] = true;
+            }
+            self.rows.push(Row {
+                t,
+                camera: camera.to_string(),
+                kind: "oblique_pole",
+                robot: p.0,
+                range: p.2,
+                visible: if p.4 { 1.0 } else { 0.0 },
+                pixels: p.3,
+                in_recall: p.4 && p.3 >= OBLIQUE_MIN_PIXELS && p.2 <= RECALL_RANGE,
+                detected: m.is_some(),
+                error: m.map_or(f64::NAN, |(_, e)| e),
+                position: m.map_or([f64::NAN; 2], |(j, _)| dets[j].position),
+            });
+        }
+        for (_, d) in dets.iter().enumerate().filter(|(j, _)| !used[*j]) {
+            self.rows
+                .push(Row::false_alarm(t, camera, "oblique_pole", d));
         }
     }
 

@@ -11,6 +11,8 @@
 //! - [`plates`]: colour classification, connected components, plate filters, world positions.
 //! - [`stereo`]: rectification, block-matching disparity, the point cloud.
 //! - [`cluster`]: ground removal, voxel grid, Euclidean clustering on a k-d tree → poles.
+//! - [`oblique`]: poles in the oblique colour cameras (a dark body under a grey pole, scanned
+//!   along the images of vertical lines).
 //! - [`pipeline`]: pose and frames in, `targets` and `obstacles` out (what the stage runs).
 //! - [`eval`]: scoring against the renderer's truth (`m7 eval vision`).
 #![warn(missing_docs)]
@@ -20,6 +22,7 @@
 pub mod cluster;
 pub mod eval;
 pub mod frame;
+pub mod oblique;
 pub mod pipeline;
 pub mod plates;
 pub mod stereo;

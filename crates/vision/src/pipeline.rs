@@ -13,6 +13,7 @@
 //!   two cameras merged (the smaller covariance kept).
 
 use crate::cluster::{ClusterConfig, Pole, RejectedCluster, poles, poles_explained};
+use crate::oblique::{ObliqueConfig, ObliqueScanner};
 use crate::plates::{Plate, PlateConfig, PlateDetector, PoseCovariance};
 use crate::stereo::{StereoConfig, StereoMatcher};
 use crate::{Frame, VisionError};
@@ -31,6 +32,8 @@ pub struct VisionConfig {
     pub stereo: StereoConfig,
     /// Pole clustering.
     pub cluster: ClusterConfig,
+    /// Poles in the colour cameras.
+    pub oblique: ObliqueConfig,
     /// Pose uncertainty when the estimate carries none: position σ per axis `[m]`.
     pub pose_sigma_position: f64,
     /// … and attitude σ per axis `[rad]`.
@@ -50,6 +53,7 @@ impl Default for VisionConfig {
             plates: PlateConfig::default(),
             stereo: StereoConfig::default(),
             cluster: ClusterConfig::default(),
+            oblique: ObliqueConfig::default(),
             pose_sigma_position: 0.03,
             pose_sigma_attitude: 0.5f64.to_radians(),
             max_pose_age: 0.1,
@@ -65,6 +69,7 @@ impl VisionConfig {
         self.plates.validate()?;
         self.stereo.validate()?;
         self.cluster.validate()?;
+        self.oblique.validate()?;
         for (f, v) in [
             ("pose_sigma_position", self.pose_sigma_position),
             ("pose_sigma_attitude", self.pose_sigma_attitude),
@@ -161,8 +166,14 @@ pub struct Skipped {
 /// What one frame gave.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Output {
-    /// A colour frame's plates (possibly none).
-    Plates(Vec<Plate>),
+    /// A colour frame's plates and the obstacle poles in it (possibly none; no poles with
+    /// `oblique.enabled` false).
+    Colour {
+        /// Plates.
+        plates: Vec<Plate>,
+        /// Poles ([`crate::oblique`]).
+        poles: Vec<Pole>,
+    },
     /// A complete stereo pair's poles (possibly none).
     Poles(Vec<Pole>),
     /// The first eye of a pair: waiting for the other.
@@ -182,6 +193,8 @@ pub struct Vision {
     cfg: VisionConfig,
     colour: Vec<CameraModel>,
     plates: PlateDetector,
+    /// One pole scanner per colour camera (none with `oblique.enabled` false).
+    oblique: Vec<ObliqueScanner>,
     stereo: Option<StereoRig>,
     pose: Option<BodyPose>,
     skipped: Skipped,
@@ -216,8 +229,17 @@ impl Vision {
             }),
             None => None,
         };
+        let oblique = if cfg.oblique.enabled {
+            colour
+                .iter()
+                .map(|c| ObliqueScanner::new(c, cfg.oblique))
+                .collect::<Result<Vec<_>, _>>()?
+        } else {
+            Vec::new()
+        };
         Ok(Vision {
             plates: PlateDetector::new(cfg.plates)?,
+            oblique,
             cfg,
             colour,
             stereo,
@@ -234,6 +256,11 @@ impl Vision {
     /// The settings.
     pub fn config(&self) -> &VisionConfig {
         &self.cfg
+    }
+
+    /// The newest pose's horizontal position, world ENU `[m]`.
+    pub fn position(&self) -> Option<[f64; 2]> {
+        self.pose.as_ref().map(|p| [p.position.x, p.position.y])
     }
 
     /// The camera ids it reads.
@@ -302,14 +329,19 @@ impl Vision {
             };
             let cov = self.pose_covariance();
             let cam = &self.colour[ci];
-            return match self.plates.detect(&frame, cam, &pose, &cov) {
-                Ok(p) => {
-                    self.processed[0] += 1;
-                    self.detections[0] += p.len() as u64;
-                    Some(Output::Plates(p))
-                }
-                Err(e) => self.skip(e),
+            let plates = match self.plates.detect(&frame, cam, &pose, &cov) {
+                Ok(p) => p,
+                Err(e) => return self.skip(e),
             };
+            let poles = match self.oblique.get(ci).map(|s| s.detect(&frame, &pose)) {
+                Some(Ok(p)) => p,
+                Some(Err(e)) => return self.skip(e),
+                None => Vec::new(),
+            };
+            self.processed[0] += 1;
+            self.detections[0] += plates.len() as u64;
+            self.detections[1] += poles.len() as u64;
+            return Some(Output::Colour { plates, poles });
         }
         let Some(rig) = self.stereo.as_ref() else {
             return self.skip(VisionError::UnknownCamera(id));
@@ -537,4 +569,24 @@ pub fn obstacles_message(stamp_ns: u64, found: &[Pole]) -> Obstacles {
         m.count += 1;
     }
     m
+}
+
+/// The poles of one stamp from several sources (the stereo pair, each colour camera) as one
+/// list: of two closer than `radius` `[m]` the one with the smaller covariance is kept (one pole
+/// seen twice), sorted by horizontal distance from `from` (world ENU `[m]`).
+pub fn merge_poles(mut found: Vec<Pole>, radius: f64, from: [f64; 2]) -> Vec<Pole> {
+    let trace = |p: &Pole| p.covariance[0] + p.covariance[3];
+    found.sort_by(|a, b| trace(a).total_cmp(&trace(b)));
+    let mut kept: Vec<Pole> = Vec::new();
+    for p in found {
+        if kept
+            .iter()
+            .all(|q| (q.position[0] - p.position[0]).hypot(q.position[1] - p.position[1]) > radius)
+        {
+            kept.push(p);
+        }
+    }
+    let d = |p: &Pole| (p.position[0] - from[0]).hypot(p.position[1] - from[1]);
+    kept.sort_by(|a, b| d(a).total_cmp(&d(b)));
+    kept
 }
