@@ -66,6 +66,9 @@ pub struct MissionConfig {
     /// Goals farther than this are flown facing them, so that the forward stereo pair
     /// (vision's only obstacle sensor) looks where the drone goes; nearer ones keep the yaw `[m]`.
     pub face_distance: f64,
+    /// Longest transit flown at the hover height when its path keeps the clearance from every
+    /// obstacle; longer ones climb to the cruise height `[m]`.
+    pub low_transit_max: f64,
     /// Near goals of a top touch or a block within this of the obstacles' circle are flown
     /// facing up the circle, where the obstacles come from (they drive clockwise), so that the
     /// forward stereo pair sees one coming; 0 = off (near goals keep the yaw), the default:
@@ -99,6 +102,7 @@ impl Default for MissionConfig {
             bump_acceleration: 5.0,
             replan_period: 1.0,
             face_distance: 2.0,
+            low_transit_max: 4.0,
             watch_band: 0.0,
             watch_distance: 3.5,
             land_before_end: 12.0,
@@ -150,6 +154,7 @@ impl MissionConfig {
         );
         r("replan_period", self.replan_period, 0.05, 10.0, "s");
         r("face_distance", self.face_distance, 0.0, 30.0, "m");
+        r("low_transit_max", self.low_transit_max, 0.0, 30.0, "m");
         r("watch_band", self.watch_band, 0.0, 20.0, "m");
         r("watch_distance", self.watch_distance, 0.1, 30.0, "m");
         r("land_before_end", self.land_before_end, 0.0, 120.0, "s");
@@ -283,8 +288,6 @@ pub struct Output {
 }
 
 const MAX_ATTEMPTS: u32 = 5;
-/// Longest transit flown at the hover height `[m]`.
-const LOW_TRANSIT_MAX: f64 = 4.0;
 const RETRY_DELAY_NS: u64 = 1_000_000_000;
 const PRESTREAM_NS: u64 = 500_000_000;
 
@@ -329,7 +332,17 @@ pub struct Mission {
     /// The keep-clear layer is moving the drone away from an obstacle at the cruise height
     /// (it was high when the threat began): it stays there until the threat is over.
     clear_high: bool,
+    /// Where the transit's climb to the cruise height began, world ENU `[m]`: the climb's goal
+    /// stays there (one recomputed from the drone's own position every tick was replanned
+    /// every tick and overshot the cruise height by 1.9 m).
+    climb_at: Option<[f64; 2]>,
 }
+
+/// A transit crosses at the cruise height only once its climb has slowed to this vertical
+/// speed `[m/s]`: a plan to the far goal that began climbing at 1.5 m/s rose 1.9 m over the
+/// cruise height before it came down (a single polynomial to a goal 7 m away brakes the climb
+/// over its whole duration).
+const CLIMB_SETTLED: f64 = 0.3;
 
 /// Standard gravity `[m/s^2]`.
 const G: f64 = 9.80665;
@@ -436,6 +449,7 @@ impl Mission {
             last_choice: None,
             travel_yaw: None,
             clear_high: false,
+            climb_at: None,
             report: MissionReport {
                 phase: "wait_link".into(),
                 ..Default::default()
@@ -801,7 +815,7 @@ impl Mission {
     /// else up to the cruise height first (in place: a climb spread along the path passed a
     /// pole at 1 m), across at the cruise height, and down near `dest`.
     fn transit(
-        &self,
+        &mut self,
         sit: &Situation,
         p: [f64; 3],
         dest: [f64; 2],
@@ -815,12 +829,20 @@ impl Mission {
         // Low only for short hops: a long low transit reached 4.5 m/s, and an obstacle that
         // moved into its path was met before the drone could climb or stop.
         let d = hyp(here, dest);
-        if d < 1.0 || d <= LOW_TRANSIT_MAX && self.low_path_clear(sit, dest) {
+        if d < 1.0 || d <= self.cfg.low_transit_max && self.low_path_clear(sit, dest) {
+            self.climb_at = None;
             return ([dest[0], dest[1], z_hover], vel);
         }
-        if p[2] < z_cruise - 0.2 {
-            return ([here[0], here[1], z_cruise], [0.0; 3]);
+        let vz = self.local.map_or(0.0, |l| f64::from(l.velocity[2]));
+        // The climb's point: kept while the drone is near it (a new transit elsewhere, or a
+        // drone pushed away, starts a new one).
+        let climbing = self.climb_at.filter(|c| hyp(*c, here) < 1.0);
+        if p[2] < z_cruise - 0.2 || climbing.is_some() && vz.abs() > CLIMB_SETTLED {
+            let at = climbing.unwrap_or(here);
+            self.climb_at = Some(at);
+            return ([at[0], at[1], z_cruise], [0.0; 3]);
         }
+        self.climb_at = None;
         ([dest[0], dest[1], z_cruise], vel)
     }
 

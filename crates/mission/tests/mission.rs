@@ -450,3 +450,60 @@ fn the_final_landing_point_keeps_clear_of_a_stopped_obstacle_driving_on() {
         );
     }
 }
+
+#[test]
+fn a_high_transit_climbs_where_it_began_and_crosses_once_the_climb_has_settled() {
+    // A target 12 m away from a drone at the hover height: too far for a low transit. The
+    // climb's goal stays where the climb began while the drone drifts, and the far goal comes
+    // only once the climb has slowed (a plan to it that began climbing at 1.5 m/s rose 1.9 m
+    // over the cruise height).
+    let mut m = airborne();
+    let cfg = MissionConfig::default();
+    let home = 0.15f32;
+    let cruise = home + cfg.cruise_height as f32;
+    let hover = home + cfg.hover_height as f32;
+    let near = |a: [f32; 3], b: [f32; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-4);
+    let mut t = 900 * MS;
+    let target = [16.0f32, 12.0];
+    let mut step = |t: u64, p: [f32; 3], vz: f32| {
+        m.on_tracks(&one_target(t, target, std::f32::consts::PI));
+        let mut l = local(t, p);
+        l.velocity = [0.0, 0.0, vz];
+        m.on_local(&l);
+        let d = m.tick(t).decision;
+        if let Some(d) = d
+            && p[0] > 1.0
+        {
+            assert_eq!(d.action, action::TOUCH, "{d:?}");
+        }
+        d.map(|d| d.goal_position)
+    };
+    // Take off: the cruise height reached, herding begins.
+    for _ in 0..10 {
+        t += 100 * MS;
+        step(t, [0.5, 0.5, cruise], 0.0);
+    }
+    // Down at the hover height far from the target (as after a maneuver elsewhere); 20 ms
+    // steps from here, within one replan period.
+    t += 20 * MS;
+    let g = step(t, [4.0, 4.0, hover], 0.0).expect("a goal");
+    assert!(near(g, [4.0, 4.0, cruise]), "a climb in place: {g:?}");
+    // Climbing and drifting: the same point.
+    t += 20 * MS;
+    let g = step(t, [4.2, 4.1, 1.8], 1.5).unwrap_or(g);
+    assert!(near(g, [4.0, 4.0, cruise]), "the climb's point kept: {g:?}");
+    // Near the cruise height but still rising fast: still the climb.
+    t += 20 * MS;
+    let g = step(t, [4.3, 4.1, cruise - 0.1], 1.2).unwrap_or(g);
+    assert!(
+        near(g, [4.0, 4.0, cruise]),
+        "not across before the climb settles: {g:?}"
+    );
+    // Settled: across at the cruise height toward the target.
+    t += 20 * MS;
+    let g = step(t, [4.3, 4.1, cruise], 0.1).unwrap_or(g);
+    assert!(
+        (g[2] - cruise).abs() < 1e-5 && (g[0] - 4.0).hypot(g[1] - 4.0) > 5.0,
+        "across: {g:?}"
+    );
+}

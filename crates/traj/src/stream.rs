@@ -74,6 +74,9 @@ pub struct StreamReport {
     /// Plans replanned from rest acceleration and jerk because the first one wandered out of
     /// the box of its start and goal (see [`wanders`]) `[-]`.
     pub detours_avoided: u32,
+    /// Plans that could not be made from the state as it was and were made again keeping the
+    /// current yaw, or from rest acceleration and jerk `[-]`.
+    pub retried_plans: u32,
     sum_sq: f64,
 }
 
@@ -273,30 +276,34 @@ impl Streamer {
                 .sample(now.saturating_sub(act.start_ns) as f64 * 1e-9);
             (a, j, yaw0) = (s.acceleration, s.jerk, s.yaw);
         }
-        let problem = |goal: [f64; 3], end_velocity: [f64; 3], a: [f64; 3], j: [f64; 3]| Problem {
-            waypoints: vec![
-                Waypoint {
-                    position: p,
-                    yaw: Some(yaw0),
-                },
-                Waypoint {
-                    position: goal,
-                    yaw: Some(yaw.unwrap_or(yaw0)),
-                },
-            ],
-            start: Boundary {
-                velocity: Some(v),
-                acceleration: Some(a),
-                jerk: Some(j),
-                yaw_rate: Some(0.0),
-                yaw_acceleration: Some(0.0),
-            },
-            end: Boundary {
-                velocity: Some(end_velocity),
-                ..Boundary::rest()
-            },
-            constraints: Constraints::default(),
-        };
+        let mut goal_yaw = yaw.unwrap_or(yaw0);
+        let problem =
+            |goal: [f64; 3], end_velocity: [f64; 3], goal_yaw: f64, a: [f64; 3], j: [f64; 3]| {
+                Problem {
+                    waypoints: vec![
+                        Waypoint {
+                            position: p,
+                            yaw: Some(yaw0),
+                        },
+                        Waypoint {
+                            position: goal,
+                            yaw: Some(goal_yaw),
+                        },
+                    ],
+                    start: Boundary {
+                        velocity: Some(v),
+                        acceleration: Some(a),
+                        jerk: Some(j),
+                        yaw_rate: Some(0.0),
+                        yaw_acceleration: Some(0.0),
+                    },
+                    end: Boundary {
+                        velocity: Some(end_velocity),
+                        ..Boundary::rest()
+                    },
+                    constraints: Constraints::default(),
+                }
+            };
         let opts = MinTimeOptions {
             force_limits: Some(self.cfg.force_limits),
             max_horizontal_accel: self.cfg.max_horizontal_accel,
@@ -327,10 +334,10 @@ impl Streamer {
         // a 7 s plan to the field's centre that began accelerating east at 3 m/s² flew 10 m
         // east first, 4.6 m/s over the field's edge into the geofence (m7 sim seed 1, 22 s,
         // with vision in the loop). Such a plan is made again from zero acceleration and jerk.
-        let mut result = solve(problem(goal, g.velocity, a, j));
+        let mut result = solve(problem(goal, g.velocity, goal_yaw, a, j));
         if let Ok(r) = &result
             && wanders(&r.trajectory, p, goal, v)
-            && let Ok(r0) = solve(problem(goal, g.velocity, [0.0; 3], [0.0; 3]))
+            && let Ok(r0) = solve(problem(goal, g.velocity, goal_yaw, [0.0; 3], [0.0; 3]))
             && !wanders(&r0.trajectory, p, goal, v)
         {
             tracing::debug!(
@@ -339,6 +346,26 @@ impl Streamer {
             self.report.detours_avoided += 1;
             (a, j) = ([0.0; 3], [0.0; 3]);
             result = Ok(r0);
+        }
+        // A plan that cannot be made from the state as it is: a start whose carried jerk
+        // leaves the force band within moments cannot be planned at any timing (the start's
+        // derivatives do not scale with it), and a yaw turn of half a circle stretches a short
+        // hop's timing until the curve from a fast descent dives through the floor. Made again
+        // keeping the current yaw (with the carried acceleration and jerk, then from rest), and
+        // then from rest with the goal's yaw.
+        if let Err(e) = &result
+            && !matches!(e, crate::PlanError::DuplicateWaypoint { .. })
+        {
+            let zero = [0.0; 3];
+            for (y, a0, j0) in [(yaw0, a, j), (yaw0, zero, zero), (goal_yaw, zero, zero)] {
+                if let Ok(r) = solve(problem(goal, g.velocity, y, a0, j0)) {
+                    tracing::debug!("traj: {e}; replanned keeping the yaw or from rest");
+                    self.report.retried_plans += 1;
+                    (a, j, goal_yaw) = (a0, j0, y);
+                    result = Ok(r);
+                    break;
+                }
+            }
         }
         if g.moving() && dist(goal, p) < FOLLOW_DISTANCE && dist(g.velocity, v) < FOLLOW_DISTANCE {
             // Already on the moving goal: follow it with position and velocity setpoints (the
@@ -357,7 +384,7 @@ impl Streamer {
                 let d = 0.5 * (duration + r.total_time);
                 goal = g.at(now + (d * 1e9) as u64, self.cfg.altitude, self.cfg.area);
                 duration = d;
-                result = solve(problem(goal, g.velocity, a, j));
+                result = solve(problem(goal, g.velocity, goal_yaw, a, j));
                 if let Ok(r2) = &result
                     && (r2.total_time - d).abs() < 0.05
                 {
@@ -380,7 +407,7 @@ impl Streamer {
             }
             if dist(stop, p) > 1e-3 {
                 for (a0, j0) in [(a, j), ([0.0; 3], [0.0; 3])] {
-                    if let Ok(r) = solve(problem(stop, [0.0; 3], a0, j0)) {
+                    if let Ok(r) = solve(problem(stop, [0.0; 3], goal_yaw, a0, j0)) {
                         tracing::debug!("traj: {e}; braking to rest first");
                         result = Ok(r);
                         interim = true;
@@ -414,7 +441,8 @@ impl Streamer {
             }
             Err(e) => {
                 tracing::warn!(
-                    "traj: planning to {goal:?} failed ({e}); holding a position setpoint at the goal"
+                    "traj: planning to {goal:?} failed ({e}); holding a position setpoint at the goal \
+                     (start: position {p:?}, velocity {v:?}, acceleration {a:?}, jerk {j:?}, yaw {yaw0}; goal yaw {yaw:?})"
                 );
                 self.report.plan_failures += 1;
                 self.report.last_error = Some(e.to_string());
@@ -762,6 +790,99 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(s.tick(1_000_000 + dur + 300_000_000), (None, None));
+    }
+
+    #[test]
+    fn a_plan_that_cannot_be_made_from_the_state_is_made_again_keeping_the_yaw() {
+        // m7 sim seed 34 at perfect information, 441.7 s: braking a 1.28 m/s descent (the plan
+        // being flown had 1.2 m/s² and 9.6 m/s³ up), the drone was given a goal 2.3 m away
+        // facing it, 3.05 rad round. No plan with that turn kept the force band ("even 10^4
+        // times slower the motors leave their limits"), and from rest acceleration it dove
+        // through the floor; the stream flew a position setpoint at the goal, and the
+        // autopilot dived there at 3 m/s, to 0.28 m over the floor.
+        let (p, v) = (
+            [14.165740, 17.661724, 1.320487],
+            [-0.132953, -0.443327, -1.277487],
+        );
+        let (a, j) = (
+            [-0.125153, 0.742946, 1.159036],
+            [0.989367, 2.643317, 9.640501],
+        );
+        // The yaw then (unwrapped) and the goal's: facing it, 3.05 rad round.
+        const YAW: f64 = -4.255380;
+        let goal_yaw = -1.207185_f32;
+        let model = Model::new(&Vehicle::m7()).unwrap();
+        let problem = |goal: [f64; 3], a: [f64; 3], j: [f64; 3]| Problem {
+            waypoints: vec![
+                Waypoint {
+                    position: p,
+                    yaw: Some(YAW),
+                },
+                Waypoint {
+                    position: goal,
+                    yaw: Some(YAW),
+                },
+            ],
+            start: Boundary {
+                velocity: Some(v),
+                acceleration: Some(a),
+                jerk: Some(j),
+                yaw_rate: Some(0.0),
+                yaw_acceleration: Some(0.0),
+            },
+            end: Boundary::rest(),
+            constraints: Constraints::default(),
+        };
+        let band = |f: [f64; 2]| MinTimeOptions {
+            force_limits: Some(f),
+            max_horizontal_accel: Some(4.0),
+            ..MinTimeOptions::default()
+        };
+        let goal = [15.125732, 15.517890, 0.95];
+        // The plan being flown, as the stream had it (within the motors' own band).
+        let flown = plan_min_time(
+            &problem([14.117, 17.600, 0.95], a, j),
+            &model,
+            &band([0.5, 25.0]),
+        )
+        .unwrap()
+        .trajectory;
+        let mut s = streamer([2.0, 14.0]);
+        s.cfg.max_horizontal_accel = Some(4.0);
+        let t = 1_000_000_000;
+        let f = |x: [f64; 3]| x.map(|c| c as f32);
+        let mut l = local(f(p), t);
+        l.velocity = f(v);
+        s.on_local(&l);
+        s.plan = Some(Active {
+            trajectory: flown,
+            start_ns: t,
+            goal: Goal {
+                position: [14.117, 17.600, 0.95],
+                velocity: [0.0; 3],
+                stamp_ns: t,
+                yaw: None,
+            },
+            interim: false,
+        });
+        s.on_decision(&Decision {
+            goal_yaw,
+            ..goto(f(goal))
+        });
+        let (sp, plan) = s.tick(t);
+        assert_eq!(s.report().plan_failures, 0, "{:?}", s.report());
+        assert!(plan.is_some(), "{:?}", s.report());
+        assert_eq!(s.report().retried_plans, 1, "{:?}", s.report());
+        // Setpoints from the vehicle's state, not a jump to the goal.
+        let sp = sp.unwrap();
+        assert!(dist(f64s(sp.position), p) < 0.01, "{sp:?}");
+        let (tr, _) = s.active().unwrap();
+        let end = tr.sample(tr.duration());
+        assert!((end.yaw - YAW).abs() < 1e-6, "the yaw kept: {}", end.yaw);
+        let lowest = (0..=(tr.duration() / 0.01) as usize)
+            .map(|k| tr.sample(k as f64 * 0.01).position[2])
+            .fold(f64::INFINITY, f64::min);
+        assert!(lowest > 0.3, "the plan dives to {lowest:.2} m");
     }
 
     #[test]
