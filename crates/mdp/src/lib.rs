@@ -52,6 +52,12 @@ pub struct PlannerConfig {
     pub drone_acceleration: f64,
     /// Top speed of the drone's flights `[m/s]` (time estimates).
     pub drone_speed: f64,
+    /// Longest transit the mission flies at the hover height (when its path keeps the
+    /// clearance from every obstacle); longer ones climb to the cruise height `[m]`.
+    pub low_transit_max: f64,
+    /// What a transit longer than `low_transit_max` takes beyond [`flight_time`]'s level
+    /// flight: the climb to the cruise height, its settling, and the descent `[s]`.
+    pub high_transit_time: f64,
     /// From above a target at hover height to the contact with its plate `[s]`.
     pub touch_descent_time: f64,
     /// From one touch to the next on the same target (climb, spin, descent) `[s]`.
@@ -116,6 +122,8 @@ impl Default for PlannerConfig {
             robot_radius: 0.17,
             drone_acceleration: 2.5,
             drone_speed: 3.5,
+            low_transit_max: 4.0,
+            high_transit_time: 0.0,
             touch_descent_time: 1.3,
             touch_cycle: 3.0,
             touch_climb_time: 0.8,
@@ -166,6 +174,8 @@ impl PlannerConfig {
             "m/s^2",
         );
         r("drone_speed", self.drone_speed, 0.1, 20.0, "m/s");
+        r("low_transit_max", self.low_transit_max, 0.0, 30.0, "m");
+        r("high_transit_time", self.high_transit_time, 0.0, 30.0, "s");
         r(
             "touch_descent_time",
             self.touch_descent_time,
@@ -703,8 +713,20 @@ fn largest_eigenvalue(a: f64, b: f64, d: f64) -> f64 {
     0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
 }
 
-/// Time the drone needs to fly `d` `[m]` from rest to rest (trapezoidal speed profile) `[s]`.
+/// Time the drone needs to fly `d` `[m]` from rest to rest (trapezoidal speed profile), and
+/// `high_transit_time` more beyond `low_transit_max` (the climb to the cruise height and the
+/// descent) `[s]`.
 pub fn flight_time(cfg: &PlannerConfig, d: f64) -> f64 {
+    let high = if d > cfg.low_transit_max {
+        cfg.high_transit_time
+    } else {
+        0.0
+    };
+    level_flight_time(cfg, d) + high
+}
+
+/// [`flight_time`] at one height: the trapezoidal speed profile only `[s]`.
+pub fn level_flight_time(cfg: &PlannerConfig, d: f64) -> f64 {
     let (a, v) = (cfg.drone_acceleration, cfg.drone_speed);
     if d <= v * v / a {
         2.0 * (d.max(0.0) / a).sqrt()

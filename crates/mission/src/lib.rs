@@ -66,9 +66,6 @@ pub struct MissionConfig {
     /// Goals farther than this are flown facing them, so that the forward stereo pair
     /// (vision's only obstacle sensor) looks where the drone goes; nearer ones keep the yaw `[m]`.
     pub face_distance: f64,
-    /// Longest transit flown at the hover height when its path keeps the clearance from every
-    /// obstacle; longer ones climb to the cruise height `[m]`.
-    pub low_transit_max: f64,
     /// Near goals of a top touch or a block within this of the obstacles' circle are flown
     /// facing up the circle, where the obstacles come from (they drive clockwise), so that the
     /// forward stereo pair sees one coming; 0 = off (near goals keep the yaw), the default:
@@ -102,7 +99,6 @@ impl Default for MissionConfig {
             bump_acceleration: 5.0,
             replan_period: 1.0,
             face_distance: 2.0,
-            low_transit_max: 4.0,
             watch_band: 0.0,
             watch_distance: 3.5,
             land_before_end: 12.0,
@@ -154,7 +150,6 @@ impl MissionConfig {
         );
         r("replan_period", self.replan_period, 0.05, 10.0, "s");
         r("face_distance", self.face_distance, 0.0, 30.0, "m");
-        r("low_transit_max", self.low_transit_max, 0.0, 30.0, "m");
         r("watch_band", self.watch_band, 0.0, 20.0, "m");
         r("watch_distance", self.watch_distance, 0.1, 30.0, "m");
         r("land_before_end", self.land_before_end, 0.0, 120.0, "s");
@@ -332,6 +327,13 @@ pub struct Mission {
     /// The keep-clear layer is moving the drone away from an obstacle at the cruise height
     /// (it was high when the threat began): it stays there until the threat is over.
     clear_high: bool,
+    /// This tick's goal is the keep-clear layer's escape: flown holding the yaw (facing it, a
+    /// turn of 130° stretched the plan, which went on accelerating toward the pole for 0.4 s
+    /// and could not stop short of it: seed 13 with `high_transit_time = 3.5`, 367 s).
+    escaping: bool,
+    /// The distance from the obstacle the keep-clear layer's escape aims at, fixed when the
+    /// threat began `[m]`.
+    escape_radius: Option<f64>,
     /// Where the transit's climb to the cruise height began, world ENU `[m]`: the climb's goal
     /// stays there (one recomputed from the drone's own position every tick was replanned
     /// every tick and overshot the cruise height by 1.9 m).
@@ -449,6 +451,8 @@ impl Mission {
             last_choice: None,
             travel_yaw: None,
             clear_high: false,
+            escaping: false,
+            escape_radius: None,
             climb_at: None,
             report: MissionReport {
                 phase: "wait_link".into(),
@@ -720,7 +724,7 @@ impl Mission {
                 from[0] + f * (to[0] - from[0]),
                 from[1] + f * (to[1] - from[1]),
             ];
-            let t = mdp::flight_time(&self.cfg.planner, f * len);
+            let t = mdp::level_flight_time(&self.cfg.planner, f * len);
             sit.obstacles
                 .iter()
                 .all(|o| hyp(o.position, p) >= c + o.margin && hyp(o.at(t), p) >= c + o.margin)
@@ -761,9 +765,12 @@ impl Mission {
             .min_by(|a, b| a.0.total_cmp(&b.0));
         let Some((d, at, margin)) = threat else {
             self.clear_high = false;
+            self.escape_radius = None;
             return g;
         };
+        self.escaping = true;
         if p[2] >= z_cruise - 0.1 && g.position[2] >= z_cruise - 0.1 {
+            self.escaping = false;
             return g; // over the poles
         }
         if matches!(
@@ -780,9 +787,19 @@ impl Mission {
         // Away from the obstacle to clearance + 0.8 m of it, at the cruise height: a point tied
         // to the obstacle, not to the drone (one recomputed from the drone's own position
         // every tick was dragged along with it).
+        // Never nearer the obstacle than the drone was when the threat began, if it was closing
+        // on it: a point between the two, ahead of a drone at 3.5 m/s, was overshot into the
+        // pole (seeds 13 and 22 with low transits of 6 m); one as far as the drone brakes at
+        // once. The distance is kept while the threat lasts (one from the drone's distance
+        // every tick was dragged along with it into the pole).
         let away = [here[0] - at[0], here[1] - at[1]];
         let n = away[0].hypot(away[1]).max(1e-6);
-        let r = c + margin + 0.8;
+        let closing = -(vel[0] * away[0] + vel[1] * away[1]) / n;
+        let r = *self.escape_radius.get_or_insert(if closing > 0.0 {
+            (c + margin + 0.8).max(n)
+        } else {
+            c + margin + 0.8
+        });
         Goal {
             action: action::GOTO,
             target: u32::MAX,
@@ -829,7 +846,7 @@ impl Mission {
         // Low only for short hops: a long low transit reached 4.5 m/s, and an obstacle that
         // moved into its path was met before the drone could climb or stop.
         let d = hyp(here, dest);
-        if d < 1.0 || d <= self.cfg.low_transit_max && self.low_path_clear(sit, dest) {
+        if d < 1.0 || d <= self.cfg.planner.low_transit_max && self.low_path_clear(sit, dest) {
             self.climb_at = None;
             return ([dest[0], dest[1], z_hover], vel);
         }
@@ -873,6 +890,7 @@ impl Mission {
     /// Advances at `now` `[ns]`.
     pub fn tick(&mut self, now: u64) -> Output {
         self.now_s = now as f64 * 1e-9;
+        self.escaping = false;
         let mut out = Output::default();
         let (Some(status), Some(local)) = (self.status, self.local) else {
             return out;
@@ -1456,6 +1474,7 @@ impl Mission {
         let moving = g.velocity.iter().any(|x| *x != 0.0);
         // Face a far goal (the stereo pair looks forward); hold the yaw near one.
         let goal_yaw = match self.local {
+            Some(_) if self.escaping => f32::NAN,
             Some(l) => {
                 let (dx, dy) = (
                     g.position[0] - f64::from(l.position[0]),

@@ -507,3 +507,54 @@ fn a_high_transit_climbs_where_it_began_and_crosses_once_the_climb_has_settled()
         "across: {g:?}"
     );
 }
+
+#[test]
+fn an_escape_from_a_pole_the_drone_closes_on_brakes_at_once_holding_the_yaw() {
+    // Seeds 13 and 22 (perfect information, low transits of 6 m): a drone at the hover height
+    // flying 3.5 m/s toward a pole was sent to a point between the two, facing it (a 130-160°
+    // turn): the plan went on accelerating and overshot into the pole. The escape's point is
+    // now never nearer the pole than the drone already is, and it is flown holding the yaw.
+    let pole = [10.0f32, 10.0];
+    let tracks = |t: u64| {
+        let mut probs = [0.0; robot_mode::COUNT];
+        probs[robot_mode::STOPPED as usize] = 1.0;
+        let mut tr = one_target(t, [16.0, 4.0], std::f32::consts::PI);
+        tr.count = 2;
+        tr.tracks[1] = RobotTrack {
+            id: 11,
+            kind: robot_kind::OBSTACLE,
+            position: pole,
+            heading: 0.0,
+            speed: 0.0,
+            covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
+            mode_probabilities: probs,
+            last_seen_ns: t,
+            ..Default::default()
+        };
+        tr
+    };
+    let mut m = airborne();
+    let cruise = 0.15 + MissionConfig::default().cruise_height as f32;
+    let hover = 0.15 + MissionConfig::default().hover_height as f32;
+    let mut t = 900 * MS;
+    for _ in 0..10 {
+        t += 100 * MS;
+        m.on_tracks(&tracks(t));
+        m.on_local(&local(t, [0.5, 0.5, cruise]));
+        m.tick(t);
+    }
+    // Low, 5 m north of the pole, closing on it at 3 m/s.
+    t += 20 * MS;
+    m.on_tracks(&tracks(t));
+    let mut l = local(t, [10.0, 15.0, hover]);
+    l.velocity = [0.0, -3.0, 0.0];
+    m.on_local(&l);
+    let d = m.tick(t).decision.expect("a goal");
+    assert_eq!(d.action, action::GOTO, "the keep-clear layer's: {d:?}");
+    let dist = (d.goal_position[0] - pole[0]).hypot(d.goal_position[1] - pole[1]);
+    assert!(
+        dist >= 5.0 - 1e-3,
+        "the escape aims {dist:.2} m from the pole, nearer than the drone's 5 m: {d:?}"
+    );
+    assert!(d.goal_yaw.is_nan(), "the yaw held: {d:?}");
+}
