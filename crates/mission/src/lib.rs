@@ -839,10 +839,7 @@ impl Mission {
         vel: [f64; 3],
     ) -> ([f64; 3], [f64; 3]) {
         let here = [p[0], p[1]];
-        let (z_hover, z_cruise) = (
-            self.z_of(self.cfg.hover_height),
-            self.z_of(self.cfg.cruise_height),
-        );
+        let z_hover = self.z_of(self.cfg.hover_height);
         // Low only for short hops: a long low transit reached 4.5 m/s, and an obstacle that
         // moved into its path was met before the drone could climb or stop.
         let d = hyp(here, dest);
@@ -850,6 +847,14 @@ impl Mission {
             self.climb_at = None;
             return ([dest[0], dest[1], z_hover], vel);
         }
+        self.high_transit(p, dest, vel)
+    }
+
+    /// The goal on the way to `dest` (moving at `vel`) at the cruise height: up in place
+    /// first, at the point where the climb began, and across once the climb has settled.
+    fn high_transit(&mut self, p: [f64; 3], dest: [f64; 2], vel: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+        let here = [p[0], p[1]];
+        let z_cruise = self.z_of(self.cfg.cruise_height);
         let vz = self.local.map_or(0.0, |l| f64::from(l.velocity[2]));
         // The climb's point: kept while the drone is near it (a new transit elsewhere, or a
         // drone pushed away, starts a new one).
@@ -1233,6 +1238,9 @@ impl Mission {
                             success,
                         })
                     }
+                    // At the cruise height, climbing in place first: a diagonal climb from
+                    // the hover height toward a wait point 6 m off met a pole at 1.7 m (seed 82
+                    // at perfect information, 534 s).
                     Action::Search | Action::Wait => Some(Goal {
                         action: if choice.action == Action::Search {
                             action::SEARCH
@@ -1240,7 +1248,11 @@ impl Mission {
                             action::WAIT
                         },
                         target: u32::MAX,
-                        position: [choice.aim[0], choice.aim[1], z_cruise],
+                        position: if hyp(here, choice.aim) < 1.0 {
+                            [choice.aim[0], choice.aim[1], z_cruise]
+                        } else {
+                            self.high_transit(p, choice.aim, [0.0; 3]).0
+                        },
                         velocity: [0.0; 3],
                         at_ns: 0,
                         value,

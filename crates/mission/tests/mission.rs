@@ -558,3 +558,38 @@ fn an_escape_from_a_pole_the_drone_closes_on_brakes_at_once_holding_the_yaw() {
     );
     assert!(d.goal_yaw.is_nan(), "the yaw held: {d:?}");
 }
+
+#[test]
+fn a_wait_far_from_a_low_drone_climbs_in_place_first() {
+    // Seed 82 at perfect information, 534 s: the wait over the targets went from the hover
+    // height straight for a point 6 m off at the cruise height, climbing on the way, and met a
+    // 1.7 m pole. A target heading north by the green edge is worth no maneuver: the drone
+    // waits over it, and from low and far it climbs where it is first.
+    let mut m = airborne();
+    let cfg = MissionConfig::default();
+    let cruise = 0.15 + cfg.cruise_height as f32;
+    let hover = 0.15 + cfg.hover_height as f32;
+    let mut t = 900 * MS;
+    let target = [10.0f32, 19.0];
+    let mut last = None;
+    for k in 0..12 {
+        t += 100 * MS;
+        m.on_tracks(&one_target(t, target, std::f32::consts::FRAC_PI_2));
+        let p = if k < 10 {
+            [0.5, 0.5, cruise]
+        } else {
+            [4.0, 4.0, hover]
+        };
+        m.on_local(&local(t, p));
+        if let Some(d) = m.tick(t).decision {
+            last = Some(d);
+        }
+    }
+    let d = last.expect("a goal");
+    assert_eq!(d.action, action::WAIT, "{d:?}");
+    let g = d.goal_position;
+    assert!(
+        (g[0] - 4.0).abs() < 1e-4 && (g[1] - 4.0).abs() < 1e-4 && (g[2] - cruise).abs() < 1e-4,
+        "a climb in place, not toward the wait point: {g:?}"
+    );
+}
