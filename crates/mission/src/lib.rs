@@ -1203,13 +1203,7 @@ impl Mission {
                             return None;
                         };
                         let land = choice.aim;
-                        // Settled over it, as a touch's descent is: a descent begun at 0.7 m/s
-                        // drifted 0.2 m on past the landing point into the side of the
-                        // robot spinning at its reversal (a violation: seed 18 at perfect
-                        // information, 261 s).
-                        let arrived = hyp(here, land) < 0.25
-                            && (p[2] - z_hover).abs() < 0.25
-                            && v[0].hypot(v[1]) < 0.3;
+                        let arrived = hyp(here, land) < 0.25 && (p[2] - z_hover).abs() < 0.25;
                         let land_at =
                             choice.at - cfg.planner.block_lead_time - cfg.planner.block_land_time;
                         if arrived && t >= land_at - 0.2 && tg.spin_remaining <= 0.0 {

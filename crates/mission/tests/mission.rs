@@ -593,34 +593,3 @@ fn a_wait_far_from_a_low_drone_climbs_in_place_first() {
         "a climb in place, not toward the wait point: {g:?}"
     );
 }
-
-#[test]
-fn a_block_descends_only_once_the_drone_has_settled_over_the_landing_point() {
-    // Seed 18 at perfect information, 261 s: a block descent begun at 0.7 m/s drifted 0.2 m on
-    // past the landing point into the side of the robot spinning at its reversal (a
-    // violation). A target driving south: the planner blocks it. The vehicle teleports to each
-    // goal but reports a horizontal velocity: while it is 0.7 m/s no descent starts; at rest
-    // one does.
-    let run = |speed: f32| {
-        let mut m = airborne();
-        let mut t = 900 * MS;
-        let mut pos = [0.5f32, 0.5, 0.15];
-        for _ in 0..3000 {
-            t += 20 * MS;
-            m.on_tracks(&one_target(t, [10.0, 14.0], -std::f32::consts::FRAC_PI_2));
-            let mut l = local(t, pos);
-            l.velocity = [speed, 0.0, 0.0];
-            m.on_local(&l);
-            let o = m.tick(t);
-            if m.report().phase == "block_descent" {
-                return true;
-            }
-            if let Some(d) = o.decision {
-                pos = d.goal_position;
-            }
-        }
-        false
-    };
-    assert!(run(0.0), "at rest over the landing point: a block descent");
-    assert!(!run(0.7), "still moving at 0.7 m/s: no block descent");
-}
