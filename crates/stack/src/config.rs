@@ -225,6 +225,15 @@ pub struct DetectorModel {
     pub oblique_probability: f64,
     /// Their position noise σ per axis `[m]`.
     pub oblique_sigma: f64,
+    /// Range cut of the obstacle footprints, the stereo pair's and the colour cameras'
+    /// (vision's recall range) `[m]`. Only the stand-in's: the tracker's negative information
+    /// keeps `tracking::OBSTACLE_FOOTPRINT_RANGE`.
+    #[serde(default = "default_obstacle_max_range")]
+    pub obstacle_max_range: f64,
+}
+
+fn default_obstacle_max_range() -> f64 {
+    crate::tracking::OBSTACLE_FOOTPRINT_RANGE
 }
 
 impl VisionSettings {
@@ -959,6 +968,13 @@ impl Config {
                 "",
             ),
             ("model.oblique_sigma", m.oblique_sigma, 0.0, 2.0, "m"),
+            (
+                "model.obstacle_max_range",
+                m.obstacle_max_range,
+                0.5,
+                30.0,
+                "m",
+            ),
         ] {
             c.range("vision", k, x, lo, hi, u);
         }

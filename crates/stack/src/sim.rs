@@ -132,7 +132,7 @@ impl SimDetector {
             probability: m.obstacle_probability,
             sigma: m.obstacle_sigma,
             false_alarms: m.obstacle_false_alarms * 3.0,
-            max_range: crate::tracking::OBSTACLE_FOOTPRINT_RANGE,
+            max_range: m.obstacle_max_range,
             ..base
         };
         SimDetector {
@@ -143,6 +143,7 @@ impl SimDetector {
                     .filter(|_| cfg.vision.obstacles)
                     .map(|c| vec![c.model.clone()])
                     .unwrap_or_default(),
+                m.obstacle_max_range,
             ),
             oblique: (cfg.vision.obstacles && cfg.vision.oblique.enabled).then(|| {
                 (
@@ -150,10 +151,13 @@ impl SimDetector {
                         probability: m.oblique_probability,
                         sigma: m.oblique_sigma,
                         false_alarms: 0.0,
-                        max_range: crate::tracking::OBSTACLE_FOOTPRINT_RANGE,
+                        max_range: m.obstacle_max_range,
                         ..obstacles.clone()
                     },
-                    crate::tracking::obstacle_footprint_of(&detection_cameras(cfg)),
+                    crate::tracking::obstacle_footprint_of(
+                        &detection_cameras(cfg),
+                        m.obstacle_max_range,
+                    ),
                 )
             }),
             plates,
@@ -561,5 +565,59 @@ impl SimWorld {
             "failsafes": fl.failsafes,
             "modes": fl.modes.iter().map(|(t, m)| json!({"t": t, "mode": m})).collect::<Vec<_>>(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::{DroneTruth, RobotTruth};
+
+    /// A truth with the drone level at (5, 10, 2.9) m facing east and one obstacle pole
+    /// `ahead` `[m]` east of it.
+    fn truth_with_pole(ahead: f32) -> Truth {
+        let mut t = Truth {
+            header: Header {
+                stamp_ns: 0,
+                ..Default::default()
+            },
+            robot_count: 1,
+            drone: DroneTruth {
+                position: [5.0, 10.0, 2.9],
+                orientation: [0.0, 0.0, 0.0, 1.0],
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        t.robots[0] = RobotTruth {
+            id: 10,
+            kind: robot_kind::OBSTACLE,
+            position: [5.0 + ahead, 10.0, 0.0],
+            pole_height: 2.0,
+            ..Default::default()
+        };
+        t
+    }
+
+    fn poles_seen(overrides: &[&str], ahead: f32) -> usize {
+        let mut o: Vec<String> = vec![
+            "vision.model.oblique_probability=1.0".into(),
+            "vision.model.obstacle_probability=1.0".into(),
+            "vision.model.obstacle_false_alarms=0.0".into(),
+        ];
+        o.extend(overrides.iter().map(|s| s.to_string()));
+        let cfg = Config::load(&crate::config::default_dir(), &o).unwrap();
+        let mut d = SimDetector::new(&cfg);
+        let (_, obstacles) = d.on_truth(&truth_with_pole(ahead)).unwrap();
+        obstacles.count as usize
+    }
+
+    #[test]
+    fn the_stand_in_sees_poles_out_to_its_obstacle_range_and_no_further() {
+        // 4 m ahead: inside the default 6 m footprint.
+        assert_eq!(poles_seen(&[], 4.0), 1);
+        // 9 m ahead: outside it, inside a 12 m one.
+        assert_eq!(poles_seen(&[], 9.0), 0);
+        assert_eq!(poles_seen(&["vision.model.obstacle_max_range=12"], 9.0), 1);
     }
 }

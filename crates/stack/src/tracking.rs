@@ -59,17 +59,12 @@ pub const OBSTACLE_FOOTPRINT_RANGE: f64 = 6.0;
 
 /// The obstacle footprint model of `cfg` (every camera vision finds poles in).
 pub fn obstacle_footprint_model(cfg: &Config) -> FootprintModel {
-    obstacle_footprint_of(&obstacle_cameras(cfg))
+    obstacle_footprint_of(&obstacle_cameras(cfg), OBSTACLE_FOOTPRINT_RANGE)
 }
 
-/// The obstacle footprint model of `cameras`.
-pub fn obstacle_footprint_of(cameras: &[CameraModel]) -> FootprintModel {
-    FootprintModel::new(
-        cameras,
-        OBSTACLE_FOOTPRINT_HEIGHT,
-        OBSTACLE_FOOTPRINT_RANGE,
-        12,
-    )
+/// The obstacle footprint model of `cameras`, cut at `range` `[m]`.
+pub fn obstacle_footprint_of(cameras: &[CameraModel], range: f64) -> FootprintModel {
+    FootprintModel::new(cameras, OBSTACLE_FOOTPRINT_HEIGHT, range, 12)
 }
 
 /// The floor footprint of `model` for a body at `p` (world ENU `[m]`) with attitude `q`
