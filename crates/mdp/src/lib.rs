@@ -143,7 +143,7 @@ impl Default for PlannerConfig {
             commitment: 2.0,
             persistence: 1.5,
             stale_after: 4.0,
-            revisit_weight: 0.3,
+            revisit_weight: 0.03,
             view_distance: 2.0,
             view_radius: 2.0,
             stale_maneuver_age: 10.0,
