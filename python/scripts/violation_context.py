@@ -18,21 +18,9 @@ import sys
 import numpy as np
 
 import m7
+from time_budget import PHASES  # the mission phases' names, by `decision.phase`
 
 TARGET, VIOLATION = 1, 7
-PHASES = [
-    "idle",
-    "takeoff",
-    "search",
-    "approach",
-    "touch_descent",
-    "climb",
-    "block_descent",
-    "block_wait",
-    "land",
-    "done",
-    "stopped",
-]
 
 
 def wrap(a: float) -> float:
