@@ -963,32 +963,40 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
         // A block: standing `block_lead_time` before the bumper arrives.
         candidates += 1;
         let (t_over, _) = intercept(cfg, sit, tg, cfg.block_land_time + cfg.block_lead_time);
-        let t_bump = t_over;
-        let at_bump = mean_position(cfg, sit, tg, t_bump);
-        // The drone's centre one contact distance ahead of the robot at the bump, on its path.
-        let heading_then = {
-            let next_rev = next_reversal(cfg, sit, sit.now);
-            rollout(
-                cfg,
-                sit.field_size,
-                RobotState {
-                    position: tg.position,
-                    heading: tg.heading,
-                    spin_remaining: tg.spin_remaining,
-                },
-                sit.now,
-                t_bump,
-                next_rev,
-                &[],
-            )
-            .1
-            .heading
+        // The drone's centre one contact distance ahead of the robot at the bump, on its path;
+        // the bump later (the landing point farther along the path) while the robot would
+        // spin or pass within the box's corner reach of it once the drone is low.
+        let next_rev = next_reversal(cfg, sit, sit.now);
+        let start = RobotState {
+            position: tg.position,
+            heading: tg.heading,
+            spin_remaining: tg.spin_remaining,
         };
-        let land = [
-            at_bump[0] + cfg.contact_distance * heading_then.cos(),
-            at_bump[1] + cfg.contact_distance * heading_then.sin(),
-        ];
-        if let Some(c) = block_choice(cfg, sit, tg, land, at_bump, t_bump, end, false) {
+        let mut block = None;
+        for k in 0..=BLOCK_DELAYS {
+            let t_bump = t_over + k as f64 * BLOCK_DELAY_STEP;
+            let then = rollout(cfg, sit.field_size, start, sit.now, t_bump, next_rev, &[]).1;
+            let land = [
+                then.position[0] + cfg.contact_distance * then.heading.cos(),
+                then.position[1] + cfg.contact_distance * then.heading.sin(),
+            ];
+            let d = (land[0] - sit.drone[0]).hypot(land[1] - sit.drone[1]);
+            let standing = sit.now + flight_time(cfg, d) + cfg.block_land_time;
+            if block_side_clear(
+                cfg,
+                sit,
+                tg,
+                land,
+                standing.min(t_bump) - BLOCK_LOW_TIME,
+                t_bump,
+            ) {
+                block = Some((land, then.position, t_bump));
+                break;
+            }
+        }
+        if let Some((land, at_bump, t_bump)) = block
+            && let Some(c) = block_choice(cfg, sit, tg, land, at_bump, t_bump, end, false)
+        {
             let c = Choice {
                 score: commit * c.score,
                 ..c
@@ -1030,6 +1038,72 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
     };
     choice.candidates = candidates;
     choice
+}
+
+/// How long before it stands on the floor a landing drone is taken to be low enough to meet a
+/// robot's side `[s]`: its box's bottom is under the robots' 0.10 m tops for the last 0.1 m
+/// of the landing only, but the touchdown's time is the planner's estimate (the drone lands
+/// as soon as it is over the point, then waits).
+const BLOCK_LOW_TIME: f64 = 0.7;
+
+/// Added to [`corner_reach`] for the drone's landing error `[m]`.
+const SIDE_MARGIN: f64 = 0.1;
+
+/// A block whose landing point the robot would spin or pass by within the corner reach of
+/// is tried with the bump this much later, farther along its path `[s]`, …
+const BLOCK_DELAY_STEP: f64 = 0.25;
+/// … at most this many times `[-]`.
+const BLOCK_DELAYS: usize = 12;
+
+/// The distance between a robot's centre and the drone's at which the drone's box (square,
+/// its half side `contact_distance − robot_radius`) can meet the robot at a corner: half its
+/// diagonal plus the robot's radius, 0.665 m by default `[m]`.
+pub fn corner_reach(cfg: &PlannerConfig) -> f64 {
+    (cfg.contact_distance - cfg.robot_radius).max(0.0) * std::f64::consts::SQRT_2 + cfg.robot_radius
+}
+
+/// True when `tg`'s mean path, from `from` until the bump at `t_bump` `[s]`, never has it
+/// within the drone box's corner reach of `land` `[m]` (plus [`SIDE_MARGIN`]) but driving at
+/// it: spinning there (a reversal, or a touch's turn), or passing by, the box standing low on
+/// `land` meets the robot's side, a rules violation. Four of the five violations over seeds
+/// 101–200 at perfect information were such blocks, planned while the target spun under the
+/// hovering drone just after its timer reversal began, landed 0.58–0.65 m from it; `decide`
+/// now plans the bump later instead, farther along the robot's new path.
+fn block_side_clear(
+    cfg: &PlannerConfig,
+    sit: &Situation,
+    tg: &Target,
+    land: [f64; 2],
+    from: f64,
+    t_bump: f64,
+) -> bool {
+    let reach = corner_reach(cfg) + SIDE_MARGIN;
+    let next_rev = next_reversal(cfg, sit, sit.now);
+    let start = RobotState {
+        position: tg.position,
+        heading: tg.heading,
+        spin_remaining: tg.spin_remaining,
+    };
+    let mut t = from.max(sit.now);
+    loop {
+        let s = rollout(cfg, sit.field_size, start, sit.now, t, next_rev, &[]).1;
+        let (dx, dy) = (land[0] - s.position[0], land[1] - s.position[1]);
+        let d = dx.hypot(dy);
+        if d < reach {
+            // Driving at the landing point: within 45° of it (its centre passes the box's
+            // front face, not a corner).
+            let at_it = s.spin_remaining <= 0.0
+                && (d < 1e-9
+                    || (dx * s.heading.cos() + dy * s.heading.sin()) / d > FRAC_PI_4.cos());
+            if !at_it {
+                return false;
+            }
+        }
+        if t >= t_bump {
+            return true;
+        }
+        t = (t + 0.1).min(t_bump);
+    }
 }
 
 /// A block on `tg`: the drone standing on `land` `[m]` for the bump of the robot's centre at

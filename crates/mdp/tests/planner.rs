@@ -441,3 +441,38 @@ fn an_obstacle_unseen_is_kept_clear_of_along_its_plausible_arc() {
     let with = decide(&c, &sit);
     assert_eq!(with.action, Action::Wait, "{with:?}");
 }
+
+#[test]
+fn a_block_is_never_landed_within_the_box_corners_reach_of_a_robot_spinning_in_place() {
+    let c = cfg();
+    // A target heading north under the hovering drone, its reversal 0.5 s away: after the
+    // 2.5 s spin it heads south, so a block on its new path is worth flying. Planned for the
+    // earliest intercept, the landing point was 0.6 m from where it spins (box corner reach
+    // 0.665 m), and the box landed on its side (seeds 110, 174, 191, 198 at perfect
+    // information).
+    let tg = target(4, 10.0, 10.0, FRAC_PI_2, 0.05);
+    let mut sit = situation(vec![tg], vec![], c.reversal_period - 0.5);
+    sit.drone = [10.0, 10.05, 0.95];
+    let choice = decide(&c, &sit);
+    assert_eq!(choice.action, Action::Block { target: 4 }, "{choice:?}");
+    // Where it spins: 0.5 s of driving north.
+    let spin = [10.0, 10.0 + 0.5 * c.robot_speed];
+    let d = (choice.aim[0] - spin[0]).hypot(choice.aim[1] - spin[1]);
+    assert!(
+        d >= mdp::corner_reach(&c) + 0.1 - 1e-9,
+        "lands {d:.3} m from the spinning robot: {choice:?}"
+    );
+    // On its path south, with the bump after the spin.
+    assert!(
+        (choice.aim[0] - 10.0).abs() < 1e-6 && choice.aim[1] < spin[1],
+        "{choice:?}"
+    );
+    assert!(
+        choice.at >= sit.now + 0.5 + c.reversal_spin,
+        "the bump after the spin: {choice:?}"
+    );
+    assert!(
+        (mdp::corner_reach(&c) - (0.35 * std::f64::consts::SQRT_2 + 0.17)).abs() < 1e-9,
+        "the default box: 0.7 m square, robots 0.17 m in radius"
+    );
+}
