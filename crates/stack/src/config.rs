@@ -136,6 +136,9 @@ pub struct TrackingSettings {
     /// An obstacle track missed where the stereo pair looked moves into the gap between
     /// its neighbours on the circle (negative information for obstacles).
     pub obstacle_release: bool,
+    /// Probability that one top touch turns the target twice (90°), which a told touch
+    /// branches on besides the 45° turn `[-]`.
+    pub double_touch: f64,
     /// Start with a confirmed track for each obstacle where the rules place them at the
     /// game's start (equally spaced on `arena.toml`'s obstacle circle): a pole the stereo pair
     /// has not seen yet is still predicted, not unknown.
@@ -163,6 +166,7 @@ impl TrackingSettings {
         t.obstacle_direct_sigma = self.obstacle_direct_sigma;
         t.miss_spread = self.miss_spread;
         t.obstacle_release = self.obstacle_release;
+        t.double_touch = self.double_touch;
         t
     }
 }
@@ -850,6 +854,14 @@ impl Config {
             0.0,
             5.0,
             "m",
+        );
+        c.range(
+            "mission",
+            "tracking.double_touch",
+            tr.double_touch,
+            0.0,
+            1.0,
+            "",
         );
         c.range(
             "mission",

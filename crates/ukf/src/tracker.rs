@@ -296,6 +296,13 @@ pub struct TrackerConfig {
     /// Off by default: over seeds 1–100 at the detector level it scored 3.68 (1 crash)
     /// against 3.90 (1 crash) without, the released tracks' wide arcs blocking more maneuvers.
     pub obstacle_release: bool,
+    /// Probability that one top touch turns the robot twice, 90° `[-]`: the drone is still on
+    /// the plate when the first 45° turn ends (0.61 s), and the pressed switch turns it again.
+    /// 8 % of the touches in four games (seeds 110, 131, 135, 193: 15 of 171); a told touch
+    /// branches each driving component into a 45° spin and, with this weight, a 90° one.
+    /// 0 (off) by default: at 0.08 the detector level scored 6.21 → 5.90 (−0.31 ± 0.29,
+    /// seeds 1–100) and 5.88 → 5.83 (−0.05 ± 0.38, seeds 101–200), violations 9 → 4.
+    pub double_touch: f64,
 }
 
 /// Consecutive in-view misses before [`TrackerConfig::miss_spread`] widens a target: the
@@ -362,6 +369,7 @@ impl TrackerConfig {
             obstacle_direct_sigma: 1.0,
             miss_spread: 0.3,
             obstacle_release: false,
+            double_touch: 0.0,
         }
     }
 }
@@ -915,9 +923,27 @@ impl Tracker {
             }
         }
         if let Some((i, _)) = best {
+            let double = match cause {
+                Cause::Touch => self.config.double_touch.clamp(0.0, 1.0),
+                _ => 0.0,
+            };
+            let floor = self.config.weight_floor;
             let tr = &mut self.tracks[i];
+            let mut born = Vec::new();
             for c in &mut tr.components {
                 if c.mode == Mode::Drive {
+                    if c.weight * double > floor {
+                        let mut b = c.clone();
+                        b.weight = c.weight * double;
+                        c.weight *= 1.0 - double;
+                        b.mode = Mode::Spin {
+                            cause,
+                            remaining: 2.0 * spin,
+                        };
+                        b.mode_since = t;
+                        b.hits_at_mode = tr.hits;
+                        born.push(b);
+                    }
                     c.mode = Mode::Spin {
                         cause,
                         remaining: spin,
@@ -926,6 +952,8 @@ impl Tracker {
                     c.hits_at_mode = tr.hits;
                 }
             }
+            tr.components.extend(born);
+            reduce(&self.config, &mut tr.components);
         }
     }
 

@@ -83,6 +83,13 @@ fn a_simulated_game_is_tracked_to_the_position_phase_and_coverage_targets() {
 /// with `tell`, the same event to the tracker); returns the worst heading error in the 2 s
 /// after the touch spin `[rad]`.
 fn touch_run(tell: bool) -> f64 {
+    touch_run_with(tell, false, TrackerConfig::mission7())
+}
+
+/// [`touch_run`] with the switch still pressed when the first 45° turn ends (`double`: the
+/// drone on the plate 0.65 s, the robot turned 90°) and a tracker with `cfg`; the worst
+/// heading error in the 2 s after the second turn `[rad]`.
+fn touch_run_with(tell: bool, double: bool, cfg: TrackerConfig) -> f64 {
     let mut fw = TargetFirmware::new(Profile::Firmware);
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
     let noise = Normal::new(0.0, 0.05).unwrap();
@@ -91,16 +98,17 @@ fn touch_run(tell: bool) -> f64 {
         y: 10.0,
         heading: 0.4,
     };
-    let mut tracker = Tracker::new(TrackerConfig::mission7(), 0.0);
+    let mut tracker = Tracker::new(cfg, 0.0);
     let fp = everywhere();
     let dt_ns = 5_000_000u64;
     let touch_ns = 12_000_000_000u64;
+    let second_ns = touch_ns + 650_000_000;
     let mut worst: f64 = 0.0;
     let mut t_ns = 0u64;
     while t_ns < 16_000_000_000 {
         let switches = Switches {
             front_bump: false,
-            top_touch: t_ns == touch_ns,
+            top_touch: t_ns == touch_ns || (double && t_ns == second_ns),
         };
         let w = fw.step(t_ns, switches, &mut rng);
         pose = drive(pose, w, dt_ns as f64 * 1e-9);
@@ -125,7 +133,13 @@ fn touch_run(tell: bool) -> f64 {
                 classes: &ukf::tracker::ALL_CLASSES,
             });
             let after = touch_ns as f64 * 1e-9 + 0.614;
-            if t > after && t < after + 2.0 {
+            let (from, to) = if double {
+                let end = second_ns as f64 * 1e-9 + 0.614;
+                (end, end + 2.0)
+            } else {
+                (after, after + 2.0)
+            };
+            if t > from && t < to {
                 let e = &tracker.estimates()[0];
                 worst = worst.max(wrap_angle(e.mean[2] - pose.heading).abs());
             }
@@ -141,6 +155,25 @@ fn a_known_top_touch_turns_the_track_with_the_robot() {
     eprintln!("worst heading error after the touch: told {told:.3} rad, not told {untold:.3} rad");
     assert!(told < 0.12, "{told}");
     assert!(untold > 2.0 * told, "{untold} vs {told}");
+}
+
+#[test]
+fn a_touch_that_turns_the_robot_twice_is_followed_through_the_double_turn_branch() {
+    // The simulator's drone stays on the plate past the 45° turn in 8 % of the touches: the
+    // robot turns 90° while the mission reports one touch.
+    let mut branched = TrackerConfig::mission7();
+    branched.double_touch = 0.08;
+    let single = TrackerConfig::mission7();
+    assert_eq!(single.double_touch, 0.0, "off by default");
+    let with = touch_run_with(true, true, branched.clone());
+    let without = touch_run_with(true, true, single);
+    eprintln!(
+        "worst heading error after a double turn: {with:.3} rad with the branch, {without:.3} without"
+    );
+    assert!(with < 0.12, "{with}");
+    assert!(without > 2.0 * with, "{without} vs {with}");
+    // And a single turn is followed as well as without the branch.
+    assert!(touch_run_with(true, false, branched) < 0.12);
 }
 
 #[test]
