@@ -298,7 +298,7 @@ pub struct TrackerConfig {
     pub obstacle_release: bool,
     /// Probability that one top touch turns the robot twice, 90° `[-]`: the drone is still on
     /// the plate when the first 45° turn ends (0.61 s), and the pressed switch turns it again.
-    /// 8 % of the touches in four games (seeds 110, 131, 135, 193: 15 of 171); a told touch
+    /// 8 % of the touches in four games (seeds 110, 131, 135, 193: 15 of 172); a told touch
     /// branches each driving component into a 45° spin and, with this weight, a 90° one.
     /// 0 (off) by default: at 0.08 the detector level scored 6.21 → 5.90 (−0.31 ± 0.29,
     /// seeds 1–100) and 5.88 → 5.83 (−0.05 ± 0.38, seeds 101–200), violations 9 → 4.
