@@ -14,6 +14,8 @@
 //!   the rows the pipeline matches (`stereo.crop_rows`: at the fixtures' 2 m, all of them).
 //! - `vision/stereo_pair_cruise`, `…_cruise_whole`: the same at the cruise height (2.9 m,
 //!   `stereo_{left,right}_cruise.png`), cropped to the rows that can see a pole, and whole.
+//! - `vision/stereo_pair_avx2`, `…_portable`: `stereo_pair` on the narrower matching kernels
+//!   the CPU has (the same disparities), for the ratio to the widest one in the same run.
 
 use camera::CameraPose;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -24,7 +26,7 @@ use vision::Frame;
 use vision::cluster::{ClusterConfig, poles};
 use vision::oblique::{ObliqueConfig, ObliqueScanner};
 use vision::plates::{PlateConfig, PlateDetector, PoseCovariance};
-use vision::stereo::{StereoConfig, StereoMatcher};
+use vision::stereo::{Kernel, StereoConfig, StereoMatcher};
 
 /// The fixtures' body pose: mid-game (seed 1, 10 s), 2 m up south of the centre, facing north.
 pub const POSE: [f64; 4] = [10.0, 7.5, 2.0, std::f64::consts::FRAC_PI_2];
@@ -156,11 +158,34 @@ fn bench(c: &mut Criterion) {
         StereoMatcher::new(&cams[l].model, &cams[r].model, StereoConfig::default()).unwrap();
     let ccfg = ClusterConfig::default();
     let margin = matcher.config().crop_margin;
-    for (name, set, at, crop) in [
-        ("stereo_pair", &fx, POSE, true),
-        ("stereo_pair_cruise", &cruise, CRUISE, true),
-        ("stereo_pair_cruise_whole", &cruise, CRUISE, false),
-    ] {
+    // The widest kernel the CPU has, and (`…_avx2`, `…_portable`) the narrower ones on the
+    // same pair in the same run, for the ratio.
+    let best = matcher.kernel();
+    eprintln!("stereo kernel: {}", best.name());
+    let mut runs = vec![
+        ("stereo_pair".to_string(), &fx, POSE, true, best),
+        (
+            "stereo_pair_cruise".to_string(),
+            &cruise,
+            CRUISE,
+            true,
+            best,
+        ),
+        (
+            "stereo_pair_cruise_whole".to_string(),
+            &cruise,
+            CRUISE,
+            false,
+            best,
+        ),
+    ];
+    for k in [Kernel::Avx2, Kernel::Portable] {
+        if k != best && k.supported() {
+            runs.push((format!("stereo_pair_{}", k.name()), &fx, POSE, true, k));
+        }
+    }
+    for (name, set, at, crop, kernel) in runs {
+        matcher.set_kernel(kernel).unwrap();
         let pix = |i: usize| &set.iter().find(|(c, _)| *c == i).unwrap().1;
         let lf = Frame::packed(kl.width as usize, kl.height as usize, 1, pix(l)).unwrap();
         let rf = Frame::packed(kr.width as usize, kr.height as usize, 1, pix(r)).unwrap();
@@ -180,7 +205,7 @@ fn bench(c: &mut Criterion) {
             found.len(),
             found.iter().map(|p| p.position).collect::<Vec<_>>()
         );
-        g.bench_function(name, |b| {
+        g.bench_function(&name, |b| {
             b.iter(|| {
                 let rows = if crop {
                     matcher.rows_seeing(&lpose, ccfg.volume(), margin)

@@ -7,7 +7,9 @@ OpenCV (opencv-python-headless from PyPI; a reference, never a dependency of m7)
 - stereo: remap of both eyes to the rectified pinhole (maps from initUndistortRectifyMap) and
   StereoBM with the same disparity range and block as m7's matcher.
 
-m7: the criterion bench `cargo bench --bench vision` on the same fixtures
+m7: the criterion bench `cargo bench --bench vision` on the same fixtures (the stereo pair on
+the widest matching kernel the CPU has, and on the narrower ones as `stereo_pair_avx2`,
+`stereo_pair_portable`)
 (benches/fixtures/vision/*.png), run between two OpenCV passes so that a change in the host's
 speed shows up as a difference between the passes. Prints per-frame medians and the ratios, and
 writes them as JSON with --json.
@@ -128,6 +130,16 @@ def main():
             m7 = float("nan")
         rows[key] = {"opencv_ms": cv / 1e6, "opencv_pass_ms": [first[key] / 1e6, second[key] / 1e6],
                      "m7_ms": m7 / 1e6, "ratio_m7_over_opencv": m7 / cv}
+        if key == "stereo_pair":
+            # The same pair on the narrower matching kernels, where the CPU has them.
+            for kernel in ("avx2", "portable"):
+                try:
+                    m7k = criterion_median(f"stereo_pair_{kernel}")
+                except OSError:
+                    continue
+                rows[f"stereo_pair_{kernel}"] = {
+                    "opencv_ms": cv / 1e6, "opencv_pass_ms": [first[key] / 1e6, second[key] / 1e6],
+                    "m7_ms": m7k / 1e6, "ratio_m7_over_opencv": m7k / cv}
     print(f"{'what':<16}{'OpenCV ms':>12}{'(passes)':>18}{'m7 ms':>10}{'m7/OpenCV':>11}")
     for k, r in rows.items():
         p = r["opencv_pass_ms"]

@@ -196,6 +196,23 @@ struct Tap {
     ay: u16,
 }
 
+/// The bilinear sample of `px` (stride `s`) at tap `t`, 0 unless `ok` is 1 (the scalar
+/// remap's arithmetic). `t.y · s + t.x + s + 1` must lie in `px`.
+#[inline]
+fn tap_value(px: &[u8], s: usize, t: Tap, ok: u8) -> u8 {
+    let i = t.y as usize * s + t.x as usize;
+    let (p00, p01, p10, p11) = (
+        px[i] as u32,
+        px[i + 1] as u32,
+        px[i + s] as u32,
+        px[i + s + 1] as u32,
+    );
+    let (ax, ay) = (t.ax as u32, t.ay as u32);
+    let top = p00 * (256 - ax) + p01 * ax;
+    let bot = p10 * (256 - ax) + p11 * ax;
+    ((top * (256 - ay) + bot * ay + 32768) >> 16) as u8 & (0u8.wrapping_sub(ok))
+}
+
 const NO_TAP: Tap = Tap {
     x: u16::MAX,
     y: 0,
@@ -228,6 +245,18 @@ pub struct StereoMatcher {
     /// Rotation rectified frame → left optical frame (f32, for the points).
     rect_to_left: [[f32; 3]; 3],
     taps: [Vec<Tap>; 2],
+    /// Per eye and rectified pixel, the taps' weights as pairs of i16 for `madd`:
+    /// `(256 − ax) | ax << 16`…
+    tap_wx: [Vec<u32>; 2],
+    /// …and `(256 − ay) | ay << 16`.
+    tap_wy: [Vec<u32>; 2],
+    /// Per eye and rectified pixel, the tap's offset `y · stride + x` in the raw frame, for
+    /// the stride `tap_stride` (0: not built); 0 for the taps in `tap_edge`…
+    tap_off: [Vec<u32>; 2],
+    tap_stride: [usize; 2],
+    /// …the pixels whose 4-byte reads at the tap would pass the frame's end (the raw image's
+    /// bottom-right corner), done one by one.
+    tap_edge: [Vec<u32>; 2],
     /// Rectified images `[DN]`, `width × height`.
     rectified: [Vec<u8>; 2],
     /// Whether each rectified pixel has a source (1) or not (0), per eye.
@@ -265,11 +294,68 @@ pub struct StereoMatcher {
     disparity: Vec<f32>,
     /// Speckle filter: pixels already in a region.
     seen: Vec<bool>,
+    /// Speckle filter by runs: each run of connected disparities in a row, `[y, x0, x1)`…
+    runs: Vec<[u32; 3]>,
+    /// …its union-find parent and, at roots, its region's size `[px]`…
+    parent: Vec<u32>,
+    rsize: Vec<u32>,
     /// Speckle filter: the region being grown.
     region: Vec<u32>,
     points: Vec<[f32; 3]>,
     /// Rows of the rectified images the last pair was matched over (`points_in_rows`).
     rows: std::ops::Range<usize>,
+    /// The matching kernel in use (the widest the CPU has, or one asked for).
+    kernel: Kernel,
+}
+
+/// The instruction set of the block matcher's kernels. Every kernel gives bit-identical
+/// disparities (tested); they differ in speed only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// SSE2 on x86-64, portable code elsewhere.
+    Portable,
+    /// AVX2: 16 disparities a register.
+    Avx2,
+    /// AVX-512 (BW and VL): 32 disparities a register.
+    Avx512,
+}
+
+impl Kernel {
+    /// The widest kernel this CPU runs.
+    pub fn best() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512bw")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("avx2")
+            {
+                return Kernel::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Kernel::Avx2;
+            }
+        }
+        Kernel::Portable
+    }
+
+    /// Whether this CPU runs the kernel.
+    pub fn supported(self) -> bool {
+        match (self, Kernel::best()) {
+            (Kernel::Portable, _) => true,
+            (Kernel::Avx2, Kernel::Avx2 | Kernel::Avx512) => true,
+            (Kernel::Avx512, Kernel::Avx512) => true,
+            _ => false,
+        }
+    }
+
+    /// Its name: `portable`, `avx2`, `avx512`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2 => "avx2",
+            Kernel::Avx512 => "avx512",
+        }
+    }
 }
 
 /// Where obstacles can be, for [`StereoMatcher::rows_seeing`]: a slab of heights within a
@@ -434,6 +520,19 @@ impl StereoMatcher {
                 }
             }
         }
+        let weights = |eye: usize, y: bool| -> Vec<u32> {
+            taps[eye]
+                .iter()
+                .map(|t| {
+                    let a = if y { t.ay } else { t.ax } as u32;
+                    (256 - a) | (a << 16)
+                })
+                .collect()
+        };
+        let (tap_wx, tap_wy) = (
+            [weights(0, false), weights(1, false)],
+            [weights(0, true), weights(1, true)],
+        );
         Ok(StereoMatcher {
             cfg,
             width: w,
@@ -442,6 +541,11 @@ impl StereoMatcher {
             right: right.clone(),
             rect,
             rect_to_left,
+            tap_wx,
+            tap_wy,
+            tap_off: [Vec::new(), Vec::new()],
+            tap_stride: [0, 0],
+            tap_edge: [Vec::new(), Vec::new()],
             taps,
             rectified: [vec![0; w * h], vec![0; w * h]],
             valid,
@@ -462,9 +566,32 @@ impl StereoMatcher {
             disparity: vec![f32::NAN; w * h],
             seen: vec![false; w * h],
             region: Vec::with_capacity(w * h),
+            runs: Vec::with_capacity(w * h / 8),
+            parent: Vec::with_capacity(w * h / 8),
+            rsize: Vec::with_capacity(w * h / 8),
             points: Vec::with_capacity(w * h / 4),
             rows: 0..h,
+            kernel: Kernel::best(),
         })
+    }
+
+    /// The matching kernel in use ([`Kernel::best`] unless set).
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+
+    /// Runs the matcher on `kernel` (for side-by-side benches; the disparities are the same);
+    /// an error when this CPU lacks it.
+    pub fn set_kernel(&mut self, kernel: Kernel) -> Result<(), VisionError> {
+        if !kernel.supported() {
+            return Err(config_err(format!(
+                "stereo: this CPU has no {} kernel (best: {})",
+                kernel.name(),
+                Kernel::best().name()
+            )));
+        }
+        self.kernel = kernel;
+        Ok(())
     }
 
     /// The configuration.
@@ -655,7 +782,131 @@ impl StereoMatcher {
         Ok(&self.points)
     }
 
+    /// Rectifies `rows` of one eye (bilinear, from the calibration's taps): 16 pixels at a
+    /// time with AVX2 gathers when the kernel has AVX2, one by one otherwise; the same bytes.
     fn remap(&mut self, eye: usize, f: &Frame<'_>, rows: std::ops::Range<usize>) {
+        #[cfg(target_arch = "x86_64")]
+        if matches!(self.kernel, Kernel::Avx2 | Kernel::Avx512) {
+            self.build_offsets(eye, f.stride);
+            // SAFETY: the kernel is one the CPU has, and both have AVX2.
+            unsafe { self.remap_avx2(eye, f, rows) };
+            return;
+        }
+        self.remap_scalar(eye, f, rows);
+    }
+
+    /// The taps' offsets for frames of stride `s` (kept until the stride changes).
+    fn build_offsets(&mut self, eye: usize, s: usize) {
+        if self.tap_stride[eye] == s {
+            return;
+        }
+        let (w, h) = (self.width, self.height);
+        // A frame holds at least s (h − 1) + w bytes; a gather reads 4 from an offset.
+        let end = s * (h - 1) + w;
+        self.tap_edge[eye].clear();
+        self.tap_off[eye] = self.taps[eye]
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let o = t.y as usize * s + t.x as usize;
+                if o + s + 4 > end || o + s + 4 > u32::MAX as usize {
+                    self.tap_edge[eye].push(i as u32);
+                    0
+                } else {
+                    o as u32
+                }
+            })
+            .collect();
+        self.tap_stride[eye] = s;
+    }
+
+    /// [`Self::remap`] with AVX2: per 8 pixels two gathers of 4 bytes (the tap's row and the
+    /// next), `madd` with the horizontal weights, the vertical blend in 32 bits.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2; `build_offsets(eye, f.stride)` done.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn remap_avx2(&mut self, eye: usize, f: &Frame<'_>, rows: std::ops::Range<usize>) {
+        use std::arch::x86_64::*;
+        let s = f.stride;
+        let px = f.pixels;
+        let (w, h) = (self.width, self.height);
+        assert!(w >= 2 && h >= 2 && s >= w && px.len() >= s * (h - 1) + w);
+        assert_eq!(self.tap_stride[eye], s);
+        let span = rows.start * w..rows.end * w;
+        let (off, wx, wy) = (&self.tap_off[eye], &self.tap_wx[eye], &self.tap_wy[eye]);
+        let (valid, out) = (&self.valid[eye], &mut self.rectified[eye]);
+        assert!(off.len() >= span.end && wx.len() >= span.end && wy.len() >= span.end);
+        assert!(valid.len() >= span.end && out.len() >= span.end);
+        let base0 = px.as_ptr() as *const i32;
+        // SAFETY: s < px.len() (h ≥ 2).
+        let base1 = unsafe { px.as_ptr().add(s) } as *const i32;
+        let (m8, m16) = (_mm256_set1_epi32(0xFF), _mm256_set1_epi32(0xFF_0000));
+        let (lo16, half) = (_mm256_set1_epi32(0xFFFF), _mm256_set1_epi32(32768));
+        let mut i = span.start;
+        while i + 16 <= span.end {
+            let mut res = [_mm256_setzero_si256(); 2];
+            for (k, r) in res.iter_mut().enumerate() {
+                let j = i + 8 * k;
+                // SAFETY: j + 8 ≤ span.end ≤ the tables' lengths (asserted); every offset o
+                // has o + s + 4 ≤ s (h − 1) + w ≤ px.len() (`build_offsets`), so both
+                // gathers read inside the frame.
+                unsafe {
+                    let o = _mm256_loadu_si256(off.as_ptr().add(j) as *const __m256i);
+                    let g0 = _mm256_i32gather_epi32::<1>(base0, o);
+                    let g1 = _mm256_i32gather_epi32::<1>(base1, o);
+                    // (p00, p01) and (p10, p11) as i16 pairs.
+                    let t0 = _mm256_or_si256(
+                        _mm256_and_si256(g0, m8),
+                        _mm256_and_si256(_mm256_slli_epi32::<8>(g0), m16),
+                    );
+                    let t1 = _mm256_or_si256(
+                        _mm256_and_si256(g1, m8),
+                        _mm256_and_si256(_mm256_slli_epi32::<8>(g1), m16),
+                    );
+                    let wxv = _mm256_loadu_si256(wx.as_ptr().add(j) as *const __m256i);
+                    let top = _mm256_madd_epi16(t0, wxv);
+                    let bot = _mm256_madd_epi16(t1, wxv);
+                    let wyv = _mm256_loadu_si256(wy.as_ptr().add(j) as *const __m256i);
+                    let (wy0, wy1) = (_mm256_and_si256(wyv, lo16), _mm256_srli_epi32::<16>(wyv));
+                    let sum = _mm256_add_epi32(
+                        _mm256_add_epi32(
+                            _mm256_mullo_epi32(top, wy0),
+                            _mm256_mullo_epi32(bot, wy1),
+                        ),
+                        half,
+                    );
+                    *r = _mm256_srli_epi32::<16>(sum);
+                }
+            }
+            // 16 values ≤ 255 to bytes, in order.
+            let p16 = _mm256_permute4x64_epi64::<0xD8>(_mm256_packus_epi32(res[0], res[1]));
+            let p8 = _mm256_permute4x64_epi64::<0x08>(_mm256_packus_epi16(p16, p16));
+            // SAFETY: i + 16 ≤ span.end ≤ valid.len(), out.len().
+            unsafe {
+                let v = _mm_loadu_si128(valid.as_ptr().add(i) as *const __m128i);
+                let keep = _mm_sub_epi8(_mm_setzero_si128(), v);
+                _mm_storeu_si128(
+                    out.as_mut_ptr().add(i) as *mut __m128i,
+                    _mm_and_si128(_mm256_castsi256_si128(p8), keep),
+                );
+            }
+            i += 16;
+        }
+        let taps = &self.taps[eye];
+        for j in i..span.end {
+            out[j] = tap_value(px, s, taps[j], valid[j]);
+        }
+        for &j in &self.tap_edge[eye] {
+            let j = j as usize;
+            if span.contains(&j) {
+                out[j] = tap_value(px, s, taps[j], valid[j]);
+            }
+        }
+    }
+
+    fn remap_scalar(&mut self, eye: usize, f: &Frame<'_>, rows: std::ops::Range<usize>) {
         let s = f.stride;
         let px = f.pixels;
         let out = &mut self.rectified[eye];
@@ -735,22 +986,20 @@ impl StereoMatcher {
         let r = self.cfg.block / 2;
         let cap = self.cfg.prefilter_cap as i32;
         // Horizontal box into `texture`, then vertical in place by a running column sum.
+        let b = 2 * r + 1;
         for y in rows.clone() {
             let row = &self.filt_left[y * w..][..w];
             let out = &mut self.tex_h[y * w..][..w];
-            let mut s: u32 = 0;
-            for x in 0..w {
-                s += (row[x] as i32 - cap).unsigned_abs();
-                if x > 2 * r {
-                    s -= (row[x - 2 * r - 1] as i32 - cap).unsigned_abs();
-                }
-                if x >= 2 * r {
-                    out[x - r] = s;
-                }
+            let a = |v: u8| (v as i32 - cap).unsigned_abs();
+            let mut s: u32 = row[..b - 1].iter().map(|&v| a(v)).sum();
+            // Column x − r's box is x − 2r ..= x: add x, write, drop x − 2r.
+            for ((o, &new), &old) in out[r..w - r].iter_mut().zip(&row[b - 1..]).zip(row) {
+                s += a(new);
+                *o = s;
+                s -= a(old);
             }
         }
         // Vertical: a running sum per column (rows y − r ..= y + r), row by row.
-        let b = 2 * r + 1;
         self.tex_run.fill(0);
         let y0 = rows.start;
         for y in rows {
@@ -771,13 +1020,34 @@ impl StereoMatcher {
     /// The disparity of rows `rows` (`r ≤ start < end ≤ h − r`; the prefiltered rows and
     /// texture sums around them ready).
     fn match_blocks(&mut self, rows: std::ops::Range<usize>) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is present (checked just above).
-            unsafe { self.match_blocks_avx2(rows) };
-            return;
+        match self.kernel {
+            // SAFETY: `kernel` is only ever a kernel the CPU has (`Kernel::best`,
+            // `set_kernel`).
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe { self.match_blocks_avx512(rows) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => unsafe { self.match_blocks_avx2(rows) },
+            _ => self.match_blocks_with::<Base, 0>(rows),
         }
-        self.match_blocks_with::<Base, 0>(rows);
+    }
+
+    /// [`Self::match_blocks_with`] compiled for AVX-512 (its kernels inline into it; the rows
+    /// past the first `max_disparity` columns run [`avx512::row`]).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2, AVX-512BW and AVX-512VL.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    unsafe fn match_blocks_avx512(&mut self, rows: std::ops::Range<usize>) {
+        match self.cfg.max_disparity {
+            32 => self.match_blocks_with::<Avx512, 2>(rows),
+            48 => self.match_blocks_with::<Avx512, 3>(rows),
+            64 => self.match_blocks_with::<Avx512, 4>(rows),
+            80 => self.match_blocks_with::<Avx512, 5>(rows),
+            96 => self.match_blocks_with::<Avx512, 6>(rows),
+            _ => self.match_blocks_with::<Avx2, 0>(rows),
+        }
     }
 
     /// [`Self::match_blocks_with`] compiled for AVX2 (its kernels inline into it).
@@ -971,8 +1241,15 @@ impl StereoMatcher {
                     jo,
                     equi,
                 };
-                // SAFETY: `K::WIDE` holds for `Avx2` alone, used only where AVX2 was detected.
-                unsafe { avx2::row::<N>(args, xs) };
+                if K::ZMM {
+                    // SAFETY: `K::ZMM` holds for `Avx512` alone, used only where AVX-512BW
+                    // and VL were detected.
+                    unsafe { avx512::row::<N>(args, xs) };
+                } else {
+                    // SAFETY: `K::WIDE` holds for `Avx2` and `Avx512` alone, used only where
+                    // AVX2 was detected.
+                    unsafe { avx2::row::<N>(args, xs) };
+                }
             }
             if lr {
                 for x in r..w - r {
@@ -985,8 +1262,100 @@ impl StereoMatcher {
         }
     }
 
-    /// Drops the disparities of regions smaller than `min_region` samples.
+    /// Drops the disparities of regions smaller than `min_region` samples: a region is a set of
+    /// samples joined through 4-neighbours whose disparities differ by at most 1 px (OpenCV's
+    /// `filterSpeckles`). By runs and union-find ([`Self::despeckle_runs`]) at a point step
+    /// of 1, by a flood fill ([`Self::despeckle_fill`]) otherwise; the two agree (a test).
     fn despeckle(&mut self, rows: std::ops::Range<usize>) {
+        if self.cfg.min_region <= 1 {
+            return;
+        }
+        if self.cfg.point_step == 1 {
+            self.despeckle_runs(rows);
+        } else {
+            self.despeckle_fill(rows);
+        }
+    }
+
+    /// [`Self::despeckle`] by runs: per row the runs of joined neighbours, runs of adjacent
+    /// rows joined where a column of their overlap joins, union-find over the runs, then the
+    /// runs of small regions cleared. Linear in the pixels, no divisions, sequential access.
+    fn despeckle_runs(&mut self, rows: std::ops::Range<usize>) {
+        let need = self.cfg.min_region;
+        let w = self.width;
+        let disp = &mut self.disparity;
+        let (runs, parent) = (&mut self.runs, &mut self.parent);
+        runs.clear();
+        parent.clear();
+        fn find(parent: &mut [u32], mut i: u32) -> u32 {
+            while parent[i as usize] != i {
+                let p = parent[i as usize];
+                parent[i as usize] = parent[p as usize];
+                i = p;
+            }
+            i
+        }
+        let joined = |a: f32, b: f32| (a - b).abs() <= 1.0;
+        // Runs of the previous row: `prev .. cur` in `runs`.
+        let mut prev = 0usize;
+        for y in rows.clone() {
+            let row = &disp[y * w..][..w];
+            let cur = runs.len();
+            let mut x = 0;
+            while x < w {
+                if !row[x].is_finite() {
+                    x += 1;
+                    continue;
+                }
+                let x0 = x;
+                x += 1;
+                while x < w && joined(row[x], row[x - 1]) {
+                    x += 1;
+                }
+                let id = runs.len() as u32;
+                runs.push([y as u32, x0 as u32, x as u32]);
+                parent.push(id);
+            }
+            // Join with the previous row's runs where they overlap (two pointers).
+            if y > rows.start {
+                let up = &disp[(y - 1) * w..][..w];
+                let (mut a, mut b) = (prev, cur);
+                while a < cur && b < runs.len() {
+                    let ([_, a0, a1], [_, b0, b1]) = (runs[a], runs[b]);
+                    let (lo, hi) = (a0.max(b0) as usize, a1.min(b1) as usize);
+                    if lo < hi && (lo..hi).any(|x| joined(row[x], up[x])) {
+                        let (ra, rb) = (find(parent, a as u32), find(parent, b as u32));
+                        if ra != rb {
+                            parent[ra.max(rb) as usize] = ra.min(rb);
+                        }
+                    }
+                    if a1 <= b1 {
+                        a += 1;
+                    } else {
+                        b += 1;
+                    }
+                }
+            }
+            prev = cur;
+        }
+        let n = runs.len();
+        self.rsize.clear();
+        self.rsize.resize(n, 0);
+        for i in 0..n {
+            let r = find(parent, i as u32) as usize;
+            self.rsize[r] += runs[i][2] - runs[i][1];
+        }
+        for i in 0..n {
+            let r = find(parent, i as u32) as usize;
+            if (self.rsize[r] as usize) < need {
+                let [y, x0, x1] = runs[i];
+                disp[y as usize * w..][x0 as usize..x1 as usize].fill(f32::NAN);
+            }
+        }
+    }
+
+    /// [`Self::despeckle`] by a flood fill from every sample not yet in a region.
+    fn despeckle_fill(&mut self, rows: std::ops::Range<usize>) {
         let need = self.cfg.min_region;
         if need <= 1 {
             return;
@@ -1207,6 +1576,8 @@ fn winner<K: Kern>(costs: &[i16], idx: &[i16]) -> (i16, i16, i16) {
 trait Kern {
     /// Whether [`avx2::row`] may be used.
     const WIDE: bool;
+    /// Whether [`avx512::row`] may be used (and is, instead of [`avx2::row`]).
+    const ZMM: bool = false;
     /// `c[d] += |a − rn[d]| − |b − ro[d]|`.
     fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]);
     /// `acc += add − sub`.
@@ -1250,6 +1621,37 @@ impl Kern for Avx2 {
     #[inline(always)]
     fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
         // SAFETY: `Avx2` is used only where AVX2 was detected.
+        unsafe { avx2::update(c, a, rn, b, ro) }
+    }
+    #[inline(always)]
+    fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
+        // SAFETY: as above.
+        unsafe { avx2::slide(acc, add, sub) }
+    }
+    #[inline(always)]
+    fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
+        // SAFETY: as above.
+        unsafe { avx2::lr_update(c, idx, rc, rd) }
+    }
+    #[inline(always)]
+    fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
+        // SAFETY: as above.
+        unsafe { avx2::winner(c, idx) }
+    }
+}
+
+/// AVX-512: the AVX2 kernels but for the rows, which run [`avx512::row`]; only used from
+/// [`StereoMatcher::match_blocks_avx512`], after the run-time check.
+#[cfg(target_arch = "x86_64")]
+struct Avx512;
+
+#[cfg(target_arch = "x86_64")]
+impl Kern for Avx512 {
+    const WIDE: bool = true;
+    const ZMM: bool = true;
+    #[inline(always)]
+    fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
+        // SAFETY: `Avx512` is used only where AVX-512 (and AVX2) was detected.
         unsafe { avx2::update(c, a, rn, b, ro) }
     }
     #[inline(always)]
@@ -1341,7 +1743,36 @@ mod avx2 {
         let max = _mm256_set1_epi16(i16::MAX);
         let cs = a.colsum.as_mut_ptr();
         let mut buf = [0i16; 16 * 16];
+        // The left-right bests in registers, as in `avx512::row`: lane d of the window is
+        // right pixel x − d; each column shifts the window up a lane, `rdisp` only written.
+        let (mut rc, mut rd) = ([max; N], [_mm256_set1_epi16(-1); N]);
+        if a.lr {
+            let k0 = w - 1 - x0;
+            for k in 0..N {
+                // SAFETY: k0 + dn ≤ w + dn ≤ rcost.len(), rdisp.len() (checked above).
+                unsafe {
+                    rc[k] = ld(a.rcost.as_ptr().add(k0 + 16 * k));
+                    rd[k] = ld(a.rdisp.as_ptr().add(k0 + 16 * k));
+                }
+            }
+        }
+        let none = _mm256_set1_epi16(-1);
+        // One lane up, lane 0 from the register below's lane 15.
+        let shift = |cur: __m256i, below: __m256i| {
+            _mm256_alignr_epi8::<14>(cur, _mm256_permute2x128_si256::<0x21>(below, cur))
+        };
         for x in x0..w - r {
+            if a.lr && x > x0 {
+                for k in (0..N).rev() {
+                    let (bc, bd) = if k == 0 {
+                        (max, none)
+                    } else {
+                        (rc[k - 1], rd[k - 1])
+                    };
+                    rc[k] = shift(rc[k], bc);
+                    rd[k] = shift(rd[k], bd);
+                }
+            }
             // SAFETY (the whole body): columns x − r − 1 .. = x + r lie in 0 .. w, each of
             // dn sums; the reversed right rows hold pw = w + dn samples, read from
             // w − 1 − (x + r) for dn; rcost and rdisp from w − 1 − x for dn (all checked above).
@@ -1386,21 +1817,12 @@ mod avx2 {
                 }
                 let v = vm;
                 if a.lr {
-                    let k0 = w - 1 - x;
-                    let rcp = a.rcost.as_mut_ptr().add(k0);
-                    let rdp = a.rdisp.as_mut_ptr().add(k0);
+                    let rdp = a.rdisp.as_mut_ptr().add(w - 1 - x);
                     for k in 0..N {
-                        let old = ld(rcp.add(16 * k));
-                        let better = _mm256_cmpgt_epi16(old, v[k]);
-                        let od = ld(rdp.add(16 * k));
-                        _mm256_storeu_si256(
-                            rdp.add(16 * k) as *mut __m256i,
-                            _mm256_blendv_epi8(od, idx[k], better),
-                        );
-                        _mm256_storeu_si256(
-                            rcp.add(16 * k) as *mut __m256i,
-                            _mm256_min_epi16(old, v[k]),
-                        );
+                        let better = _mm256_cmpgt_epi16(rc[k], v[k]);
+                        rd[k] = _mm256_blendv_epi8(rd[k], idx[k], better);
+                        rc[k] = _mm256_min_epi16(rc[k], v[k]);
+                        _mm256_storeu_si256(rdp.add(16 * k) as *mut __m256i, rd[k]);
                     }
                 }
                 if (a.step != 1 && (x - r) % a.step != 0) || a.vl[x] == 0 || a.tex[x] < a.tex_min {
@@ -1565,6 +1987,246 @@ mod avx2 {
             i += 16;
         }
         (best_cost, best, hmin(s))
+    }
+}
+
+/// The AVX-512 row (32 disparities a register): [`avx2::row`] with half the instructions.
+/// With `16 N` disparities, `N / 2` full registers and, for odd `N`, one holding 16 (its
+/// upper lanes are never stored and count as no cost).
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::avx2::RowArgs;
+    use std::arch::x86_64::*;
+
+    /// Registers at most (96 disparities).
+    const M: usize = 3;
+
+    /// 32 (`full`) or 16 costs from `p`; the missing lanes 0.
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn ld(p: *const i16, full: bool) -> __m512i {
+        // SAFETY: the caller's `p` holds 32 (or, masked, 16) costs.
+        unsafe {
+            if full {
+                _mm512_loadu_epi16(p)
+            } else {
+                _mm512_maskz_loadu_epi16(0xFFFF, p)
+            }
+        }
+    }
+
+    /// Stores 32 (`full`) or the lower 16 costs of `v` at `p`.
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn st(p: *mut i16, v: __m512i, full: bool) {
+        // SAFETY: the caller's `p` has room for 32 (or 16) costs.
+        unsafe {
+            if full {
+                _mm512_storeu_epi16(p, v)
+            } else {
+                _mm256_storeu_si256(p as *mut __m256i, _mm512_castsi512_si256(v))
+            }
+        }
+    }
+
+    /// 32 (`full`) or 16 bytes from `p`, the rest 0.
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn ld8(p: *const u8, full: bool) -> __m256i {
+        // SAFETY: the caller's `p` holds 32 (or 16) bytes.
+        unsafe {
+            if full {
+                _mm256_loadu_si256(p as *const __m256i)
+            } else {
+                _mm256_zextsi128_si256(_mm_loadu_si128(p as *const __m128i))
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    #[inline]
+    fn hmin(m: __m512i) -> i16 {
+        let m = _mm256_min_epi16(_mm512_castsi512_si256(m), _mm512_extracti64x4_epi64::<1>(m));
+        let m = _mm_min_epi16(_mm256_castsi256_si128(m), _mm256_extracti128_si256::<1>(m));
+        let m = _mm_min_epi16(m, _mm_shuffle_epi32::<0x4E>(m));
+        let m = _mm_min_epi16(m, _mm_shuffle_epi32::<0xB1>(m));
+        let m = _mm_min_epi16(m, _mm_shufflelo_epi16::<0xB1>(m));
+        _mm_extract_epi16::<0>(m) as i16
+    }
+
+    /// Columns `x0 .. w − r` of one row with `16 N` disparities: exactly [`avx2::row`]'s
+    /// disparities, its winners, ties and left-right bests.
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    #[allow(clippy::needless_range_loop)] // k indexes several register arrays at once
+    pub unsafe fn row<const N: usize>(a: RowArgs<'_>, x0: usize) {
+        let dn = 16 * N;
+        let m = N.div_ceil(2);
+        let (w, r) = (a.w, a.r);
+        let pw = w + dn;
+        assert!(N > 0 && m <= M && x0 > r && w > dn + 2 * r);
+        assert!(a.colsum.len() >= w * dn && a.acc.len() >= dn);
+        assert!(a.rcost.len() >= w + dn && a.rdisp.len() >= w + dn);
+        assert!(a.lbest.len() >= w && a.disp.len() >= w && a.vl.len() >= w && a.vr.len() >= w);
+        assert!(a.tex.len() >= w);
+        if a.upd {
+            assert!(a.fl.len() >= (a.jn.max(a.jo) + 1) * w);
+            assert!(a.frr.len() >= (a.jn.max(a.jo) + 1) * pw);
+        }
+        // Register k holds disparities 32 k .. 32 k + 32; the last holds 16 when N is odd.
+        let full = |k: usize| 32 * k + 32 <= dn;
+        let max = _mm512_set1_epi16(i16::MAX);
+        let mut v = [_mm512_setzero_si512(); M];
+        // Lanes past the disparities: index i16::MAX (above every limit: never a cost).
+        let mut idx = [max; M];
+        let mut lanes = [0i16; 32];
+        for k in 0..m {
+            for (j, l) in lanes.iter_mut().enumerate() {
+                let d = 32 * k + j;
+                *l = if d < dn { d as i16 } else { i16::MAX };
+            }
+            // SAFETY: `lanes` holds 32; acc holds dn costs (checked above).
+            unsafe {
+                idx[k] = _mm512_loadu_epi16(lanes.as_ptr());
+                v[k] = ld(a.acc.as_ptr().add(32 * k), full(k));
+            }
+        }
+        let top = _mm512_set1_epi16((dn - 1) as i16);
+        let cs = a.colsum.as_mut_ptr();
+        let mut buf = [0i16; 32 * M];
+        // The left-right bests of the right pixels the window reaches, in registers: lane d
+        // is right pixel x − d (reversed index w − 1 − x + d). Moving to x + 1 shifts every
+        // lane up by one (a new right pixel, no cost yet, enters lane 0; the one leaving the
+        // top is final); `rdisp` is only written (a reload of what the previous column stored
+        // one lane off would stall on the store forwarding).
+        let (mut rc, mut rd) = ([max; M], [_mm512_set1_epi16(-1); M]);
+        if a.lr {
+            let k0 = w - 1 - x0;
+            for k in 0..m {
+                // SAFETY: k0 + dn ≤ w + dn ≤ rcost.len(), rdisp.len() (checked above).
+                unsafe {
+                    rc[k] = ld(a.rcost.as_ptr().add(k0 + 32 * k), full(k));
+                    rd[k] = ld(a.rdisp.as_ptr().add(k0 + 32 * k), full(k));
+                }
+            }
+        }
+        // Lane 0 from the register below's lane 31 (the `a` operand), lane j from lane j − 1.
+        let mut up = [0i16; 32];
+        for (j, u) in up.iter_mut().enumerate() {
+            *u = if j == 0 { 31 } else { 32 + j as i16 - 1 };
+        }
+        // SAFETY: `up` holds 32.
+        let up = unsafe { _mm512_loadu_epi16(up.as_ptr()) };
+        let none = _mm512_set1_epi16(-1);
+        for x in x0..w - r {
+            if a.lr && x > x0 {
+                for k in (0..m).rev() {
+                    let (below_c, below_d) = if k == 0 {
+                        (max, none)
+                    } else {
+                        (rc[k - 1], rd[k - 1])
+                    };
+                    rc[k] = _mm512_permutex2var_epi16(below_c, up, rc[k]);
+                    rd[k] = _mm512_permutex2var_epi16(below_d, up, rd[k]);
+                }
+            }
+            // SAFETY (the whole body): as in `avx2::row` — columns x − r − 1 ..= x + r lie in
+            // 0 .. w, each of dn sums; the reversed right rows hold pw = w + dn samples, read
+            // from w − 1 − (x + r) for dn; rcost and rdisp from w − 1 − x for dn; a register
+            // of 16 reads and writes 16 (all checked above).
+            unsafe {
+                let pa = cs.add((x + r) * dn);
+                let ps = cs.add((x - r - 1) * dn);
+                let mut add = [_mm512_setzero_si512(); M];
+                if a.upd {
+                    let c = x + r;
+                    let va = _mm256_set1_epi8(*a.fl.get_unchecked(a.jn * w + c) as i8);
+                    let vb = _mm256_set1_epi8(*a.fl.get_unchecked(a.jo * w + c) as i8);
+                    let rn = a.frr.as_ptr().add(a.jn * pw + w - 1 - c);
+                    let ro = a.frr.as_ptr().add(a.jo * pw + w - 1 - c);
+                    for k in 0..m {
+                        let p = ld8(rn.add(32 * k), full(k));
+                        let q = ld8(ro.add(32 * k), full(k));
+                        let dp = _mm256_sub_epi8(_mm256_max_epu8(va, p), _mm256_min_epu8(va, p));
+                        let dq = _mm256_sub_epi8(_mm256_max_epu8(vb, q), _mm256_min_epu8(vb, q));
+                        let d =
+                            _mm512_sub_epi16(_mm512_cvtepu8_epi16(dp), _mm512_cvtepu8_epi16(dq));
+                        let nc = _mm512_add_epi16(ld(pa.add(32 * k), full(k)), d);
+                        st(pa.add(32 * k), nc, full(k));
+                        add[k] = nc;
+                    }
+                } else {
+                    for k in 0..m {
+                        add[k] = ld(pa.add(32 * k), full(k));
+                    }
+                }
+                for k in 0..m {
+                    v[k] = _mm512_add_epi16(
+                        v[k],
+                        _mm512_sub_epi16(add[k], ld(ps.add(32 * k), full(k))),
+                    );
+                }
+                // Near the left edge no costs past x − r; past the disparities none at all.
+                let lim = x - r;
+                let n = (lim + 1).min(dn);
+                let mut vm = v;
+                if lim + 1 < dn {
+                    let l = _mm512_set1_epi16(lim as i16);
+                    for k in 0..m {
+                        vm[k] =
+                            _mm512_mask_mov_epi16(v[k], _mm512_cmpgt_epi16_mask(idx[k], l), max);
+                    }
+                } else if !full(m - 1) {
+                    let k = m - 1;
+                    vm[k] = _mm512_mask_mov_epi16(v[k], _mm512_cmpgt_epi16_mask(idx[k], top), max);
+                }
+                let v = vm;
+                if a.lr {
+                    let rdp = a.rdisp.as_mut_ptr().add(w - 1 - x);
+                    for k in 0..m {
+                        let better = _mm512_cmpgt_epi16_mask(rc[k], v[k]);
+                        rd[k] = _mm512_mask_mov_epi16(rd[k], better, idx[k]);
+                        rc[k] = _mm512_min_epi16(rc[k], v[k]);
+                        st(rdp.add(32 * k), rd[k], full(k));
+                    }
+                }
+                if (a.step != 1 && (x - r) % a.step != 0) || a.vl[x] == 0 || a.tex[x] < a.tex_min {
+                    continue;
+                }
+                let (mut mn, mut mi) = (max, max);
+                for k in 0..m {
+                    let better = _mm512_cmpgt_epi16_mask(mn, v[k]);
+                    mi = _mm512_mask_mov_epi16(mi, better, idx[k]);
+                    mn = _mm512_min_epi16(mn, v[k]);
+                }
+                let best_cost = hmin(mn);
+                let eq = _mm512_cmpeq_epi16_mask(mn, _mm512_set1_epi16(best_cost));
+                let best = hmin(_mm512_mask_mov_epi16(max, eq, mi));
+                let bi = best as usize;
+                if n < 3 || bi == 0 || bi + 1 >= n {
+                    continue;
+                }
+                let (lo, hi) = (_mm512_set1_epi16(best - 1), _mm512_set1_epi16(best + 1));
+                let mut s = max;
+                for k in 0..m {
+                    let far =
+                        _mm512_cmpgt_epi16_mask(lo, idx[k]) | _mm512_cmpgt_epi16_mask(idx[k], hi);
+                    s = _mm512_min_epi16(s, _mm512_mask_mov_epi16(max, far, v[k]));
+                }
+                let second = hmin(s);
+                if (second as f32) <= best_cost as f32 * a.uniq {
+                    continue;
+                }
+                if a.vr[x - bi] == 0 {
+                    continue;
+                }
+                for k in 0..m {
+                    _mm512_storeu_epi16(buf.as_mut_ptr().add(32 * k), v[k]);
+                }
+                let off = super::subpixel_offset(buf[bi - 1], best_cost, buf[bi + 1], a.equi);
+                a.disp[x] = bi as f32 + off;
+                a.lbest[x] = best;
+            }
+        }
     }
 }
 
@@ -1751,10 +2413,11 @@ mod kern {
 mod tests {
     use super::*;
 
-    /// The AVX2 path (registers, masked left edge) gives exactly the portable/SSE2 path's
-    /// disparities, for every disparity count it specialises and at a point step.
+    /// The AVX2 and AVX-512 paths (registers, masked left edge, a half register for odd
+    /// multiples of 16) give exactly the portable/SSE2 path's disparities, for every
+    /// disparity count they specialise and at a point step.
     #[test]
-    fn the_avx2_path_matches_the_base_path() {
+    fn the_avx2_and_avx512_paths_match_the_base_path() {
         #[cfg(target_arch = "x86_64")]
         if !std::arch::is_x86_feature_detected!("avx2") {
             return;
@@ -1795,17 +2458,231 @@ mod tests {
             m.disparity.fill(f32::NAN);
             m.match_blocks_with::<Base, 0>(rows.clone());
             let base = m.disparity.clone();
-            m.disparity.fill(f32::NAN);
-            m.match_blocks(rows);
             let found = base.iter().filter(|v| v.is_finite()).count();
             assert!(found > 10_000, "d = {d}: {found} disparities");
-            for (i, (a, b)) in base.iter().zip(&m.disparity).enumerate() {
-                assert!(
-                    a.to_bits() == b.to_bits(),
-                    "d = {d}, step {step}: pixel ({}, {}): base {a}, avx2 {b}",
-                    i % w,
-                    i / w
-                );
+            for kernel in [Kernel::Avx2, Kernel::Avx512] {
+                if !kernel.supported() {
+                    eprintln!("no {} on this CPU: not compared", kernel.name());
+                    continue;
+                }
+                m.set_kernel(kernel).unwrap();
+                m.disparity.fill(f32::NAN);
+                m.match_blocks(rows.clone());
+                for (i, (a, b)) in base.iter().zip(&m.disparity).enumerate() {
+                    assert!(
+                        a.to_bits() == b.to_bits(),
+                        "d = {d}, step {step}: pixel ({}, {}): base {a}, {} {b}",
+                        i % w,
+                        i / w,
+                        kernel.name()
+                    );
+                }
+            }
+        }
+    }
+
+    /// The speckle filter by runs clears exactly what the flood fill clears, on random
+    /// disparity fields (blocks of near-equal disparities, steps between them, noise that joins
+    /// and splits regions, holes), over several region sizes and row ranges.
+    #[test]
+    fn the_speckle_filter_by_runs_matches_the_flood_fill() {
+        let rig = camera::Rig::load(&render::scenes::assets_dir()).unwrap();
+        let (l, r) = (
+            &rig.get("stereo_left").unwrap().model,
+            &rig.get("stereo_right").unwrap().model,
+        );
+        let (w, h) = (l.intrinsics.width as usize, l.intrinsics.height as usize);
+        let mut m = StereoMatcher::new(l, r, StereoConfig::default()).unwrap();
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut fields = Vec::new();
+        for holes in [0.05, 0.3, 0.6] {
+            // Blocks of a few px with random levels; within a block a ramp of up to 1 px a
+            // step, so that regions join and split in every way.
+            let (bw, bh) = (3 + (rnd() * 9.0) as usize, 2 + (rnd() * 7.0) as usize);
+            let levels: Vec<f32> = (0..(w / bw + 1) * (h / bh + 1))
+                .map(|_| (rnd() * 6.0) as f32)
+                .collect();
+            let f: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    if rnd() < holes {
+                        f32::NAN
+                    } else {
+                        levels[(y / bh) * (w / bw + 1) + x / bw] + (rnd() * 1.2) as f32
+                    }
+                })
+                .collect();
+            fields.push(f);
+        }
+        for (k, f) in fields.iter().enumerate() {
+            for need in [2, 5, 40, 400] {
+                for rows in [0..h, 37..301] {
+                    m.cfg.min_region = need;
+                    m.disparity.copy_from_slice(f);
+                    for v in m.disparity[..rows.start * w].iter_mut() {
+                        *v = f32::NAN;
+                    }
+                    for v in m.disparity[rows.end * w..].iter_mut() {
+                        *v = f32::NAN;
+                    }
+                    let before = m.disparity.clone();
+                    m.despeckle_fill(rows.clone());
+                    let fill = m.disparity.clone();
+                    m.disparity.copy_from_slice(&before);
+                    m.despeckle_runs(rows.clone());
+                    let cleared = fill.iter().filter(|v| v.is_nan()).count()
+                        - before.iter().filter(|v| v.is_nan()).count();
+                    assert!(
+                        need < 5 || cleared > 100,
+                        "field {k}, {need}: {cleared} cleared"
+                    );
+                    for (i, (a, b)) in fill.iter().zip(&m.disparity).enumerate() {
+                        assert!(
+                            a.to_bits() == b.to_bits(),
+                            "field {k}, min_region {need}, rows {rows:?}: ({}, {}): fill {a}, runs {b}",
+                            i % w,
+                            i / w
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The AVX2 rectification gives the scalar one's bytes, for packed frames and frames with
+    /// a stride, over all rows and a band of them (whose other rows it leaves alone).
+    #[test]
+    fn the_avx2_rectification_matches_the_scalar_one() {
+        if !Kernel::Avx2.supported() {
+            eprintln!("no avx2 on this CPU: not compared");
+            return;
+        }
+        let rig = camera::Rig::load(&render::scenes::assets_dir()).unwrap();
+        let (l, r) = (
+            &rig.get("stereo_left").unwrap().model,
+            &rig.get("stereo_right").unwrap().model,
+        );
+        let (w, h) = (l.intrinsics.width as usize, l.intrinsics.height as usize);
+        let mut m = StereoMatcher::new(l, r, StereoConfig::default()).unwrap();
+        // Two pixels of the band sample the raw image's bottom-right corner, where a gather
+        // of 4 bytes would read past a tight frame's end (done one by one).
+        for (j, ax, ay) in [(150 * w + 7, 100u16, 200u16), (150 * w + 8, 256, 256)] {
+            m.taps[0][j] = Tap {
+                x: (w - 2) as u16,
+                y: (h - 2) as u16,
+                ax,
+                ay,
+            };
+            m.tap_wx[0][j] = (256 - ax as u32) | (ax as u32) << 16;
+            m.tap_wy[0][j] = (256 - ay as u32) | (ay as u32) << 16;
+            m.valid[0][j] = 1;
+        }
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        for stride in [w, w + 13] {
+            let raw: Vec<Vec<u8>> = (0..2)
+                .map(|_| {
+                    (0..stride * h)
+                        .map(|_| {
+                            seed ^= seed << 13;
+                            seed ^= seed >> 7;
+                            seed ^= seed << 17;
+                            (seed >> 56) as u8
+                        })
+                        .collect()
+                })
+                .collect();
+            // The frames end right after the last row's pixels (the tightest buffer).
+            let len = stride * (h - 1) + w;
+            let frame = |px| Frame {
+                width: w,
+                height: h,
+                stride,
+                bpp: 1,
+                pixels: px,
+            };
+            let (lf, rf) = (frame(&raw[0][..len]), frame(&raw[1][..len]));
+            for rows in [0..h, 101..203] {
+                let mut out = Vec::new();
+                for k in [Kernel::Portable, Kernel::Avx2] {
+                    m.set_kernel(k).unwrap();
+                    for e in &mut m.rectified {
+                        e.fill(7);
+                    }
+                    m.remap(0, &lf, rows.clone());
+                    m.remap(1, &rf, rows.clone());
+                    out.push(m.rectified.clone());
+                }
+                assert_eq!(m.tap_edge[0], [150 * w as u32 + 7, 150 * w as u32 + 8]);
+                for eye in 0..2 {
+                    let (a, b) = (&out[0][eye], &out[1][eye]);
+                    let differ = a.iter().zip(b).filter(|(a, b)| a != b).count();
+                    assert_eq!(differ, 0, "stride {stride}, rows {rows:?}, eye {eye}");
+                    let seen = a.iter().filter(|&&v| v != 7).count();
+                    assert!(seen > rows.len() * w / 2, "{seen}");
+                }
+            }
+        }
+    }
+
+    /// The texture measure is the block's sum of |prefiltered − cap|, by brute force.
+    #[test]
+    fn the_texture_sums_are_the_blocks_sums() {
+        let rig = camera::Rig::load(&render::scenes::assets_dir()).unwrap();
+        let (l, r) = (
+            &rig.get("stereo_left").unwrap().model,
+            &rig.get("stereo_right").unwrap().model,
+        );
+        let (w, h) = (l.intrinsics.width as usize, l.intrinsics.height as usize);
+        let mut m = StereoMatcher::new(l, r, StereoConfig::default()).unwrap();
+        let (rb, cap) = (m.cfg.block / 2, m.cfg.prefilter_cap as i32);
+        let mut seed = 0x1234_5678_9abc_def1u64;
+        for v in m.filt_left.iter_mut() {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            *v = ((seed >> 40) % (2 * cap as u64 + 1)) as u8;
+        }
+        let rows = 40..120;
+        m.texture_sums(rows.clone());
+        let mut checked = 0;
+        for y in rows.start + rb..rows.end - rb {
+            for x in rb..w - rb {
+                let mut want = 0u32;
+                for j in y - rb..=y + rb {
+                    for i in x - rb..=x + rb {
+                        want += (m.filt_left[j * w + i] as i32 - cap).unsigned_abs();
+                    }
+                }
+                assert_eq!(m.texture[y * w + x], want, "({x}, {y})");
+                checked += 1;
+            }
+        }
+        assert!(checked > 30_000 && h > rows.end);
+    }
+
+    /// A kernel the CPU lacks is refused with a message, not run.
+    #[test]
+    fn a_kernel_the_cpu_lacks_is_refused() {
+        let rig = camera::Rig::load(&render::scenes::assets_dir()).unwrap();
+        let (l, r) = (
+            &rig.get("stereo_left").unwrap().model,
+            &rig.get("stereo_right").unwrap().model,
+        );
+        let mut m = StereoMatcher::new(l, r, StereoConfig::default()).unwrap();
+        assert_eq!(m.kernel(), Kernel::best());
+        m.set_kernel(Kernel::Portable).unwrap();
+        assert_eq!(m.kernel(), Kernel::Portable);
+        for k in [Kernel::Avx2, Kernel::Avx512] {
+            let res = m.set_kernel(k);
+            assert_eq!(res.is_ok(), k.supported(), "{}", k.name());
+            if let Err(e) = res {
+                assert!(e.to_string().contains(k.name()), "{e}");
             }
         }
     }
