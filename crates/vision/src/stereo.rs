@@ -1040,14 +1040,7 @@ impl StereoMatcher {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
     unsafe fn match_blocks_avx512(&mut self, rows: std::ops::Range<usize>) {
-        match self.cfg.max_disparity {
-            32 => self.match_blocks_with::<Avx512, 2>(rows),
-            48 => self.match_blocks_with::<Avx512, 3>(rows),
-            64 => self.match_blocks_with::<Avx512, 4>(rows),
-            80 => self.match_blocks_with::<Avx512, 5>(rows),
-            96 => self.match_blocks_with::<Avx512, 6>(rows),
-            _ => self.match_blocks_with::<Avx2, 0>(rows),
-        }
+        self.match_blocks_by_count::<Avx512>(rows)
     }
 
     /// [`Self::match_blocks_with`] compiled for AVX2 (its kernels inline into it).
@@ -1057,13 +1050,20 @@ impl StereoMatcher {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn match_blocks_avx2(&mut self, rows: std::ops::Range<usize>) {
+        self.match_blocks_by_count::<Avx2>(rows)
+    }
+
+    /// [`Self::match_blocks_with`] for the disparity counts the register kernels specialise
+    /// (inlined into the caller's instruction set).
+    #[inline(always)]
+    fn match_blocks_by_count<K: Kern>(&mut self, rows: std::ops::Range<usize>) {
         match self.cfg.max_disparity {
-            32 => self.match_blocks_with::<Avx2, 2>(rows),
-            48 => self.match_blocks_with::<Avx2, 3>(rows),
-            64 => self.match_blocks_with::<Avx2, 4>(rows),
-            80 => self.match_blocks_with::<Avx2, 5>(rows),
-            96 => self.match_blocks_with::<Avx2, 6>(rows),
-            _ => self.match_blocks_with::<Avx2, 0>(rows),
+            32 => self.match_blocks_with::<K, 2>(rows),
+            48 => self.match_blocks_with::<K, 3>(rows),
+            64 => self.match_blocks_with::<K, 4>(rows),
+            80 => self.match_blocks_with::<K, 5>(rows),
+            96 => self.match_blocks_with::<K, 6>(rows),
+            _ => self.match_blocks_with::<K, 0>(rows),
         }
     }
 
@@ -1242,12 +1242,12 @@ impl StereoMatcher {
                     equi,
                 };
                 if K::ZMM {
-                    // SAFETY: `K::ZMM` holds for `Avx512` alone, used only where AVX-512BW
-                    // and VL were detected.
+                    // SAFETY: `K::ZMM` holds for `Avx<true>` alone, used only where
+                    // AVX-512BW and VL were detected.
                     unsafe { avx512::row::<N>(args, xs) };
                 } else {
-                    // SAFETY: `K::WIDE` holds for `Avx2` and `Avx512` alone, used only where
-                    // AVX2 was detected.
+                    // SAFETY: `K::WIDE` holds for `Avx` alone, used only where AVX2 was
+                    // detected.
                     unsafe { avx2::row::<N>(args, xs) };
                 }
             }
@@ -1611,47 +1611,25 @@ impl Kern for Base {
     }
 }
 
-/// AVX2: only used from [`StereoMatcher::match_blocks_avx2`], after the run-time check.
+/// The AVX kernels: `Avx<false>` ([`Avx2`]) only used from
+/// [`StereoMatcher::match_blocks_avx2`], `Avx<true>` ([`Avx512`]: the same kernels but for the
+/// rows, which run [`avx512::row`]) only from [`StereoMatcher::match_blocks_avx512`], each after
+/// its run-time check.
 #[cfg(target_arch = "x86_64")]
-struct Avx2;
+struct Avx<const ZMM: bool>;
 
 #[cfg(target_arch = "x86_64")]
-impl Kern for Avx2 {
+type Avx2 = Avx<false>;
+#[cfg(target_arch = "x86_64")]
+type Avx512 = Avx<true>;
+
+#[cfg(target_arch = "x86_64")]
+impl<const Z: bool> Kern for Avx<Z> {
     const WIDE: bool = true;
+    const ZMM: bool = Z;
     #[inline(always)]
     fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
-        // SAFETY: `Avx2` is used only where AVX2 was detected.
-        unsafe { avx2::update(c, a, rn, b, ro) }
-    }
-    #[inline(always)]
-    fn slide(acc: &mut [i16], add: &[i16], sub: &[i16]) {
-        // SAFETY: as above.
-        unsafe { avx2::slide(acc, add, sub) }
-    }
-    #[inline(always)]
-    fn lr_update(c: &[i16], idx: &[i16], rc: &mut [i16], rd: &mut [i16]) {
-        // SAFETY: as above.
-        unsafe { avx2::lr_update(c, idx, rc, rd) }
-    }
-    #[inline(always)]
-    fn winner(c: &[i16], idx: &[i16]) -> (i16, i16, i16) {
-        // SAFETY: as above.
-        unsafe { avx2::winner(c, idx) }
-    }
-}
-
-/// AVX-512: the AVX2 kernels but for the rows, which run [`avx512::row`]; only used from
-/// [`StereoMatcher::match_blocks_avx512`], after the run-time check.
-#[cfg(target_arch = "x86_64")]
-struct Avx512;
-
-#[cfg(target_arch = "x86_64")]
-impl Kern for Avx512 {
-    const WIDE: bool = true;
-    const ZMM: bool = true;
-    #[inline(always)]
-    fn update(c: &mut [i16], a: u8, rn: &[u8], b: u8, ro: &[u8]) {
-        // SAFETY: `Avx512` is used only where AVX-512 (and AVX2) was detected.
+        // SAFETY: `Avx` is used only where AVX2 (and for `Avx<true>` AVX-512) was detected.
         unsafe { avx2::update(c, a, rn, b, ro) }
     }
     #[inline(always)]
