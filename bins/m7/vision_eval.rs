@@ -57,6 +57,7 @@ fn figures_json(s: &Scorer) -> Value {
     let p = s.figures("plate", None, None);
     let o = s.figures("pole", None, None);
     let q = s.figures("oblique_pole", None, None);
+    let m = s.figures("merged_pole", None, None);
     let mut cams = serde_json::Map::new();
     let mut names: Vec<&str> = s.plate_frames.iter().map(|(c, _)| c.as_str()).collect();
     names.sort();
@@ -110,6 +111,8 @@ fn figures_json(s: &Scorer) -> Value {
         "oblique_obstacle_position_error_median_m": nan(q.error_median),
         "oblique_obstacle_position_error_p95_m": nan(q.error_p95),
         "oblique_obstacle_false_alarms_per_frame": nan(q.false_alarms_per_frame),
+        "published_obstacle_recall": nan(m.recall),
+        "published_obstacle_missed_inside_3m": m.missed_inside_3m,
         "per_camera": cams,
         "per_distance": bins,
     })
@@ -285,6 +288,18 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                             }
                         }
                         scorer.poles(t, &truth, &dets);
+                        // What the stage publishes: these and the colour cameras' poles of
+                        // the same instant.
+                        let mut all = dets;
+                        for o in &outs {
+                            if let Some(Output::Colour { poles, .. }) = &o.output {
+                                all.extend(poles.iter().map(|p| Scored {
+                                    color: 0,
+                                    position: [p.position[0], p.position[1]],
+                                }));
+                            }
+                        }
+                        scorer.merged_poles(t, &truth, &all);
                     }
                     _ => {}
                 }
@@ -388,6 +403,11 @@ pub fn vision(a: VisionArgs) -> Result<()> {
             o.recall,
             o.missed_inside_3m,
             o.error_median
+        );
+        let m = pooled.figures("merged_pole", None, None);
+        println!(
+            "all seeds: obstacles as published (the pair's and the colour cameras' poles) recall {:.3}, {} missed inside 3 m",
+            m.recall, m.missed_inside_3m
         );
     }
     if let Some(path) = &a.summary_json {

@@ -16,6 +16,13 @@
 //! Truth is every pole with at least [`POLE_MIN_PIXELS`] pixels in each eye's id buffer of
 //! the stereo pair (a pole only one eye sees cannot be triangulated); detections match poles within [`POLE_MATCH_RADIUS`] (horizontal, at floor level).
 //! Recall is over poles within [`RECALL_RANGE`] (horizontal) of the camera.
+//!
+//! # Obstacles as published
+//! The `vision` stage publishes the pair's poles and the colour cameras' poles of the same
+//! instant merged ([`Scorer::merged_poles`], kind `merged_pole`): the same truth (the poles
+//! both eyes see), matched against the union of both detectors' poles. Recall and the misses
+//! within 3 m only: the colour cameras see poles outside the pair's view, so an unmatched
+//! detection is no false alarm of this truth.
 
 /// Largest distance of a detection from a truth plate it matches `[m]`.
 pub const MATCH_RADIUS: f64 = 0.30;
@@ -182,6 +189,23 @@ impl Scorer {
     /// [m], pixels [px], the fewer of the two eyes')` and the detections (colour 0).
     pub fn poles(&mut self, t: f64, truth: &[(u32, [f64; 2], f64, u32)], dets: &[Scored]) {
         self.stereo_frames += 1;
+        self.pole_rows(t, "pole", truth, dets);
+    }
+
+    /// Scores the obstacles the stage publishes for one pair's instant: the pair's truth (as
+    /// [`Self::poles`]) against the pair's and the colour cameras' poles together (kind
+    /// `merged_pole`, no false alarms: see the module's notes).
+    pub fn merged_poles(&mut self, t: f64, truth: &[(u32, [f64; 2], f64, u32)], dets: &[Scored]) {
+        self.pole_rows(t, "merged_pole", truth, dets);
+    }
+
+    fn pole_rows(
+        &mut self,
+        t: f64,
+        kind: &'static str,
+        truth: &[(u32, [f64; 2], f64, u32)],
+        dets: &[Scored],
+    ) {
         let seen: Vec<_> = truth.iter().filter(|p| p.3 >= POLE_MIN_PIXELS).collect();
         let tp: Vec<_> = seen.iter().map(|p| (0, p.1)).collect();
         let m = assign(&tp, dets, POLE_MATCH_RADIUS);
@@ -193,7 +217,7 @@ impl Scorer {
             self.rows.push(Row {
                 t,
                 camera: "stereo".into(),
-                kind: "pole",
+                kind,
                 robot: p.0,
                 range: p.2,
                 visible: f64::NAN,
@@ -206,7 +230,7 @@ impl Scorer {
         }
         // A detection near a pole too thin in the image to count is not a false alarm.
         for (j, d) in dets.iter().enumerate() {
-            if used[j] {
+            if used[j] || kind != "pole" {
                 continue;
             }
             let near_any = truth.iter().any(|p| {
@@ -283,7 +307,7 @@ impl Scorer {
                 err[((err.len() - 1) as f64 * p).round() as usize]
             }
         };
-        let frames = if kind == "pole" {
+        let frames = if kind == "pole" || kind == "merged_pole" {
             self.stereo_frames
         } else {
             self.plate_frames
@@ -408,5 +432,49 @@ mod tests {
         assert!((f.recall - 0.5).abs() < 1e-12);
         assert!((f.error_median - 0.05).abs() < 1e-9 || (f.error_median - 0.1).abs() < 1e-9);
         assert_eq!(f.false_alarms_per_frame, 1.0);
+    }
+
+    /// The published obstacles: a pole the pair missed and a colour camera found counts as
+    /// found; a colour camera's pole away from the pair's truth is no false alarm there, while
+    /// the pair's own figures stay the pair's.
+    #[test]
+    fn published_poles_count_either_detector() {
+        let mut s = Scorer::default();
+        // (robot, floor xy, range, pixels): two poles inside 3 m, one far.
+        let truth = [
+            (1, [1.0, 1.0], 2.0, 200),
+            (2, [3.0, 1.0], 2.5, 150),
+            (3, [6.0, 1.0], 5.0, 80),
+        ];
+        let stereo = [Scored {
+            color: 0,
+            position: [1.1, 1.0],
+        }];
+        s.poles(0.0, &truth, &stereo);
+        let mut all = stereo.to_vec();
+        all.extend([
+            Scored {
+                color: 0,
+                position: [3.05, 0.9],
+            },
+            Scored {
+                color: 0,
+                position: [-4.0, 9.0],
+            },
+        ]);
+        s.merged_poles(0.0, &truth, &all);
+        let p = s.figures("pole", None, None);
+        assert_eq!(
+            (p.true_positives, p.false_alarms, p.missed_inside_3m),
+            (1, 0, 1)
+        );
+        assert!((p.recall - 1.0 / 3.0).abs() < 1e-12);
+        let m = s.figures("merged_pole", None, None);
+        assert_eq!(
+            (m.true_positives, m.false_alarms, m.missed_inside_3m),
+            (2, 0, 0)
+        );
+        assert!((m.recall - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!((p.frames, m.frames), (1, 1));
     }
 }
