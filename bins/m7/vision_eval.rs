@@ -58,6 +58,7 @@ fn figures_json(s: &Scorer) -> Value {
     let o = s.figures("pole", None, None);
     let q = s.figures("oblique_pole", None, None);
     let m = s.figures("merged_pole", None, None);
+    let b = s.figures("other_pole", None, None);
     let mut cams = serde_json::Map::new();
     let mut names: Vec<&str> = s.plate_frames.iter().map(|(c, _)| c.as_str()).collect();
     names.sort();
@@ -113,6 +114,10 @@ fn figures_json(s: &Scorer) -> Value {
         "oblique_obstacle_false_alarms_per_frame": nan(q.false_alarms_per_frame),
         "published_obstacle_recall": nan(m.recall),
         "published_obstacle_missed_inside_3m": m.missed_inside_3m,
+        "stereobm_obstacle_precision": nan(b.precision),
+        "stereobm_obstacle_recall": nan(b.recall),
+        "stereobm_obstacle_missed_inside_3m": (b.recall_count > 0).then_some(b.missed_inside_3m),
+        "stereobm_obstacle_position_error_median_m": nan(b.error_median),
         "per_camera": cams,
         "per_distance": bins,
     })
@@ -129,6 +134,18 @@ pub fn vision(a: VisionArgs) -> Result<()> {
     let dt_ns = (1e9 / cfg.mission.tick_rate).round() as u64;
     let mut pooled = Scorer::default();
     let mut games = Vec::new();
+    // Side by side with OpenCV's StereoBM (`python/scripts/stereobm_poles.py`):
+    // `M7_EVAL_PAIRS=DIR` writes every pair's rectified eyes there; `M7_EVAL_DISPARITY=DIR`
+    // reads StereoBM's disparity of each pair from there and scores m7's points and clusters
+    // on it beside the pair's own.
+    let pairs_dir = std::env::var_os("M7_EVAL_PAIRS").map(PathBuf::from);
+    let mut other = match (std::env::var_os("M7_EVAL_DISPARITY"), &rig.stereo_models) {
+        (Some(dir), Some((l, r))) => Some((
+            PathBuf::from(dir),
+            vision::stereo::StereoMatcher::new(l, r, cfg.vision.stereo).context("vision.toml")?,
+        )),
+        _ => None,
+    };
     for &seed in &seeds {
         let mut vis = rig.vision(&cfg)?;
         let debug = std::env::var_os("M7_EVAL_DEBUG").is_some();
@@ -288,6 +305,35 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                             }
                         }
                         scorer.poles(t, &truth, &dets);
+                        if let (Some(dir), Some(m)) = (&pairs_dir, vis.stereo_matcher()) {
+                            write_eyes(dir, seed, t, m)?;
+                        }
+                        if let Some((dir, m)) = &mut other {
+                            let path = dir.join(format!("s{seed}_t{t:.2}_bm.f32"));
+                            let bytes = std::fs::read(&path).with_context(|| {
+                                format!(
+                                    "{}: run python/scripts/stereobm_poles.py on the \
+                                     M7_EVAL_PAIRS folder first",
+                                    path.display()
+                                )
+                            })?;
+                            let d: Vec<f32> = bytes
+                                .chunks_exact(4)
+                                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                                .collect();
+                            let pts = m
+                                .points_from_disparity(&d)
+                                .with_context(|| format!("{}", path.display()))?;
+                            let found = vision::cluster::poles(pts, &lpose, &cfg.vision.cluster);
+                            let bm: Vec<Scored> = found
+                                .iter()
+                                .map(|p| Scored {
+                                    color: 0,
+                                    position: [p.position[0], p.position[1]],
+                                })
+                                .collect();
+                            scorer.other_poles(t, &truth, &bm);
+                        }
                         // What the stage publishes: these and the colour cameras' poles of
                         // the same instant.
                         let mut all = dets;
@@ -409,6 +455,14 @@ pub fn vision(a: VisionArgs) -> Result<()> {
             "all seeds: obstacles as published (the pair's and the colour cameras' poles) recall {:.3}, {} missed inside 3 m",
             m.recall, m.missed_inside_3m
         );
+        let b = pooled.figures("other_pole", None, None);
+        if b.recall_count > 0 {
+            println!(
+                "all seeds: StereoBM's disparity through m7's points and clusters: precision {:.3} recall {:.3}, \
+                 {} missed inside 3 m, error median {:.3} m",
+                b.precision, b.recall, b.missed_inside_3m, b.error_median
+            );
+        }
     }
     if let Some(path) = &a.summary_json {
         std::fs::write(path, serde_json::to_string_pretty(&summary)?)
@@ -465,6 +519,19 @@ fn explain_misses(
         }
     }
     missed
+}
+
+/// `M7_EVAL_PAIRS=DIR`: a pair's rectified eyes as PGM files, `DIR/s{seed}_t{t}_{left,right}.pgm`.
+fn write_eyes(dir: &Path, seed: u64, t: f64, m: &vision::stereo::StereoMatcher) -> Result<()> {
+    let (w, h) = m.size();
+    let (l, r) = m.rectified();
+    for (name, px) in [("left", l), ("right", r)] {
+        let path = dir.join(format!("s{seed}_t{t:.2}_{name}.pgm"));
+        let mut bytes = format!("P5\n{w} {h}\n255\n").into_bytes();
+        bytes.extend_from_slice(px);
+        std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// `M7_EVAL_DUMP=DIR` (with `M7_EVAL_DEBUG`): a missed pair's rectified eyes and disparity

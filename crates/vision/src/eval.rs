@@ -199,6 +199,12 @@ impl Scorer {
         self.pole_rows(t, "merged_pole", truth, dets);
     }
 
+    /// Scores another matcher's poles for one pair (kind `other_pole`: OpenCV's StereoBM
+    /// through m7's points and clusters), exactly as [`Self::poles`] scores the pair's.
+    pub fn other_poles(&mut self, t: f64, truth: &[(u32, [f64; 2], f64, u32)], dets: &[Scored]) {
+        self.pole_rows(t, "other_pole", truth, dets);
+    }
+
     fn pole_rows(
         &mut self,
         t: f64,
@@ -230,14 +236,14 @@ impl Scorer {
         }
         // A detection near a pole too thin in the image to count is not a false alarm.
         for (j, d) in dets.iter().enumerate() {
-            if used[j] || kind != "pole" {
+            if used[j] || kind == "merged_pole" {
                 continue;
             }
             let near_any = truth.iter().any(|p| {
                 (d.position[0] - p.1[0]).hypot(d.position[1] - p.1[1]) <= POLE_MATCH_RADIUS
             });
             if !near_any {
-                self.rows.push(Row::false_alarm(t, "stereo", "pole", d));
+                self.rows.push(Row::false_alarm(t, "stereo", kind, d));
             }
         }
     }
@@ -307,7 +313,7 @@ impl Scorer {
                 err[((err.len() - 1) as f64 * p).round() as usize]
             }
         };
-        let frames = if kind == "pole" || kind == "merged_pole" {
+        let frames = if kind.ends_with("pole") && kind != "oblique_pole" {
             self.stereo_frames
         } else {
             self.plate_frames
@@ -476,5 +482,17 @@ mod tests {
         );
         assert!((m.recall - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!((p.frames, m.frames), (1, 1));
+        // Another matcher's false pole is its own, not the pair's.
+        s.other_poles(
+            0.0,
+            &truth,
+            &[Scored {
+                color: 0,
+                position: [-4.0, 9.0],
+            }],
+        );
+        let o = s.figures("other_pole", None, None);
+        assert_eq!((o.true_positives, o.false_alarms), (0, 1));
+        assert_eq!(s.figures("pole", None, None).false_alarms, 0);
     }
 }

@@ -1405,6 +1405,24 @@ impl StereoMatcher {
         }
     }
 
+    /// The points of another matcher's disparity of this pair's rectified images
+    /// (`width × height`, left image, `[px]`, NaN or ≤ 0: none), as [`Self::points`] makes
+    /// them from its own: for side-by-side comparisons (OpenCV's StereoBM in `m7 eval
+    /// vision`). An error when the size is not the rectified image's.
+    pub fn points_from_disparity(&mut self, disparity: &[f32]) -> Result<&[[f32; 3]], VisionError> {
+        let (w, h) = (self.width, self.height);
+        if disparity.len() != w * h {
+            return Err(VisionError::Truncated {
+                found: disparity.len() * 4,
+                expected: w * h * 4,
+            });
+        }
+        self.disparity.copy_from_slice(disparity);
+        self.rows = 0..h;
+        self.triangulate(0..h);
+        Ok(&self.points)
+    }
+
     fn triangulate(&mut self, rows: std::ops::Range<usize>) {
         self.points.clear();
         let w = self.width;
@@ -2642,6 +2660,36 @@ mod tests {
             }
         }
         assert!(checked > 30_000 && h > rows.end);
+    }
+
+    /// Another matcher's disparity becomes points exactly as the matcher's own does; a
+    /// disparity of the wrong size is an error.
+    #[test]
+    fn points_from_a_given_disparity_are_the_matchers_own() {
+        let rig = camera::Rig::load(&render::scenes::assets_dir()).unwrap();
+        let (l, r) = (
+            &rig.get("stereo_left").unwrap().model,
+            &rig.get("stereo_right").unwrap().model,
+        );
+        let (w, h) = (l.intrinsics.width as usize, l.intrinsics.height as usize);
+        let tex = |x: f64, y: f64| 128.0 + 60.0 * (x / 3.1).sin() * (y / 4.3).cos();
+        let left: Vec<u8> = (0..w * h)
+            .map(|i| tex((i % w) as f64, (i / w) as f64).round() as u8)
+            .collect();
+        let right: Vec<u8> = (0..w * h)
+            .map(|i| tex((i % w) as f64 + 17.3, (i / w) as f64).round() as u8)
+            .collect();
+        let (lf, rf) = (
+            Frame::packed(w, h, 1, &left).unwrap(),
+            Frame::packed(w, h, 1, &right).unwrap(),
+        );
+        let mut m = StereoMatcher::new(l, r, StereoConfig::default()).unwrap();
+        let own = m.points(&lf, &rf).unwrap().to_vec();
+        assert!(own.len() > 10_000, "{}", own.len());
+        let d = m.disparity().to_vec();
+        let mut other = StereoMatcher::new(l, r, StereoConfig::default()).unwrap();
+        assert_eq!(other.points_from_disparity(&d).unwrap(), &own[..]);
+        assert!(other.points_from_disparity(&d[1..]).is_err());
     }
 
     /// A kernel the CPU lacks is refused with a message, not run.
