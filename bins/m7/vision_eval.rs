@@ -217,13 +217,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                     ))
                                 })
                                 .collect();
-                        let dets: Vec<Scored> = poles
-                            .iter()
-                            .map(|p| Scored {
-                                color: 0,
-                                position: [p.position[0], p.position[1]],
-                            })
-                            .collect();
+                        let dets: Vec<Scored> = scored(poles);
                         scorer.oblique_poles(t, &model.name, &truth, &dets);
                         let truth: Vec<TruthPlate> =
                             render::truth::plate_visibility(ids, &k, &pose, &scene)
@@ -270,13 +264,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                     (v.robot, [v.world[0], v.world[1]], v.range, v.pixels.min(rp))
                                 })
                                 .collect();
-                        let dets: Vec<Scored> = poles
-                            .iter()
-                            .map(|p| Scored {
-                                color: 0,
-                                position: [p.position[0], p.position[1]],
-                            })
-                            .collect();
+                        let dets: Vec<Scored> = scored(poles);
                         if debug {
                             for p in poles.iter() {
                                 let near = truth.iter().any(|q| {
@@ -325,13 +313,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                                 .points_from_disparity(&d)
                                 .with_context(|| format!("{}", path.display()))?;
                             let found = vision::cluster::poles(pts, &lpose, &cfg.vision.cluster);
-                            let bm: Vec<Scored> = found
-                                .iter()
-                                .map(|p| Scored {
-                                    color: 0,
-                                    position: [p.position[0], p.position[1]],
-                                })
-                                .collect();
+                            let bm = scored(&found);
                             scorer.other_poles(t, &truth, &bm);
                         }
                         // What the stage publishes: these and the colour cameras' poles of
@@ -339,10 +321,7 @@ pub fn vision(a: VisionArgs) -> Result<()> {
                         let mut all = dets;
                         for o in &outs {
                             if let Some(Output::Colour { poles, .. }) = &o.output {
-                                all.extend(poles.iter().map(|p| Scored {
-                                    color: 0,
-                                    position: [p.position[0], p.position[1]],
-                                }));
+                                all.extend(scored(poles));
                             }
                         }
                         scorer.merged_poles(t, &truth, &all);
@@ -521,17 +500,39 @@ fn explain_misses(
     missed
 }
 
+/// Poles as the scorer takes them (colour 0, floor xy).
+fn scored(poles: &[vision::cluster::Pole]) -> Vec<Scored> {
+    poles
+        .iter()
+        .map(|p| Scored {
+            color: 0,
+            position: [p.position[0], p.position[1]],
+        })
+        .collect()
+}
+
 /// `M7_EVAL_PAIRS=DIR`: a pair's rectified eyes as PGM files, `DIR/s{seed}_t{t}_{left,right}.pgm`.
 fn write_eyes(dir: &Path, seed: u64, t: f64, m: &vision::stereo::StereoMatcher) -> Result<()> {
-    let (w, h) = m.size();
     let (l, r) = m.rectified();
     for (name, px) in [("left", l), ("right", r)] {
-        let path = dir.join(format!("s{seed}_t{t:.2}_{name}.pgm"));
-        let mut bytes = format!("P5\n{w} {h}\n255\n").into_bytes();
-        bytes.extend_from_slice(px);
-        std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))?;
+        write_pgm(dir, seed, t, name, m.size(), px)?;
     }
     Ok(())
+}
+
+/// `DIR/s{seed}_t{t}_{name}.pgm`, an 8-bit image of `size` (width, height) `[px]`.
+fn write_pgm(
+    dir: &Path,
+    seed: u64,
+    t: f64,
+    name: &str,
+    (w, h): (usize, usize),
+    px: &[u8],
+) -> Result<()> {
+    let path = dir.join(format!("s{seed}_t{t:.2}_{name}.pgm"));
+    let mut bytes = format!("P5\n{w} {h}\n255\n").into_bytes();
+    bytes.extend_from_slice(px);
+    std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// `M7_EVAL_DUMP=DIR` (with `M7_EVAL_DEBUG`): a missed pair's rectified eyes and disparity
@@ -551,11 +552,8 @@ fn dump_pair(dir: &Path, seed: u64, t: f64, m: &vision::stereo::StereoMatcher) {
         })
         .collect();
     for (name, px) in [("left", l), ("right", r), ("disp", &d[..])] {
-        let path = dir.join(format!("s{seed}_t{t:.2}_{name}.pgm"));
-        let mut bytes = format!("P5\n{w} {h}\n255\n").into_bytes();
-        bytes.extend_from_slice(px);
-        if let Err(e) = std::fs::write(&path, bytes) {
-            eprintln!("cannot write {}: {e}", path.display());
+        if let Err(e) = write_pgm(dir, seed, t, name, (w, h), px) {
+            eprintln!("{e:#}");
         }
     }
 }

@@ -1357,9 +1357,6 @@ impl StereoMatcher {
     /// [`Self::despeckle`] by a flood fill from every sample not yet in a region.
     fn despeckle_fill(&mut self, rows: std::ops::Range<usize>) {
         let need = self.cfg.min_region;
-        if need <= 1 {
-            return;
-        }
         let (w, h, st) = (self.width, self.height, self.cfg.point_step);
         // Outside `rows` all is NaN: the fill stays inside.
         let span = rows.start * w..rows.end * w;
