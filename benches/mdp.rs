@@ -50,6 +50,16 @@ fn planner(c: &mut Criterion) {
     g.bench_function("decide: 10 targets, 4 obstacles", |b| {
         b.iter(|| std::hint::black_box(decide(&pc, &sit)))
     });
+    // The two-step lookahead (`lookahead`, off by default: it cost 0.75 targets a game),
+    // its six best candidates each followed from the situation it leaves.
+    let deep = PlannerConfig {
+        lookahead: 6,
+        ..pc.clone()
+    };
+    g.bench_function(
+        "decide with a lookahead of 6: 10 targets, 4 obstacles",
+        |b| b.iter(|| std::hint::black_box(decide(&deep, &sit))),
+    );
     // The worst case the mission gives it: every obstacle unseen for minutes (angle σ 1 rad),
     // each with its plausible arc (`mdp::plausible_arc`, 24 points: the whole circle).
     let mut wide = sit.clone();

@@ -111,6 +111,13 @@ pub struct PlannerConfig {
     pub view_radius: f64,
     /// Tracks older than this get no maneuver candidates, only a revisit `[s]`.
     pub stale_maneuver_age: f64,
+    /// Lookahead: this many of the best-scoring candidates are each followed by the best
+    /// maneuver from the situation they leave (the drone where the maneuver ends, every
+    /// target moved on to then), and their choice is the two-step value (see [`decide`]);
+    /// 0 = greedy, one step `[-]`.
+    pub lookahead: u32,
+    /// Weight of the second step's value in the lookahead `[-]`.
+    pub lookahead_weight: f64,
 }
 
 impl Default for PlannerConfig {
@@ -147,6 +154,8 @@ impl Default for PlannerConfig {
             view_distance: 2.0,
             view_radius: 2.0,
             stale_maneuver_age: 10.0,
+            lookahead: 0,
+            lookahead_weight: 1.0,
         }
     }
 }
@@ -217,6 +226,8 @@ impl PlannerConfig {
             600.0,
             "s",
         );
+        r("lookahead", f64::from(self.lookahead), 0.0, 64.0, "");
+        r("lookahead_weight", self.lookahead_weight, 0.0, 10.0, "");
         e
     }
 
@@ -360,6 +371,22 @@ impl Obstacle {
     pub fn resumed(&self, speed: f64) -> Obstacle {
         Obstacle {
             velocity: [speed * self.heading.cos(), speed * self.heading.sin()],
+            ..*self
+        }
+    }
+
+    /// The same obstacle `dt` `[s]` from now, turned about `centre` as [`Obstacle::about`]
+    /// has it (its velocity and heading turned with it).
+    pub fn advanced(&self, centre: [f64; 2], dt: f64) -> Obstacle {
+        let p = self.about(centre, dt);
+        let a0 = (self.position[1] - centre[1]).atan2(self.position[0] - centre[0]);
+        let a1 = (p[1] - centre[1]).atan2(p[0] - centre[0]);
+        let (s, c) = (a1 - a0).sin_cos();
+        let v = self.velocity;
+        Obstacle {
+            position: p,
+            velocity: [c * v[0] - s * v[1], s * v[0] + c * v[1]],
+            heading: self.heading + (a1 - a0),
             ..*self
         }
     }
@@ -803,15 +830,24 @@ impl Situation {
     }
 }
 
-/// Chooses the next action (see the module docs).
-pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
-    let mut best: Option<Choice> = None;
+/// A scored candidate and the contacts it makes on its target (for the lookahead's
+/// successor situation).
+#[derive(Debug, Clone)]
+struct Candidate {
+    choice: Choice,
+    contacts: Vec<Contact>,
+}
+
+/// Every candidate action of `sit`, scored (with the commitment and persistence factors), into
+/// `out`; returns how many were evaluated.
+fn candidates(cfg: &PlannerConfig, sit: &Situation, out: &mut Vec<Candidate>) -> u32 {
     let mut candidates = 0;
     let end = sit.game_end();
-    let consider = |c: Choice, best: &mut Option<Choice>| {
-        if best.is_none_or(|b| c.score > b.score) {
-            *best = Some(c);
-        }
+    let mut consider = |c: Choice, contacts: &[Contact]| {
+        out.push(Candidate {
+            choice: c,
+            contacts: contacts.to_vec(),
+        });
     };
     for tg in &sit.targets {
         let commit = if sit.current == Some(tg.id) {
@@ -862,7 +898,7 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                     duration: dur,
                     candidates: 0,
                 },
-                &mut best,
+                &[],
             );
             if tg.age > cfg.stale_maneuver_age {
                 continue;
@@ -943,7 +979,7 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                     duration: dur,
                     candidates: 0,
                 },
-                &mut best,
+                &contacts,
             );
         }
         // The block being flown, with its landing point and bump time kept.
@@ -957,7 +993,7 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                     score: cfg.persistence * commit * c.score,
                     ..c
                 };
-                consider(c, &mut best);
+                consider(c, &[block_contact(cfg, &c)]);
             }
         }
         // A block: standing `block_lead_time` before the bumper arrives.
@@ -1001,7 +1037,141 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
                 score: commit * c.score,
                 ..c
             };
-            consider(c, &mut best);
+            consider(c, &[block_contact(cfg, &c)]);
+        }
+    }
+    candidates
+}
+
+/// The contact of a block choice (its bump).
+fn block_contact(cfg: &PlannerConfig, c: &Choice) -> Contact {
+    Contact {
+        t: c.at,
+        block: true,
+        aim: c.contact,
+        reach: cfg.touch_reach,
+    }
+}
+
+/// The situation `c` leaves: its time and the drone where it ends (over its target after
+/// touches, on the landing point after a block, at the aim otherwise), every target moved on
+/// along its mean path to then (its own with the candidate's contacts; those gone over an edge
+/// dropped; beliefs' covariances and ages kept: the drone watches them as it goes), the
+/// obstacles moved on about the field's centre; nothing being worked on.
+fn successor(cfg: &PlannerConfig, sit: &Situation, c: &Candidate) -> Situation {
+    let done = sit.now + c.choice.duration.max(0.0);
+    let dt = done - sit.now;
+    let target = match c.choice.action {
+        Action::Touch { target, .. } | Action::Block { target } => Some(target),
+        _ => None,
+    };
+    let next_rev = next_reversal(cfg, sit, sit.now);
+    let mut drone = [c.choice.aim[0], c.choice.aim[1], sit.drone[2]];
+    let mut targets = Vec::with_capacity(sit.targets.len());
+    for tg in &sit.targets {
+        let contacts: &[Contact] = if Some(tg.id) == target {
+            &c.contacts
+        } else {
+            &[]
+        };
+        let start = RobotState {
+            position: tg.position,
+            heading: tg.heading,
+            spin_remaining: tg.spin_remaining,
+        };
+        let (exit, s, _) = rollout(
+            cfg,
+            sit.field_size,
+            start,
+            sit.now,
+            done,
+            next_rev,
+            contacts,
+        );
+        if Some(tg.id) == target && matches!(c.choice.action, Action::Touch { .. }) {
+            drone[0] = s.position[0];
+            drone[1] = s.position[1];
+        }
+        if exit != Exit::Inside {
+            continue;
+        }
+        targets.push(Target {
+            position: s.position,
+            // The rollout's heading is the one after the spin in progress.
+            heading: s.heading + s.spin_remaining,
+            spin_remaining: s.spin_remaining,
+            ..tg.clone()
+        });
+    }
+    let centre = [0.5 * sit.field_size, 0.5 * sit.field_size];
+    let obstacles = sit
+        .obstacles
+        .iter()
+        .map(|o| o.advanced(centre, dt))
+        .collect();
+    Situation {
+        now: done,
+        game_time: sit.game_time + dt,
+        drone,
+        timer_phase: sit.timer_phase + dt,
+        targets,
+        obstacles,
+        current: None,
+        plan: None,
+        ..sit.clone()
+    }
+}
+
+/// Chooses the next action (see the module docs).
+///
+/// Greedy (`lookahead` 0): the candidate of the highest score, its gain per second of drone
+/// time (`gain / (duration + 1)`, with the commitment and persistence factors). With the
+/// lookahead, the `lookahead` best are each valued over two steps at the best score `ρ` as the
+/// rate of drone time: `g − ρ (d + 1) + w · max(0, max_B g_B − ρ (d_B + 1))`, where `B` ranges
+/// over the candidates of the situation the first leaves ([`successor`]) and `w` is
+/// `lookahead_weight`. The first term is at most 0 and is 0 for the greedy choice, so the
+/// lookahead picks another only where what it leaves the drone placed for beats the best rate
+/// by more than what it costs now (an average-reward comparison, one step deeper).
+pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
+    let mut cands = Vec::new();
+    let mut evaluated = candidates(cfg, sit, &mut cands);
+    let mut best: Option<Choice> = None;
+    for c in &cands {
+        if best.is_none_or(|b| c.choice.score > b.score) {
+            best = Some(c.choice);
+        }
+    }
+    if cfg.lookahead > 0
+        && let Some(b) = best
+        && b.gain >= cfg.min_gain
+        && b.score > 0.0
+    {
+        let rho = b.score;
+        let mut order: Vec<usize> = (0..cands.len())
+            .filter(|&i| cands[i].choice.gain >= cfg.min_gain && cands[i].choice.score > 0.0)
+            .collect();
+        // Best first; ties keep the candidates' order (deterministic).
+        order.sort_by(|&i, &j| cands[j].choice.score.total_cmp(&cands[i].choice.score));
+        order.truncate(cfg.lookahead as usize);
+        let mut second = Vec::new();
+        let mut best_q = f64::NEG_INFINITY;
+        for &i in &order {
+            let c = &cands[i];
+            let d = c.choice.duration + 1.0;
+            let first = c.choice.score * d - rho * d;
+            let next = successor(cfg, sit, c);
+            second.clear();
+            evaluated += candidates(cfg, &next, &mut second);
+            let bonus = second
+                .iter()
+                .filter(|s| s.choice.gain >= cfg.min_gain)
+                .map(|s| s.choice.gain - rho * (s.choice.duration + 1.0))
+                .fold(0.0f64, f64::max);
+            let q = first + cfg.lookahead_weight * bonus;
+            if q > best_q {
+                best_q = q;
+                best = Some(c.choice);
+            }
         }
     }
     let mut choice = match best {
@@ -1036,7 +1206,7 @@ pub fn decide(cfg: &PlannerConfig, sit: &Situation) -> Choice {
             }
         }
     };
-    choice.candidates = candidates;
+    choice.candidates = evaluated;
     choice
 }
 
@@ -1069,6 +1239,11 @@ pub fn corner_reach(cfg: &PlannerConfig) -> f64 {
 /// 101–200 at perfect information were such blocks, planned while the target spun under the
 /// hovering drone just after its timer reversal began, landed 0.58–0.65 m from it; `decide`
 /// now plans the bump later instead, farther along the robot's new path.
+///
+/// The other targets likewise, from `from` until the drone has taken off again
+/// (`t_bump + takeoff_time`): two of the four violations over seeds 1–200 at perfect
+/// information were another robot spinning (seed 16) or passing by (seed 84) 0.65–0.71 m from
+/// a block's landing point. One driving at the box is a block of that robot, within the rules.
 fn block_side_clear(
     cfg: &PlannerConfig,
     sit: &Situation,
@@ -1079,14 +1254,40 @@ fn block_side_clear(
 ) -> bool {
     let reach = corner_reach(cfg) + SIDE_MARGIN;
     let next_rev = next_reversal(cfg, sit, sit.now);
+    let from = from.max(sit.now);
+    let up = t_bump + cfg.takeoff_time;
+    sit.targets.iter().all(|other| {
+        let own = other.id == tg.id;
+        let until = if own { t_bump } else { up };
+        // A robot that cannot come within reach by then is clear.
+        let d0 = (land[0] - other.position[0]).hypot(land[1] - other.position[1]);
+        if !own && d0 > reach + cfg.robot_speed * (until - sit.now) + 1e-6 {
+            return true;
+        }
+        path_clear_of(cfg, sit, other, land, reach, next_rev, from, until)
+    })
+}
+
+/// True when `tg`'s mean path from `from` to `until` `[s]` (sampled every 0.1 s) never has it
+/// within `reach` `[m]` of `land` `[m]` but driving at it (within 45° of it, not spinning).
+fn path_clear_of(
+    cfg: &PlannerConfig,
+    sit: &Situation,
+    tg: &Target,
+    land: [f64; 2],
+    reach: f64,
+    next_rev: f64,
+    from: f64,
+    until: f64,
+) -> bool {
     let start = RobotState {
         position: tg.position,
         heading: tg.heading,
         spin_remaining: tg.spin_remaining,
     };
-    let mut t = from.max(sit.now);
+    let mut t = from;
     loop {
-        let s = rollout(cfg, sit.field_size, start, sit.now, t, next_rev, &[]).1;
+        let (exit, s, _) = rollout(cfg, sit.field_size, start, sit.now, t, next_rev, &[]);
         let (dx, dy) = (land[0] - s.position[0], land[1] - s.position[1]);
         let d = dx.hypot(dy);
         if d < reach {
@@ -1099,10 +1300,10 @@ fn block_side_clear(
                 return false;
             }
         }
-        if t >= t_bump {
+        if exit != Exit::Inside || t >= until {
             return true;
         }
-        t = (t + 0.1).min(t_bump);
+        t = (t + 0.1).min(until);
     }
 }
 
@@ -1268,4 +1469,166 @@ pub fn beliefs(
         (fallback_phase, 0.01)
     };
     (targets, obstacles, phase, var)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn target(id: u32, x: f64, y: f64, heading: f64) -> Target {
+        Target {
+            id,
+            position: [x, y],
+            heading,
+            covariance: [[1e-6, 0.0, 0.0], [0.0, 1e-6, 0.0], [0.0, 0.0, 1e-6]],
+            spin_remaining: 0.0,
+            age: 0.0,
+        }
+    }
+
+    fn situation(targets: Vec<Target>, obstacles: Vec<Obstacle>) -> Situation {
+        Situation {
+            now: 50.0,
+            game_time: 50.0,
+            game_length: 600.0,
+            field_size: 20.0,
+            drone: [10.0, 8.0, 0.8],
+            timer_phase: 3.0,
+            timer_phase_variance: 1e-6,
+            targets,
+            obstacles,
+            current: None,
+            plan: None,
+        }
+    }
+
+    /// An obstacle on the 5 m circle about the centre, driving clockwise at 0.33 m/s.
+    fn circling(angle: f64) -> Obstacle {
+        let h = angle - FRAC_PI_2;
+        Obstacle {
+            position: [10.0 + 5.0 * angle.cos(), 10.0 + 5.0 * angle.sin()],
+            velocity: [0.33 * h.cos(), 0.33 * h.sin()],
+            heading: h,
+            margin: 0.0,
+            angle_sigma: 0.0,
+            age: 0.0,
+        }
+    }
+
+    use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn the_successor_moves_every_target_and_obstacle_on_to_the_end_of_the_maneuver() {
+        let cfg = PlannerConfig::default();
+        // Heading south (worth turning) next to the drone; another driving east far off; one
+        // a metre from the green edge heading north, gone over it within a few seconds.
+        let sit = situation(
+            vec![
+                target(1, 10.0, 9.0, -FRAC_PI_2),
+                target(2, 3.0, 15.0, 0.0),
+                target(3, 16.0, 19.5, FRAC_PI_2),
+            ],
+            vec![circling(-2.0)],
+        );
+        let mut cands = Vec::new();
+        candidates(&cfg, &sit, &mut cands);
+        let c = cands
+            .iter()
+            .find(|c| {
+                matches!(
+                    c.choice.action,
+                    Action::Touch {
+                        target: 1,
+                        count: 2
+                    }
+                )
+            })
+            .expect("two touches on target 1");
+        assert_eq!(c.contacts.len(), 2);
+        let next = successor(&cfg, &sit, c);
+        let done = sit.now + c.choice.duration;
+        assert!((next.now - done).abs() < 1e-12);
+        assert!((next.timer_phase - (sit.timer_phase + c.choice.duration)).abs() < 1e-12);
+        assert!(next.current.is_none() && next.plan.is_none());
+        // Target 3 left over the green edge (0.67 m at 0.33 m/s: 2 s) before the end.
+        assert!(c.choice.duration > 3.0, "{}", c.choice.duration);
+        let ids: Vec<u32> = next.targets.iter().map(|t| t.id).collect();
+        assert_eq!(ids, vec![1, 2]);
+        // Target 2 on its mean path: 0.33 m/s east until the reversal at 17 s from now.
+        let t2 = &next.targets[1];
+        let expect = mean_position(&cfg, &sit, &sit.targets[1], done);
+        assert!((t2.position[0] - expect[0]).abs() < 1e-9);
+        let dt = c.choice.duration.min(17.0);
+        assert!(
+            (t2.position[0] - (3.0 + 0.33 * dt)).abs() < 1e-6,
+            "{:?}",
+            t2.position
+        );
+        // Target 1 turned by both touches (90° clockwise: from south to west), the drone over it.
+        let t1 = &next.targets[0];
+        let final_heading = t1.heading - t1.spin_remaining;
+        let d = (final_heading - (-PI)).rem_euclid(2.0 * PI);
+        assert!(d.min(2.0 * PI - d) < 1e-6, "heading {final_heading}");
+        assert_eq!(next.drone[0], t1.position[0]);
+        assert_eq!(next.drone[1], t1.position[1]);
+        // The obstacle on its circle, 0.33 m/s × dt along it, still tangent.
+        let o = next.obstacles[0];
+        let r = (o.position[0] - 10.0).hypot(o.position[1] - 10.0);
+        assert!((r - 5.0).abs() < 1e-9, "{r}");
+        let a = (o.position[1] - 10.0).atan2(o.position[0] - 10.0);
+        let turned = (-2.0 - a).rem_euclid(2.0 * PI);
+        assert!(
+            (turned - 0.33 * c.choice.duration / 5.0).abs() < 1e-6,
+            "{turned}"
+        );
+        let radial =
+            o.velocity[0] * (o.position[0] - 10.0) + o.velocity[1] * (o.position[1] - 10.0);
+        assert!(radial.abs() < 1e-9);
+        assert!((o.velocity[0].hypot(o.velocity[1]) - 0.33).abs() < 1e-12);
+        assert!(
+            ((o.heading - (a - FRAC_PI_2)).rem_euclid(2.0 * PI))
+                .min((a - FRAC_PI_2 - o.heading).rem_euclid(2.0 * PI))
+                < 1e-9
+        );
+    }
+
+    #[test]
+    fn a_lookahead_of_one_is_the_greedy_choice_and_a_deeper_one_picks_among_the_best() {
+        let greedy = PlannerConfig::default();
+        let sit = situation(
+            vec![
+                target(1, 10.0, 9.0, -FRAC_PI_2),
+                target(2, 3.0, 12.0, -1.0),
+                target(3, 14.0, 6.0, -2.5),
+                target(4, 12.0, 11.0, PI),
+            ],
+            vec![circling(-2.0)],
+        );
+        let g = decide(&greedy, &sit);
+        let one = decide(
+            &PlannerConfig {
+                lookahead: 1,
+                ..greedy.clone()
+            },
+            &sit,
+        );
+        assert_eq!(g.action, one.action);
+        assert_eq!(g.aim, one.aim);
+        let deep_cfg = PlannerConfig {
+            lookahead: 4,
+            ..greedy.clone()
+        };
+        let deep = decide(&deep_cfg, &sit);
+        assert!(deep.candidates > g.candidates);
+        let mut cands = Vec::new();
+        candidates(&greedy, &sit, &mut cands);
+        let mut scores: Vec<f64> = cands.iter().map(|c| c.choice.score).collect();
+        scores.sort_by(|a, b| b.total_cmp(a));
+        assert!(
+            deep.score >= scores[3],
+            "{} not among the best 4 {:?}",
+            deep.score,
+            &scores[..4]
+        );
+    }
 }

@@ -476,3 +476,30 @@ fn a_block_is_never_landed_within_the_box_corners_reach_of_a_robot_spinning_in_p
         "the default box: 0.7 m square, robots 0.17 m in radius"
     );
 }
+
+#[test]
+fn a_block_is_never_landed_within_the_box_corners_reach_of_another_robot_spinning_there() {
+    let c = cfg();
+    // A target heading south with 12 s to its reversal, the drone hovering beside it: a block
+    // turns it north (seeds 16 and 84 at perfect information: another robot spinning or
+    // passing by 0.65-0.71 m from the landing point met the box's side).
+    let tg = target(4, 10.0, 12.0, -FRAC_PI_2, 0.05);
+    let mut sit = situation(vec![tg.clone()], vec![], 8.0);
+    sit.drone = [10.5, 12.0, 0.95];
+    let alone = decide(&c, &sit);
+    assert_eq!(alone.action, Action::Block { target: 4 }, "{alone:?}");
+    // Another robot 0.6 m east of that landing point, starting a 180° spin there (a bump),
+    // then driving north, away from it.
+    let mut other = target(7, alone.aim[0] + 0.6, alone.aim[1], -FRAC_PI_2, 0.05);
+    other.spin_remaining = PI;
+    sit.targets.push(other.clone());
+    let with = decide(&c, &sit);
+    if let Action::Block { .. } = with.action {
+        let d = (with.aim[0] - other.position[0]).hypot(with.aim[1] - other.position[1]);
+        assert!(
+            d >= mdp::corner_reach(&c) + 0.1 - 1e-9,
+            "lands {d:.3} m from the spinning robot: {with:?}"
+        );
+    }
+    assert_ne!(with.aim, alone.aim, "{with:?}");
+}
