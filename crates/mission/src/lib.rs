@@ -870,14 +870,34 @@ impl Mission {
 
     /// Whether a target of `sit` is (or within `ahead` `[s]` will be) close enough to `at` that
     /// the drone's box over `at` would meet its side: robot radius + box half side + 0.1 m.
-    fn robot_below(&self, sit: &Situation, at: [f64; 2], _now: u64, ahead: f64) -> bool {
-        let r = self.cfg.planner.contact_distance + 0.1;
+    /// Whether a target of `sit` is within `r` `[m]` of `at` now or along its mean path
+    /// `ahead` `[s]` from now.
+    fn robot_below(&self, sit: &Situation, at: [f64; 2], _now: u64, ahead: f64, r: f64) -> bool {
         sit.targets.iter().any(|tg| {
             hyp(tg.position, at) < r
                 || hyp(
                     mdp::mean_position(&self.cfg.planner, sit, tg, sit.now + ahead),
                     at,
                 ) < r
+        })
+    }
+
+    /// Whether another target comes within the box's corner reach of `tg` (plus
+    /// 0.1 m) along both mean paths over the next `window` `[s]`, sampled every 0.25 s: a
+    /// touch's drone is low over `tg` there, and a robot beside it meets the box's side (seed
+    /// 40 at perfect information: another robot 0.62 m from the touched one, the climb at
+    /// 0.21 m).
+    fn robot_beside(&self, sit: &Situation, tg: &Target, window: f64) -> bool {
+        let pc = &self.cfg.planner;
+        let r = mdp::corner_reach(pc) + 0.1;
+        let n = (window / 0.25).ceil().max(0.0) as usize;
+        (0..=n).any(|k| {
+            let t = sit.now + (k as f64 * 0.25).min(window);
+            let at = mdp::mean_position(pc, sit, tg, t);
+            sit.targets
+                .iter()
+                .filter(|o| o.id != tg.id)
+                .any(|o| hyp(mdp::mean_position(pc, sit, o, t), at) < r)
         })
     }
 
@@ -1171,13 +1191,17 @@ impl Mission {
                         // robot near"): follow at the hover height until it has gone (the
                         // descent and its climb, started anyway, were repeated every tick).
                         let others = without(&sit, tg.id);
+                        let side = mdp::corner_reach(pc) + 0.1;
+                        // The descent and the climb after the touch.
+                        let descent_window = pc.touch_descent_time + pc.touch_climb_time;
                         if over < cfg.arrival_radius
                             && rel < 0.3
                             && (p[2] - z_hover).abs() < 0.25
                             && tg.spin_remaining <= 0.0
                             && to_rev > cfg.touch_timeout.min(2.5)
                             && !self.obstacle_near(&sit, tg.position, pc.clearance)
-                            && !self.robot_below(&others, here, now, 0.3)
+                            && !self.robot_below(&others, here, now, 0.3, side)
+                            && !self.robot_beside(&sit, &tg, descent_window)
                         {
                             self.set_phase(Phase::Herd(Herd::Descend {
                                 target: tg.id,
@@ -1292,7 +1316,8 @@ impl Mission {
                 }
                 let elapsed = now.saturating_sub(since) as f64 * 1e-9;
                 let others = without(&sit, tg.id);
-                let why = if self.robot_below(&others, here, now, 0.3) {
+                let side = mdp::corner_reach(&cfg.planner) + 0.1;
+                let why = if self.robot_below(&others, here, now, 0.3, side) {
                     Some("another robot near")
                 } else if elapsed > cfg.touch_timeout {
                     Some("timeout")
@@ -1361,7 +1386,7 @@ impl Mission {
                 // violation) or an accidental top touch: give up unless already standing.
                 if !landed
                     && let Some(sit) = self.situation(now, Some(target))
-                    && self.robot_below(&sit, land, now, 0.6)
+                    && self.robot_below(&sit, land, now, 0.6, cfg.planner.contact_distance + 0.1)
                 {
                     tracing::debug!(
                         t = format!("{t:.2}"),

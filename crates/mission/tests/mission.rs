@@ -593,3 +593,64 @@ fn a_wait_far_from_a_low_drone_climbs_in_place_first() {
         "a climb in place, not toward the wait point: {g:?}"
     );
 }
+
+#[test]
+fn no_touch_descends_on_a_target_with_another_robot_beside_it() {
+    // Two targets heading west side by side, 0.7 m apart (inside the box's corner reach,
+    // 0.665 m + 0.1 m, of each other): a drone low over either would meet the other's side
+    // (seed 40 at perfect information). Reported at fixed places; the vehicle teleports to the
+    // goals as in the touch test above.
+    let mut m = airborne();
+    let cfg = MissionConfig::default();
+    let home = 0.15f32;
+    let mut t = 900 * MS;
+    let mut pos = [0.5f32, 0.5, home];
+    let mut vel = [0.0f32; 3];
+    let mut lowest_over = f32::INFINITY;
+    for _ in 0..2000 {
+        t += 20 * MS;
+        let mut tr = one_target(t, [10.0, 12.0], std::f32::consts::PI);
+        tr.tracks[1] = RobotTrack {
+            id: 8,
+            position: [10.0, 12.7],
+            ..tr.tracks[0]
+        };
+        tr.count = 2;
+        m.on_tracks(&tr);
+        let mut l = local(t, pos);
+        l.velocity = vel;
+        m.on_local(&l);
+        m.on_range(&Range {
+            header: Header {
+                stamp_ns: t,
+                ..Default::default()
+            },
+            distance: pos[2] - home,
+            ..Default::default()
+        });
+        let o = m.tick(t);
+        if let Some(x) = o.maneuver {
+            assert_ne!(x.kind, maneuver_kind::TOP_TOUCH, "{x:?}");
+        }
+        if let Some(d) = o.decision {
+            pos = d.goal_position;
+            pos[2] = pos[2].max(home + 0.10);
+            vel = if d.goal_velocity[0].is_finite() {
+                [d.goal_velocity[0], d.goal_velocity[1], 0.0]
+            } else {
+                [0.0; 3]
+            };
+        }
+        let near = [[10.0f32, 12.0], [10.0, 12.7]]
+            .iter()
+            .any(|q| (pos[0] - q[0]).hypot(pos[1] - q[1]) < 0.3);
+        if near {
+            lowest_over = lowest_over.min(pos[2] - home);
+        }
+    }
+    assert!(
+        f64::from(lowest_over) > cfg.hover_height - 0.3,
+        "descended to {lowest_over} m over a target: {:?}",
+        m.report()
+    );
+}
