@@ -118,13 +118,17 @@ impl Goal {
     }
 }
 
+#[derive(Clone)]
 struct Active {
     trajectory: Trajectory,
     start_ns: u64,
     goal: Goal,
     /// A braking plan flown because the goal could not be reached from the current state:
-    /// replanned to the goal once it ends.
+    /// replanned to the goal once it ends, and tried again every [`INTERIM_RETRY`] before
+    /// (kept when the goal still cannot be planned).
     interim: bool,
+    /// When the goal is next tried while this braking plan is flown `[ns]`.
+    retry_ns: u64,
 }
 
 /// Within this of a moving goal's position `[m]` and velocity `[m/s]` the goal is followed by
@@ -133,6 +137,13 @@ const FOLLOW_DISTANCE: f64 = 0.6;
 
 /// Deceleration of a braking plan `[m/s^2]` (within the 4.2 m/s² the default force band gives).
 const BRAKE_ACCELERATION: f64 = 2.5;
+
+/// How often the goal is tried again while a braking plan is flown `[ns]`. A touch sensed
+/// while the drone still came down at 0.67 m/s, 0.24 m up, had no plan to the hover height
+/// inside the altitude band; the plate stopped the drone 60 ms later, but the 1.3 s braking
+/// plan was flown to its end, the drone sitting on the plate until the robot drove into its
+/// side (m7 sim seed 53 at perfect information, 15.25 s: a rules violation).
+pub const INTERIM_RETRY: u64 = 100_000_000;
 
 /// A goal this far or farther whose plan failed is not given to the autopilot as a position
 /// setpoint; the vehicle holds where it is instead `[m]`.
@@ -427,6 +438,7 @@ impl Streamer {
                     start_ns: now,
                     goal: g,
                     interim,
+                    retry_ns: now + INTERIM_RETRY,
                 });
                 self.hold = None;
                 self.hold_here = None;
@@ -483,13 +495,46 @@ impl Streamer {
         let stale = match (&self.plan, &self.hold) {
             (Some(a), _) => {
                 differs(&a.goal)
-                    || a.interim && now >= a.start_ns + (a.trajectory.duration() * 1e9) as u64
+                    || a.interim
+                        && (now >= a.start_ns + (a.trajectory.duration() * 1e9) as u64
+                            || now >= a.retry_ns)
             }
             (None, Some(h)) => differs(h) || self.hold_here.is_some_and(|(_, t)| now >= t),
             (None, None) => true,
         };
         if stale {
+            // Only trying the goal again during a braking plan: a new braking plan would start
+            // from a state still moving and stop farther along (a descent braked again every
+            // 0.1 s sank 1.4 m under its goal, beside a pole: seed 117), so the one being
+            // flown is kept unless the goal itself can now be planned.
+            let retry = match &self.plan {
+                Some(a) => {
+                    a.interim
+                        && !differs(&a.goal)
+                        && now < a.start_ns + (a.trajectory.duration() * 1e9) as u64
+                }
+                None => false,
+            };
+            let saved = retry.then(|| {
+                (
+                    self.plan.clone(),
+                    self.hold,
+                    self.hold_here,
+                    self.report.clone(),
+                )
+            });
             planned = self.replan(now, goal);
+            let direct = planned.is_some() && self.plan.as_ref().is_some_and(|a| !a.interim);
+            if let Some((plan, hold, hold_here, report)) = saved
+                && !direct
+            {
+                self.plan = plan.map(|a| Active {
+                    retry_ns: now + INTERIM_RETRY,
+                    ..a
+                });
+                (self.hold, self.hold_here, self.report) = (hold, hold_here, report);
+                planned = None;
+            }
             if planned.is_some()
                 && let Some(a) = &self.plan
                 && a.interim
@@ -626,6 +671,74 @@ mod tests {
             goal_yaw: f32::NAN,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_braking_plan_gives_way_to_the_goal_as_soon_as_the_goal_can_be_planned() {
+        // m7 sim seed 53 at perfect information, 13.92 s: a touch sensed with the drone still
+        // descending at 0.67 m/s 0.24 m up, the climb's goal at the hover height. No plan
+        // reaches it inside the altitude band from there, so a braking plan is flown; 60 ms
+        // later the plate has stopped the drone (0.22 m, 0.03 m/s down).
+        let mut s = Streamer::new(
+            Model::new(&Vehicle::m7()).unwrap(),
+            StreamConfig {
+                setpoint_rate: 50.0,
+                replan_distance: 0.05,
+                force_limits: [2.0, 14.0],
+                max_horizontal_accel: Some(4.0),
+                altitude: Some([0.0, 6.0]),
+                area: Some([0.0, 0.0, 20.0, 20.0]),
+            },
+        );
+        let t0 = 13_920_000_000u64;
+        let mut l = local([11.372, 15.522, 0.244], t0);
+        l.velocity = [0.144, 0.486, -0.667];
+        s.on_local(&l);
+        s.on_decision(&Decision {
+            action: action::TOUCH,
+            goal_position: [11.478, 15.366, 0.95],
+            goal_velocity: [f32::NAN; 3],
+            ..goto([0.0; 3])
+        });
+        let (_, first) = s.tick(t0);
+        let first = first.expect("a plan");
+        assert_eq!(s.report().braking_plans, 1, "{:?}", s.report());
+        assert!(first.duration > 1.0, "{}", first.duration);
+        // Still coming down at the first retry: the goal cannot be planned yet, and the
+        // braking plan being flown is kept (a new one from here would stop lower).
+        let t1 = t0 + INTERIM_RETRY;
+        let mut l = local([11.386, 15.570, 0.12], t1);
+        l.velocity = [0.14, 0.48, -0.8];
+        s.on_local(&l);
+        let (_, again) = s.tick(t1);
+        assert!(again.is_none(), "{again:?}");
+        assert_eq!(s.report().braking_plans, 1, "{:?}", s.report());
+        assert_eq!(s.report().plans, 1, "{:?}", s.report());
+        // The plate has stopped it.
+        let mut t = t1;
+        let mut climbing = None;
+        while t < t0 + 600 * 1_000_000 {
+            t += 20_000_000;
+            let mut l = local([11.378, 15.548, 0.22], t);
+            l.velocity = [0.0, 0.0, -0.03];
+            s.on_local(&l);
+            let (_, plan) = s.tick(t);
+            if plan.is_some() && s.report().braking_plans == 1 {
+                climbing = Some(t);
+                break;
+            }
+        }
+        let at = climbing.expect("the goal planned once the drone had stopped");
+        assert!(
+            at <= t1 + INTERIM_RETRY + 20_000_000,
+            "{} ms",
+            (at - t0) / 1_000_000
+        );
+        // The new plan climbs: half a second on it is well above the plate (the braking plan
+        // was at 0.03 m then, under it).
+        let (sp, _) = s.tick(at + 500_000_000);
+        let sp = sp.expect("a setpoint");
+        assert!(sp.position[2] > 0.35, "{:?}", sp.position);
     }
 
     #[test]
@@ -864,6 +977,7 @@ mod tests {
                 yaw: None,
             },
             interim: false,
+            retry_ns: 0,
         });
         s.on_decision(&Decision {
             goal_yaw,
