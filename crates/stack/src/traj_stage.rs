@@ -85,6 +85,7 @@ pub fn report_json(r: &StreamReport) -> serde_json::Value {
         "plan_failures": r.plan_failures,
         "braking_plans": r.braking_plans,
         "detours_avoided": r.detours_avoided,
+        "vertical_boxed": r.vertical_boxed,
         "retried_plans": r.retried_plans,
         "last_error": r.last_error,
         "planned_seconds": r.planned_seconds,

@@ -77,6 +77,9 @@ pub struct StreamReport {
     /// Plans that could not be made from the state as it was and were made again keeping the
     /// current yaw, or from rest acceleration and jerk `[-]`.
     pub retried_plans: u32,
+    /// Braking plans flown first because the plan to the goal sank under or rose over its
+    /// vertical box (see [`vertical_box`]) `[-]`.
+    pub vertical_boxed: u32,
     sum_sq: f64,
 }
 
@@ -164,6 +167,37 @@ fn wanders(traj: &Trajectory, from: [f64; 3], to: [f64; 3], v: [f64; 3]) -> bool
     (0..=n).any(|k| {
         let p = traj.sample(k as f64 * 0.05).position;
         (0..3).any(|i| p[i] < lo[i] || p[i] > hi[i])
+    })
+}
+
+/// How far a plan may go below the lower (above the higher) of its start, as braked at
+/// `BRAKE_ACCELERATION`, and its goal before a braking plan is flown first instead `[m]`.
+pub const VERTICAL_MARGIN: f64 = 0.5;
+
+/// The altitude band `[floor, ceiling]` world ENU z `[m]` a plan from `from` with velocity `v`
+/// `[m/s]` to `to` `[m]` should stay in: the lower and higher of the goal and the start braked
+/// to rest vertically at `BRAKE_ACCELERATION`, widened by [`VERTICAL_MARGIN`], within the
+/// configured band `limits`. A minimum-time plan keeps its start velocity's shape as it is
+/// time-scaled: from 3.35 m down at 2 m/s to a goal at 3.05 m 6 m away it sank to 1.4 m (the
+/// drone stops within 0.8 m), and such a dip took the drone to 0.09 m beside a 1.7 m pole
+/// (m7 sim seed 117 at perfect information, 368 s).
+fn vertical_box(from: [f64; 3], v: [f64; 3], to: [f64; 3], limits: Option<[f64; 2]>) -> [f64; 2] {
+    let brake = v[2] * v[2] / (2.0 * BRAKE_ACCELERATION);
+    let stop = from[2] + v[2].signum() * brake;
+    let lo = from[2].min(stop).min(to[2]) - VERTICAL_MARGIN;
+    let hi = from[2].max(stop).max(to[2]) + VERTICAL_MARGIN;
+    match limits {
+        Some([l, h]) => [lo.max(l), hi.min(h)],
+        None => [lo, hi],
+    }
+}
+
+/// True when the trajectory's altitude stays within `[floor, ceiling]`, sampled every 20 ms.
+fn within_altitude_coarse(tr: &Trajectory, [lo, hi]: [f64; 2]) -> bool {
+    let n = (tr.duration() / 0.02).ceil() as usize;
+    (0..=n).all(|k| {
+        let z = tr.sample(k as f64 * 0.02).position[2];
+        (lo..=hi).contains(&z)
     })
 }
 
@@ -403,6 +437,22 @@ impl Streamer {
                 }
             }
         }
+        // A plan that sinks under (or rises over) its vertical box is flown only if no braking
+        // plan can be made instead: braking first and planning from a state moving less
+        // vertically keeps the drone near its height (the goal is tried again every
+        // `INTERIM_RETRY` while braking).
+        let band = vertical_box(p, v, goal, self.cfg.altitude);
+        let mut dipping = None;
+        if let Ok(r) = &result
+            && !within_altitude_coarse(&r.trajectory, band)
+        {
+            tracing::debug!("traj: the plan left its vertical box {band:?}; braking first");
+            let e = crate::PlanError::Infeasible(format!(
+                "the plan leaves its vertical box [{:.2}, {:.2}] m",
+                band[0], band[1]
+            ));
+            dipping = std::mem::replace(&mut result, Err(e)).ok();
+        }
         let mut interim = false;
         if let Err(e) = &result
             && !matches!(e, crate::PlanError::DuplicateWaypoint { .. })
@@ -426,6 +476,11 @@ impl Streamer {
                     }
                 }
             }
+        }
+        match (&result, dipping) {
+            (Ok(_), Some(_)) => self.report.vertical_boxed += 1,
+            (Err(_), Some(d)) => result = Ok(d),
+            _ => {}
         }
         match result {
             Ok(r) => {
@@ -671,6 +726,75 @@ mod tests {
             goal_yaw: f32::NAN,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_plan_that_would_sink_far_under_its_start_and_goal_brakes_first() {
+        // Down at 2 m/s and west at 3 m/s, 3.35 m up, to a goal 6 m east at 3.05 m: the
+        // minimum-time curve keeps the start velocity's shape as its timing stretches and sinks
+        // under 1 m (seed 117 at perfect information sank to 1.43 m beside a 1.7 m pole).
+        let cfg = StreamConfig {
+            setpoint_rate: 50.0,
+            replan_distance: 0.05,
+            force_limits: [2.0, 14.0],
+            max_horizontal_accel: Some(4.0),
+            altitude: Some([0.0, 6.0]),
+            area: Some([0.0, 0.0, 20.0, 20.0]),
+        };
+        let (start, v, goal) = ([8.0, 10.0, 3.35], [-3.0, 0.0, -2.0], [14.0, 10.0, 3.05]);
+        let model = Model::new(&Vehicle::m7()).unwrap();
+        // The reference: the plan to the goal as the minimum-time planner makes it.
+        let mut problem = Problem::rest_to_rest(&[start, goal]);
+        problem.start.velocity = Some(v);
+        let opts = MinTimeOptions {
+            force_limits: Some(cfg.force_limits),
+            max_horizontal_accel: cfg.max_horizontal_accel,
+            ..MinTimeOptions::default()
+        };
+        let direct = plan_min_time(&problem, &model, &opts).unwrap();
+        let lowest = |tr: &Trajectory| {
+            (0..=(tr.duration() / 0.01) as usize)
+                .map(|k| tr.sample(k as f64 * 0.01).position[2])
+                .fold(f64::MAX, f64::min)
+        };
+        assert!(
+            lowest(&direct.trajectory) < 1.0,
+            "{}",
+            lowest(&direct.trajectory)
+        );
+        // Flown through the streamer, its setpoints followed exactly.
+        let mut s = Streamer::new(model, cfg);
+        let t0 = 1_000_000_000u64;
+        let mut l = local(start.map(|x| x as f32), t0);
+        l.velocity = v.map(|x| x as f32);
+        s.on_local(&l);
+        s.on_decision(&goto(goal.map(|x| x as f32)));
+        let (mut t, mut low, mut arrived) = (t0, f32::MAX, None);
+        while t < t0 + 8_000_000_000 {
+            let (sp, _) = s.tick(t);
+            let sp = sp.expect("a setpoint every tick");
+            low = low.min(sp.position[2]);
+            let off = (0..3)
+                .map(|i| (sp.position[i] - goal[i] as f32).powi(2))
+                .sum::<f32>();
+            if arrived.is_none() && off.sqrt() < 0.05 {
+                arrived = Some((t - t0) as f64 * 1e-9);
+            }
+            t += 20_000_000;
+            let mut l = local(sp.position, t);
+            l.velocity = sp.velocity;
+            s.on_local(&l);
+        }
+        let r = s.report();
+        assert_eq!((r.vertical_boxed, r.braking_plans), (1, 1), "{r:?}");
+        assert!(low > 1.4, "sank to {low} m");
+        // No slower than the direct plan (5.2 s flown this way).
+        let arrived = arrived.expect("at the goal");
+        assert!(
+            arrived < direct.total_time + 0.1,
+            "{arrived} s against {}",
+            direct.total_time
+        );
     }
 
     #[test]
