@@ -334,6 +334,9 @@ pub struct Mission {
     /// The distance from the obstacle the keep-clear layer's escape aims at, fixed when the
     /// threat began `[m]`.
     escape_radius: Option<f64>,
+    /// Where the drone climbs in place out of a threat because the escape point away from it
+    /// lies within the clearance of another obstacle, world ENU `[m]`.
+    escape_up_at: Option<[f64; 2]>,
     /// Where the transit's climb to the cruise height began, world ENU `[m]`: the climb's goal
     /// stays there (one recomputed from the drone's own position every tick was replanned
     /// every tick and overshot the cruise height by 1.9 m).
@@ -453,6 +456,7 @@ impl Mission {
             clear_high: false,
             escaping: false,
             escape_radius: None,
+            escape_up_at: None,
             climb_at: None,
             report: MissionReport {
                 phase: "wait_link".into(),
@@ -766,6 +770,7 @@ impl Mission {
         let Some((d, at, margin)) = threat else {
             self.clear_high = false;
             self.escape_radius = None;
+            self.escape_up_at = None;
             return g;
         };
         self.escaping = true;
@@ -800,6 +805,31 @@ impl Mission {
         } else {
             c + margin + 0.8
         });
+        let point = [at[0] + away[0] / n * r, at[1] + away[1] / n * r];
+        // Between two obstacles the point away from one can lie by the other: up in place to
+        // the cruise height then, at the point where that began (m7 sim seed 198 at perfect
+        // information, 405 s: the drone at 0.95 m between a stopped pole 1.5 m off and a
+        // moving one 2 m off was sent away from each in turn, toward the other, and came
+        // within 0.1 m of the moving one).
+        let boxed_in = self.escape_up_at.is_some()
+            || sit.obstacles.iter().any(|o| {
+                o.position != at
+                    && (hyp(o.position, point) < c + o.margin
+                        || hyp(o.at(2.0), point) < c + o.margin)
+            });
+        if boxed_in {
+            let up = *self.escape_up_at.get_or_insert(here);
+            self.clear_high = true;
+            return Goal {
+                action: action::GOTO,
+                target: u32::MAX,
+                position: [up[0], up[1], z_cruise],
+                velocity: [0.0; 3],
+                at_ns: now,
+                value: f64::NAN,
+                success: f64::NAN,
+            };
+        }
         Goal {
             action: action::GOTO,
             target: u32::MAX,
@@ -808,8 +838,8 @@ impl Mission {
             // towards the pole. It climbs once clear.
             // High already (near the cruise height): stay at the cruise height, never lower.
             position: [
-                at[0] + away[0] / n * r,
-                at[1] + away[1] / n * r,
+                point[0],
+                point[1],
                 // Once high, high until the threat is over: a drone sagging in a hard turn at
                 // the cruise height below 0.5 m under it had its goal lowered to where it was,
                 // tick after tick, down into a 1.77 m pole (seed 16, 389 s).

@@ -560,6 +560,82 @@ fn an_escape_from_a_pole_the_drone_closes_on_brakes_at_once_holding_the_yaw() {
 }
 
 #[test]
+fn an_escape_between_two_poles_climbs_in_place_instead_of_toward_the_other() {
+    // Seed 198 at perfect information, 405 s: the drone low between a pole stopped 1.5 m to
+    // the south-east and one driving at it from 2 m to the north-west. The point away from
+    // either lies by the other: it was sent toward each in turn and came within 0.1 m of the
+    // moving one. It climbs where it is instead, and stays there.
+    let obstacle = |id: u32, p: [f32; 2], heading: f32, mode: u32, t: u64| {
+        let mut probs = [0.0; robot_mode::COUNT];
+        probs[mode as usize] = 1.0;
+        RobotTrack {
+            id,
+            kind: robot_kind::OBSTACLE,
+            position: p,
+            heading,
+            speed: if mode == robot_mode::STOPPED {
+                0.0
+            } else {
+                0.33
+            },
+            covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
+            mode_probabilities: probs,
+            last_seen_ns: t,
+            ..Default::default()
+        }
+    };
+    let (stopped, moving) = ([13.9f32, 12.65], [11.45f32, 15.1]);
+    let tracks = |t: u64, k: u32| {
+        let mut tr = one_target(t, [16.0, 4.0], std::f32::consts::PI);
+        let dt = k as f32 * 0.02;
+        let heading = -0.3f32;
+        let at = [
+            moving[0] + 0.33 * heading.cos() * dt,
+            moving[1] + 0.33 * heading.sin() * dt,
+        ];
+        tr.count = 3;
+        tr.tracks[1] = obstacle(11, stopped, 2.0, robot_mode::STOPPED, t);
+        tr.tracks[2] = obstacle(12, at, heading, robot_mode::DRIVING, t);
+        tr
+    };
+    let mut m = airborne();
+    let cfg = MissionConfig::default();
+    let cruise = 0.15 + cfg.cruise_height as f32;
+    let hover = 0.15 + cfg.hover_height as f32;
+    let mut t = 900 * MS;
+    for _ in 0..10 {
+        t += 100 * MS;
+        m.on_tracks(&tracks(t, 0));
+        m.on_local(&local(t, [0.5, 0.5, cruise]));
+        m.tick(t);
+    }
+    let here = [12.85f32, 13.7];
+    let mut decisions = 0;
+    for k in 0..50 {
+        t += 20 * MS;
+        m.on_tracks(&tracks(t, k));
+        // Drifting a little, as a drone braking does.
+        let p = [
+            here[0] + 0.002 * k as f32,
+            here[1] - 0.001 * k as f32,
+            hover,
+        ];
+        m.on_local(&local(t, p));
+        let Some(d) = m.tick(t).decision else {
+            continue;
+        };
+        decisions += 1;
+        assert_eq!(d.action, action::GOTO, "the keep-clear layer's: {d:?}");
+        let g = d.goal_position;
+        assert!(
+            (g[0] - here[0]).hypot(g[1] - here[1]) < 0.01 && (g[2] - cruise).abs() < 1e-4,
+            "tick {k}: up where the climb began, not across: {g:?}"
+        );
+    }
+    assert!(decisions > 0);
+}
+
+#[test]
 fn a_wait_far_from_a_low_drone_climbs_in_place_first() {
     // Seed 82 at perfect information, 534 s: the wait over the targets went from the hover
     // height straight for a point 6 m off at the cruise height, climbing on the way, and met a
