@@ -282,6 +282,10 @@ pub struct Output {
     pub maneuver: Option<Maneuver>,
 }
 
+/// An obstacle seen within this long `[s]` that lies by the keep-clear escape's point makes the
+/// drone climb in place instead (see `Mission::keep_clear`).
+const BOXED_IN_AGE: f64 = 1.0;
+
 const MAX_ATTEMPTS: u32 = 5;
 const RETRY_DELAY_NS: u64 = 1_000_000_000;
 const PRESTREAM_NS: u64 = 500_000_000;
@@ -811,9 +815,13 @@ impl Mission {
         // information, 405 s: the drone at 0.95 m between a stopped pole 1.5 m off and a
         // moving one 2 m off was sent away from each in turn, toward the other, and came
         // within 0.1 m of the moving one).
+        // Only obstacles seen within the last `BOXED_IN_AGE` count: stale tracks and their
+        // plausible arcs (kept clear of by their margins) made the drone climb in 125 of 200
+        // detector-level games, at 0.20 targets a game.
         let boxed_in = self.escape_up_at.is_some()
             || sit.obstacles.iter().any(|o| {
                 o.position != at
+                    && o.age <= BOXED_IN_AGE
                     && (hyp(o.position, point) < c + o.margin
                         || hyp(o.at(2.0), point) < c + o.margin)
             });
