@@ -693,18 +693,20 @@ mod tests {
     use super::*;
     use crate::flat::Vehicle;
 
+    /// The stage's settings over the 20 m field, 0-6 m up.
+    fn config(force_limits: [f64; 2], max_horizontal_accel: Option<f64>) -> StreamConfig {
+        StreamConfig {
+            setpoint_rate: 50.0,
+            replan_distance: 0.05,
+            force_limits,
+            max_horizontal_accel,
+            altitude: Some([0.0, 6.0]),
+            area: Some([0.0, 0.0, 20.0, 20.0]),
+        }
+    }
+
     fn streamer(limits: [f64; 2]) -> Streamer {
-        Streamer::new(
-            Model::new(&Vehicle::m7()).unwrap(),
-            StreamConfig {
-                setpoint_rate: 50.0,
-                replan_distance: 0.05,
-                force_limits: limits,
-                max_horizontal_accel: None,
-                altitude: Some([0.0, 6.0]),
-                area: Some([0.0, 0.0, 20.0, 20.0]),
-            },
-        )
+        Streamer::new(Model::new(&Vehicle::m7()).unwrap(), config(limits, None))
     }
 
     fn local(p: [f32; 3], t: u64) -> VehicleLocalPosition {
@@ -733,14 +735,7 @@ mod tests {
         // Down at 2 m/s and west at 3 m/s, 3.35 m up, to a goal 6 m east at 3.05 m: the
         // minimum-time curve keeps the start velocity's shape as its timing stretches and sinks
         // under 1 m (seed 117 at perfect information sank to 1.43 m beside a 1.7 m pole).
-        let cfg = StreamConfig {
-            setpoint_rate: 50.0,
-            replan_distance: 0.05,
-            force_limits: [2.0, 14.0],
-            max_horizontal_accel: Some(4.0),
-            altitude: Some([0.0, 6.0]),
-            area: Some([0.0, 0.0, 20.0, 20.0]),
-        };
+        let cfg = config([2.0, 14.0], Some(4.0));
         let (start, v, goal) = ([8.0, 10.0, 3.35], [-3.0, 0.0, -2.0], [14.0, 10.0, 3.05]);
         let model = Model::new(&Vehicle::m7()).unwrap();
         // The reference: the plan to the goal as the minimum-time planner makes it.
@@ -805,14 +800,7 @@ mod tests {
         // later the plate has stopped the drone (0.22 m, 0.03 m/s down).
         let mut s = Streamer::new(
             Model::new(&Vehicle::m7()).unwrap(),
-            StreamConfig {
-                setpoint_rate: 50.0,
-                replan_distance: 0.05,
-                force_limits: [2.0, 14.0],
-                max_horizontal_accel: Some(4.0),
-                altitude: Some([0.0, 6.0]),
-                area: Some([0.0, 0.0, 20.0, 20.0]),
-            },
+            config([2.0, 14.0], Some(4.0)),
         );
         let t0 = 13_920_000_000u64;
         let mut l = local([11.372, 15.522, 0.244], t0);
