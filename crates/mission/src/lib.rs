@@ -302,6 +302,21 @@ struct Goal {
     success: f64,
 }
 
+impl Goal {
+    /// A point to fly to and hold, for no target (`GOTO`), stamped `at_ns` `[ns]`.
+    fn goto(position: [f64; 3], at_ns: u64) -> Self {
+        Goal {
+            action: action::GOTO,
+            target: u32::MAX,
+            position,
+            velocity: [0.0; 3],
+            at_ns,
+            value: f64::NAN,
+            success: f64::NAN,
+        }
+    }
+}
+
 /// The state machine.
 pub struct Mission {
     cfg: MissionConfig,
@@ -828,41 +843,22 @@ impl Mission {
         if boxed_in {
             let up = *self.escape_up_at.get_or_insert(here);
             self.clear_high = true;
-            return Goal {
-                action: action::GOTO,
-                target: u32::MAX,
-                position: [up[0], up[1], z_cruise],
-                velocity: [0.0; 3],
-                at_ns: now,
-                value: f64::NAN,
-                success: f64::NAN,
-            };
+            return Goal::goto([up[0], up[1], z_cruise], now);
         }
-        Goal {
-            action: action::GOTO,
-            target: u32::MAX,
-            // At the height it is at: a climb in the same plan slowed the whole plan down
-            // (the climb is the slow axis), and its horizontal part then carried the drone on
-            // towards the pole. It climbs once clear.
-            // High already (near the cruise height): stay at the cruise height, never lower.
-            position: [
-                point[0],
-                point[1],
-                // Once high, high until the threat is over: a drone sagging in a hard turn at
-                // the cruise height below 0.5 m under it had its goal lowered to where it was,
-                // tick after tick, down into a 1.77 m pole (seed 16, 389 s).
-                if self.clear_high || p[2] >= z_cruise - 0.5 {
-                    self.clear_high = true;
-                    z_cruise
-                } else {
-                    p[2].max(self.z_of(self.cfg.hover_height))
-                },
-            ],
-            velocity: [0.0; 3],
-            at_ns: now,
-            value: f64::NAN,
-            success: f64::NAN,
-        }
+        // At the height it is at: a climb in the same plan slowed the whole plan down (the
+        // climb is the slow axis), and its horizontal part then carried the drone on towards
+        // the pole. It climbs once clear.
+        // High already (near the cruise height): stay at the cruise height, never lower.
+        // Once high, high until the threat is over: a drone sagging in a hard turn at the
+        // cruise height below 0.5 m under it had its goal lowered to where it was, tick after
+        // tick, down into a 1.77 m pole (seed 16, 389 s).
+        let z = if self.clear_high || p[2] >= z_cruise - 0.5 {
+            self.clear_high = true;
+            z_cruise
+        } else {
+            p[2].max(self.z_of(self.cfg.hover_height))
+        };
+        Goal::goto([point[0], point[1], z], now)
     }
 
     /// The goal on the way to `dest` (moving at `vel`), arriving at the hover height: straight
@@ -1007,15 +1003,7 @@ impl Mission {
         let margin = self.cfg.land_before_end.min(0.1 * self.field.game_length);
         let end_soon = t >= self.field.game_length - margin;
         let mut goal: Option<Goal> = None;
-        let hold = |pos: [f64; 3]| Goal {
-            action: action::GOTO,
-            target: u32::MAX,
-            position: pos,
-            velocity: [0.0; 3],
-            at_ns: 0,
-            value: f64::NAN,
-            success: f64::NAN,
-        };
+        let hold = |pos: [f64; 3]| Goal::goto(pos, 0);
         if end_soon && matches!(self.phase, Phase::Takeoff | Phase::Herd(_)) {
             let point = self.landing_point(now);
             self.set_phase(Phase::LandTransit { point });
@@ -1507,15 +1495,7 @@ impl Mission {
                 if self.height() > cfg.hover_height - 0.3 {
                     self.set_phase(Phase::Herd(Herd::Select));
                 }
-                Some(Goal {
-                    action: action::GOTO,
-                    target: u32::MAX,
-                    position: [land[0], land[1], z_hover],
-                    velocity: [0.0; 3],
-                    at_ns: now,
-                    value: f64::NAN,
-                    success: f64::NAN,
-                })
+                Some(Goal::goto([land[0], land[1], z_hover], now))
             }
         }
     }
