@@ -727,6 +727,39 @@ impl Mission {
         found
     }
 
+    /// The target being worked on and the choice flown, under the id of the track that now
+    /// holds it: a target whose track lost its id (a new identity; 24-48 a game at the detector
+    /// level) is the nearest track within 1 m of where it was last seen (`find_target`), so the
+    /// planner's commitment to it and to its maneuver hold (they are keyed on the id).
+    fn reassociate(
+        &mut self,
+        now: u64,
+        target: Option<u32>,
+        choice: Choice,
+    ) -> (Option<u32>, Choice) {
+        let Some(id) = target else {
+            return (target, choice);
+        };
+        let Some(sit) = self.situation(now, target) else {
+            return (target, choice);
+        };
+        if sit.targets.iter().any(|t| t.id == id) {
+            return (target, choice);
+        }
+        let Some(tg) = self.find_target(&sit, id) else {
+            return (target, choice);
+        };
+        let action = match choice.action {
+            Action::Touch { count, .. } => Action::Touch {
+                target: tg.id,
+                count,
+            },
+            Action::Block { .. } => Action::Block { target: tg.id },
+            a => a,
+        };
+        (Some(tg.id), Choice { action, ..choice })
+    }
+
     fn target_velocity(&self, tg: &Target) -> [f64; 2] {
         if tg.spin_remaining > 0.0 {
             return [0.0; 2];
@@ -1179,6 +1212,7 @@ impl Mission {
             } => {
                 // Replan at the period.
                 if now >= planned_ns + (cfg.replan_period * 1e9) as u64 {
+                    let (target, choice) = self.reassociate(now, target, choice);
                     let c = self.choose(now, target, Some(choice))?;
                     let nt = match c.action {
                         Action::Touch { target, .. } | Action::Block { target } => Some(target),

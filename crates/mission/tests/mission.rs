@@ -730,3 +730,52 @@ fn no_touch_descends_on_a_target_with_another_robot_beside_it() {
         m.report()
     );
 }
+
+#[test]
+fn a_target_whose_track_takes_a_new_id_stays_the_one_worked_on() {
+    // A target (id 7) is chosen; then its track comes back as id 9 at the same place (the
+    // tracker gave it a new identity) and a second target (id 8) appears, nearer the drone. The
+    // planner's commitment is keyed on the id: carried over to id 9 the drone keeps to it.
+    // The vehicle hovers where it is, so the transit is replanned every second.
+    let mut m = airborne();
+    let home = 0.15f32;
+    let mut t = 900 * MS;
+    let pos = [1.0f32, 1.0, home + 2.9];
+    let mut first = None;
+    let mut last = None;
+    for _ in 0..400 {
+        t += 20 * MS;
+        let mut tr = one_target(t, [12.0, 12.0], std::f32::consts::PI);
+        if first.is_some() {
+            tr.tracks[0].id = 9;
+            tr.tracks[1] = RobotTrack {
+                id: 8,
+                position: [6.0, 7.0],
+                ..tr.tracks[0]
+            };
+            tr.count = 2;
+        }
+        m.on_tracks(&tr);
+        m.on_local(&local(t, pos));
+        m.on_range(&Range {
+            header: Header {
+                stamp_ns: t,
+                ..Default::default()
+            },
+            distance: pos[2] - home,
+            ..Default::default()
+        });
+        if let Some(d) = m.tick(t).decision
+            && matches!(d.action, action::TOUCH | action::BLOCK)
+        {
+            if first.is_none() {
+                assert_eq!(d.target_id, 7, "{d:?}");
+                first = Some(t);
+            } else if t > first.unwrap() + 3_000 * MS {
+                last = Some(d.target_id);
+            }
+        }
+    }
+    assert!(first.is_some(), "no target chosen: {:?}", m.report());
+    assert_eq!(last, Some(9), "the drone went for another target");
+}
