@@ -31,6 +31,18 @@ fn local(t: u64, p: [f32; 3]) -> VehicleLocalPosition {
     }
 }
 
+/// A rangefinder reading of `distance` `[m]` at `t` `[ns]`.
+fn range(t: u64, distance: f32) -> Range {
+    Range {
+        header: Header {
+            stamp_ns: t,
+            ..Default::default()
+        },
+        distance,
+        ..Default::default()
+    }
+}
+
 fn ack(id: u32, command: u16, result: u8) -> VehicleCommandAck {
     VehicleCommandAck {
         command,
@@ -177,6 +189,18 @@ fn one_target(t: u64, p: [f32; 2], heading: f32) -> Tracks {
     )
 }
 
+/// `tr` with a second target like its first, as track `id` at `position` `[m]`.
+fn and_another(mut tr: Tracks, id: u32, position: [f32; 2]) -> Tracks {
+    let k = tr.count as usize;
+    tr.tracks[k] = RobotTrack {
+        id,
+        position,
+        ..tr.tracks[0]
+    };
+    tr.count += 1;
+    tr
+}
+
 #[test]
 fn a_short_rangefinder_reading_on_a_plate_is_a_top_touch_reported_once() {
     // A target heading west (two touches turn it north; a block would send it east) reported
@@ -198,14 +222,7 @@ fn a_short_rangefinder_reading_on_a_plate_is_a_top_touch_reported_once() {
         l.velocity = vel;
         m.on_local(&l);
         let on_plate = (pos[2] - home - 0.10).abs() < 0.02 && (pos[0] - 10.0).abs() < 0.2;
-        m.on_range(&Range {
-            header: Header {
-                stamp_ns: t,
-                ..Default::default()
-            },
-            distance: if on_plate { f32::NAN } else { pos[2] - home },
-            ..Default::default()
-        });
+        m.on_range(&range(t, if on_plate { f32::NAN } else { pos[2] - home }));
         let o = m.tick(t);
         if let Some(x) = o.maneuver {
             assert_eq!(x.kind, maneuver_kind::TOP_TOUCH);
@@ -685,25 +702,16 @@ fn no_touch_descends_on_a_target_with_another_robot_beside_it() {
     let mut lowest_over = f32::INFINITY;
     for _ in 0..2000 {
         t += 20 * MS;
-        let mut tr = one_target(t, [10.0, 12.0], std::f32::consts::PI);
-        tr.tracks[1] = RobotTrack {
-            id: 8,
-            position: [10.0, 12.7],
-            ..tr.tracks[0]
-        };
-        tr.count = 2;
+        let tr = and_another(
+            one_target(t, [10.0, 12.0], std::f32::consts::PI),
+            8,
+            [10.0, 12.7],
+        );
         m.on_tracks(&tr);
         let mut l = local(t, pos);
         l.velocity = vel;
         m.on_local(&l);
-        m.on_range(&Range {
-            header: Header {
-                stamp_ns: t,
-                ..Default::default()
-            },
-            distance: pos[2] - home,
-            ..Default::default()
-        });
+        m.on_range(&range(t, pos[2] - home));
         let o = m.tick(t);
         if let Some(x) = o.maneuver {
             assert_ne!(x.kind, maneuver_kind::TOP_TOUCH, "{x:?}");
@@ -748,23 +756,11 @@ fn a_target_whose_track_takes_a_new_id_stays_the_one_worked_on() {
         let mut tr = one_target(t, [12.0, 12.0], std::f32::consts::PI);
         if first.is_some() {
             tr.tracks[0].id = 9;
-            tr.tracks[1] = RobotTrack {
-                id: 8,
-                position: [6.0, 7.0],
-                ..tr.tracks[0]
-            };
-            tr.count = 2;
+            tr = and_another(tr, 8, [6.0, 7.0]);
         }
         m.on_tracks(&tr);
         m.on_local(&local(t, pos));
-        m.on_range(&Range {
-            header: Header {
-                stamp_ns: t,
-                ..Default::default()
-            },
-            distance: pos[2] - home,
-            ..Default::default()
-        });
+        m.on_range(&range(t, pos[2] - home));
         if let Some(d) = m.tick(t).decision
             && matches!(d.action, action::TOUCH | action::BLOCK)
         {
