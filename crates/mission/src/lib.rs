@@ -220,9 +220,46 @@ pub struct MissionReport {
     pub rearms: u32,
     /// Choices by kind: touch, block, revisit, search, wait `[-]`.
     pub choices: [u32; 5],
+    /// Mission ticks flying a top touch, by what held the descent back (the first gate
+    /// that failed, in [`TOUCH_HOLDS`]'s order), the last entry the ticks it began `[-]`.
+    pub touch_holds: [u32; TOUCH_HOLDS.len()],
+    /// Top-touch descents by how they ended, in [`TOUCH_ENDS`]'s order `[-]`.
+    pub touch_ends: [u32; TOUCH_ENDS.len()],
     /// Time the mission ended `[s]`.
     pub finished_at: Option<f64>,
 }
+
+/// What holds a top touch's descent back, in the order the gates are checked (the names of
+/// [`MissionReport::touch_holds`]' entries): not yet within `arrival_radius` of the target,
+/// moving relative to it, off the hover height, the target spinning, its timer reversal due
+/// within the touch timeout, an obstacle near, another robot below the drone, another robot
+/// beside the target over the descent and climb; `descend` the ticks the descent began.
+pub const TOUCH_HOLDS: [&str; 9] = [
+    "far",
+    "moving",
+    "height",
+    "spinning",
+    "reversal",
+    "obstacle",
+    "robot_below",
+    "robot_beside",
+    "descend",
+];
+
+/// How a top touch's descent ends (the names of [`MissionReport::touch_ends`]' entries): on
+/// the plate (a touch), given up for another robot near, the timeout, the floor reached, the
+/// target more than 0.45 m off, an obstacle near, the target's track gone, or abandoned by the
+/// obstacle keep-clear.
+pub const TOUCH_ENDS: [&str; 8] = [
+    "touched",
+    "robot_near",
+    "timeout",
+    "floor",
+    "lost_target",
+    "obstacle",
+    "track_gone",
+    "keep_clear",
+];
 
 #[derive(Debug, Clone, PartialEq)]
 enum Herd {
@@ -444,6 +481,39 @@ fn without(sit: &Situation, id: u32) -> Situation {
         targets: sit.targets.iter().filter(|o| o.id != id).cloned().collect(),
         ..sit.clone()
     }
+}
+
+/// How long a drone at `vel` `[m/s]` takes to stop, at 2.5 m/s², at most 2 s `[s]`.
+fn stop_time(vel: [f64; 2]) -> f64 {
+    (vel[0].hypot(vel[1]) / 2.5).min(2.0)
+}
+
+/// The nearest obstacle that comes within `c` `[m]` (plus its margin) of a drone at `here`
+/// `[m]` moving at `vel` `[m/s]` until `stop` `[s]`, over the next `steps` quarter seconds
+/// (each obstacle at its own velocity): its distance less its margin `[m]`, its position and
+/// its margin. What [`Mission::keep_clear`] escapes from.
+fn threat(
+    sit: &Situation,
+    here: [f64; 2],
+    vel: [f64; 2],
+    stop: f64,
+    steps: usize,
+    c: f64,
+) -> Option<(f64, [f64; 2], f64)> {
+    sit.obstacles
+        .iter()
+        .map(|o| {
+            let d = (0..=steps)
+                .map(|k| {
+                    let tau = k as f64 * 0.25;
+                    let dt = tau.min(stop);
+                    hyp(o.at(tau), [here[0] + vel[0] * dt, here[1] + vel[1] * dt])
+                })
+                .fold(f64::INFINITY, f64::min);
+            (d - o.margin, o.position, o.margin)
+        })
+        .filter(|(d, _, _)| *d < c)
+        .min_by(|a, b| a.0.total_cmp(&b.0))
 }
 
 fn hyp(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -803,22 +873,8 @@ impl Mission {
         let z_cruise = self.z_of(self.cfg.cruise_height);
         // Both move: the obstacle at its velocity for 2 s, the drone at its own until it can
         // have stopped (2.5 m/s², at most 2 s).
-        let stop = (vel[0].hypot(vel[1]) / 2.5).min(2.0);
-        let threat = sit
-            .obstacles
-            .iter()
-            .map(|o| {
-                let d = (0..=8)
-                    .map(|k| {
-                        let tau = k as f64 * 0.25;
-                        let dt = tau.min(stop);
-                        hyp(o.at(tau), [here[0] + vel[0] * dt, here[1] + vel[1] * dt])
-                    })
-                    .fold(f64::INFINITY, f64::min);
-                (d - o.margin, o.position, o.margin)
-            })
-            .filter(|(d, _, _)| *d < c)
-            .min_by(|a, b| a.0.total_cmp(&b.0));
+        let stop = stop_time(vel);
+        let threat = threat(&sit, here, vel, stop, 8, c);
         let Some((d, at, margin)) = threat else {
             self.clear_high = false;
             self.escape_radius = None;
@@ -834,6 +890,9 @@ impl Mission {
             self.phase,
             Phase::Herd(Herd::Descend { .. } | Herd::BlockDescend { .. } | Herd::BlockWait { .. })
         ) {
+            if matches!(self.phase, Phase::Herd(Herd::Descend { .. })) {
+                self.report.touch_ends[7] += 1;
+            }
             tracing::debug!(
                 t = format!("{:.2}", self.now_s),
                 d,
@@ -1254,15 +1313,27 @@ impl Mission {
                         let side = mdp::corner_reach(pc) + 0.1;
                         // The descent and the climb after the touch.
                         let descent_window = pc.touch_descent_time + pc.touch_climb_time;
-                        if over < cfg.arrival_radius
-                            && rel < 0.3
-                            && (p[2] - z_hover).abs() < 0.25
-                            && tg.spin_remaining <= 0.0
-                            && to_rev > cfg.touch_timeout.min(2.5)
-                            && !self.obstacle_near(&sit, tg.position, pc.clearance)
-                            && !self.robot_below(&others, here, now, 0.3, side)
-                            && !self.robot_beside(&sit, &tg, descent_window)
-                        {
+                        let hold = if over >= cfg.arrival_radius {
+                            0
+                        } else if rel >= 0.3 {
+                            1
+                        } else if (p[2] - z_hover).abs() >= 0.25 {
+                            2
+                        } else if tg.spin_remaining > 0.0 {
+                            3
+                        } else if to_rev <= cfg.touch_timeout.min(2.5) {
+                            4
+                        } else if self.obstacle_near(&sit, tg.position, pc.clearance) {
+                            5
+                        } else if self.robot_below(&others, here, now, 0.3, side) {
+                            6
+                        } else if self.robot_beside(&sit, &tg, descent_window) {
+                            7
+                        } else {
+                            8
+                        };
+                        self.report.touch_holds[hold] += 1;
+                        if hold == 8 {
                             self.set_phase(Phase::Herd(Herd::Descend {
                                 target: tg.id,
                                 since: now,
@@ -1347,6 +1418,7 @@ impl Mission {
             Herd::Descend { target, since, z0 } => {
                 let sit = self.situation(now, Some(target))?;
                 let Some(tg) = self.find_target(&sit, target) else {
+                    self.report.touch_ends[6] += 1;
                     self.set_phase(Phase::Herd(Herd::Climb { target }));
                     return None;
                 };
@@ -1360,6 +1432,7 @@ impl Mission {
                     short && (cfg.plate_height[0]..=cfg.plate_height[1]).contains(&height);
                 if on_plate {
                     self.report.touches += 1;
+                    self.report.touch_ends[0] += 1;
                     out.maneuver = Some(Maneuver {
                         header: Header {
                             stamp_ns: now,
@@ -1378,19 +1451,20 @@ impl Mission {
                 let others = without(&sit, tg.id);
                 let side = mdp::corner_reach(&cfg.planner) + 0.1;
                 let why = if self.robot_below(&others, here, now, 0.3, side) {
-                    Some("another robot near")
+                    Some((1, "another robot near"))
                 } else if elapsed > cfg.touch_timeout {
-                    Some("timeout")
+                    Some((2, "timeout"))
                 } else if height < cfg.plate_height[0] * 0.5 {
-                    Some("reached the floor")
+                    Some((3, "reached the floor"))
                 } else if hyp(here, tg.position) > 0.45 {
-                    Some("lost the target")
+                    Some((4, "lost the target"))
                 } else if self.obstacle_near(&sit, here, cfg.planner.clearance * 0.8) {
-                    Some("obstacle")
+                    Some((5, "obstacle"))
                 } else {
                     None
                 };
-                if let Some(why) = why {
+                if let Some((k, why)) = why {
+                    self.report.touch_ends[k] += 1;
                     tracing::debug!(t = format!("{t:.2}"), why, "touch missed");
                     self.report.touch_misses += 1;
                     self.set_phase(Phase::Herd(Herd::Climb { target }));

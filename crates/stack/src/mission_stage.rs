@@ -53,6 +53,16 @@ pub fn report_json(r: &MissionReport) -> serde_json::Value {
             "touch": r.choices[0], "block": r.choices[1], "revisit": r.choices[2],
             "search": r.choices[3], "wait": r.choices[4],
         },
+        "touch_holds": mission::TOUCH_HOLDS
+            .iter()
+            .zip(r.touch_holds)
+            .map(|(k, n)| ((*k).to_string(), serde_json::Value::from(n)))
+            .collect::<serde_json::Map<_, _>>(),
+        "touch_ends": mission::TOUCH_ENDS
+            .iter()
+            .zip(r.touch_ends)
+            .map(|(k, n)| ((*k).to_string(), serde_json::Value::from(n)))
+            .collect::<serde_json::Map<_, _>>(),
         "finished_at_s": r.finished_at,
     })
 }
