@@ -86,6 +86,7 @@ pub fn report_json(r: &StreamReport) -> serde_json::Value {
         "braking_plans": r.braking_plans,
         "detours_avoided": r.detours_avoided,
         "vertical_boxed": r.vertical_boxed,
+        "area_boxed": r.area_boxed,
         "retried_plans": r.retried_plans,
         "last_error": r.last_error,
         "planned_seconds": r.planned_seconds,

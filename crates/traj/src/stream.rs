@@ -80,6 +80,9 @@ pub struct StreamReport {
     /// Braking plans flown first because the plan to the goal sank under or rose over its
     /// vertical box (see [`vertical_box`]) `[-]`.
     pub vertical_boxed: u32,
+    /// Plans that left the area by more than [`AREA_MARGIN`], a braking plan flown first
+    /// instead `[-]`.
+    pub area_boxed: u32,
     sum_sq: f64,
 }
 
@@ -198,6 +201,30 @@ fn within_altitude_coarse(tr: &Trajectory, [lo, hi]: [f64; 2]) -> bool {
     (0..=n).all(|k| {
         let z = tr.sample(k as f64 * 0.02).position[2];
         (lo..=hi).contains(&z)
+    })
+}
+
+/// How far past the configured area (the field) a plan may go before a braking plan is flown
+/// first instead `[m]` (the autopilot's geofence is 1 m outside the field).
+pub const AREA_MARGIN: f64 = 0.5;
+
+/// Whether `tr` stays inside `area` `[x_min, y_min, x_max, y_max]` `[m]`, widened to take in
+/// the plan's start `from` `[m]`, plus [`AREA_MARGIN`] (sampled every 0.02 s). A minimum-time
+/// plan made at 5 m/s toward a goal 2 m from the north edge ran 3 m past it into the geofence,
+/// which landed the drone and ended the game (m7 sim seed 1 at the detector level, 317 s).
+fn within_area(tr: &Trajectory, from: [f64; 3], area: [f64; 4]) -> bool {
+    let lo = [
+        area[0].min(from[0]) - AREA_MARGIN,
+        area[1].min(from[1]) - AREA_MARGIN,
+    ];
+    let hi = [
+        area[2].max(from[0]) + AREA_MARGIN,
+        area[3].max(from[1]) + AREA_MARGIN,
+    ];
+    let n = (tr.duration() / 0.02).ceil() as usize;
+    (0..=n).all(|k| {
+        let q = tr.sample(k as f64 * 0.02).position;
+        (0..2).all(|i| (lo[i]..=hi[i]).contains(&q[i]))
     })
 }
 
@@ -443,6 +470,7 @@ impl Streamer {
         // `INTERIM_RETRY` while braking).
         let band = vertical_box(p, v, goal, self.cfg.altitude);
         let mut dipping = None;
+        let mut leaving = false;
         if let Ok(r) = &result
             && !within_altitude_coarse(&r.trajectory, band)
         {
@@ -452,6 +480,15 @@ impl Streamer {
                 band[0], band[1]
             ));
             dipping = std::mem::replace(&mut result, Err(e)).ok();
+        } else if let (Ok(r), Some(area)) = (&result, self.cfg.area)
+            && !within_area(&r.trajectory, p, area)
+        {
+            tracing::debug!("traj: the plan left the area {area:?}; braking first");
+            let e = crate::PlanError::Infeasible(format!(
+                "the plan leaves the area {area:?} by more than {AREA_MARGIN} m"
+            ));
+            dipping = std::mem::replace(&mut result, Err(e)).ok();
+            leaving = true;
         }
         let mut interim = false;
         if let Err(e) = &result
@@ -478,6 +515,7 @@ impl Streamer {
             }
         }
         match (&result, dipping) {
+            (Ok(_), Some(_)) if leaving => self.report.area_boxed += 1,
             (Ok(_), Some(_)) => self.report.vertical_boxed += 1,
             (Err(_), Some(d)) => result = Ok(d),
             _ => {}
@@ -790,6 +828,81 @@ mod tests {
             "{arrived} s against {}",
             direct.total_time
         );
+    }
+
+    #[test]
+    fn a_plan_that_would_run_past_the_field_edge_brakes_first() {
+        // m7 sim seed 1 at the detector level, 316.71 s: north at 5.0 m/s at the cruise height,
+        // still accelerating (a plan to a wait point that started with the acceleration
+        // carried over), when a block's landing point 1.1 m from the north edge, low, became
+        // the goal. The plan from that state ran 2 m past the edge and the autopilot's
+        // geofence (1 m out) landed the drone, ending the game.
+        let cfg = config([2.0, 14.0], Some(4.0));
+        let model = Model::new(&Vehicle::m7()).unwrap();
+        let (p, v) = ([14.136, 15.435, 3.081], [1.172, 5.006, 0.004]);
+        let (a, j) = ([0.492, 0.912, 0.020], [-1.253, -3.332, 0.015]);
+        let goal = [14.96, 18.94, 0.95];
+        let opts = MinTimeOptions {
+            force_limits: Some(cfg.force_limits),
+            max_horizontal_accel: cfg.max_horizontal_accel,
+            ..MinTimeOptions::default()
+        };
+        let from = |to: [f64; 3]| {
+            let mut problem = Problem::rest_to_rest(&[p, to]);
+            problem.start.velocity = Some(v);
+            problem.start.acceleration = Some(a);
+            problem.start.jerk = Some(j);
+            plan_min_time(&problem, &model, &opts).unwrap()
+        };
+        let north = |tr: &Trajectory| {
+            (0..=(tr.duration() / 0.01) as usize)
+                .map(|k| tr.sample(k as f64 * 0.01).position[1])
+                .fold(f64::MIN, f64::max)
+        };
+        // The reference: the plan to the goal from that state runs past the geofence.
+        let direct = from(goal).trajectory;
+        assert!(north(&direct) > 21.0, "{}", north(&direct));
+        // The streamer flying a plan that is in that state now (to the earlier, high goal).
+        let mut s = Streamer::new(model.clone(), cfg);
+        let t0 = 1_000_000_000u64;
+        let mut l = local(p.map(|x| x as f32), t0);
+        l.velocity = v.map(|x| x as f32);
+        s.on_local(&l);
+        let high = [14.89, 18.72, 3.05];
+        s.on_decision(&goto(high.map(|x| x as f32)));
+        s.tick(t0);
+        let active = s.plan.as_mut().expect("a plan to the high goal");
+        active.trajectory = from(high).trajectory;
+        active.start_ns = t0;
+        s.on_decision(&goto(goal.map(|x| x as f32)));
+        let (mut t, mut far, mut last) = (t0 + 20_000_000, f32::MIN, None);
+        while t < t0 + 12_000_000_000 {
+            let (sp, _) = s.tick(t);
+            let sp = sp.expect("a setpoint every tick");
+            far = far.max(sp.position[1]);
+            last = Some(sp.position);
+            t += 20_000_000;
+            let mut l = local(sp.position, t);
+            l.velocity = sp.velocity;
+            s.on_local(&l);
+        }
+        let r = s.report();
+        assert!(r.area_boxed >= 1 && r.braking_plans >= 1, "{r:?}");
+        // Braked at 2.5 m/s² from 5.1 m/s: 0.6 m short of the direct plan's overshoot (the
+        // setpoints, not the vehicle, which lags them: in the game it stayed inside the
+        // geofence and played on). A harder braking plan (3.5 m/s² to a nearer stop) ran
+        // farther, 22.0 m: the planner cannot stop at the nearer point from the carried jerk.
+        assert!(
+            f64::from(far) < north(&direct) - 0.5,
+            "{far} m north (the direct plan {} m)",
+            north(&direct)
+        );
+        let last = last.unwrap();
+        let off = (0..3)
+            .map(|i| (last[i] - goal[i] as f32).powi(2))
+            .sum::<f32>()
+            .sqrt();
+        assert!(off < 0.05, "ended {off} m from the goal: {last:?}");
     }
 
     #[test]
