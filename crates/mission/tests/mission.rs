@@ -201,6 +201,20 @@ fn and_another(mut tr: Tracks, id: u32, position: [f32; 2]) -> Tracks {
     tr
 }
 
+/// Where a vehicle that teleports to the goal (at its stamp) is, and its velocity: at the
+/// goal's position, never under the 0.10 m plates above its resting height `home` `[m]`,
+/// moving horizontally at the goal's velocity.
+fn teleport(d: &msgs::Decision, home: f32) -> ([f32; 3], [f32; 3]) {
+    let mut pos = d.goal_position;
+    pos[2] = pos[2].max(home + 0.10);
+    let vel = if d.goal_velocity[0].is_finite() {
+        [d.goal_velocity[0], d.goal_velocity[1], 0.0]
+    } else {
+        [0.0; 3]
+    };
+    (pos, vel)
+}
+
 #[test]
 fn a_short_rangefinder_reading_on_a_plate_is_a_top_touch_reported_once() {
     // A target heading west (two touches turn it north; a block would send it east) reported
@@ -232,13 +246,7 @@ fn a_short_rangefinder_reading_on_a_plate_is_a_top_touch_reported_once() {
         }
         if let Some(d) = o.decision {
             // Go straight to the goal (at its stamp), but not through the plate.
-            pos = d.goal_position;
-            pos[2] = pos[2].max(home + 0.10);
-            vel = if d.goal_velocity[0].is_finite() {
-                [d.goal_velocity[0], d.goal_velocity[1], 0.0]
-            } else {
-                [0.0; 3]
-            };
+            (pos, vel) = teleport(&d, home);
         }
     }
     assert!(touched.is_some(), "no touch sensed: {:?}", m.report());
@@ -717,13 +725,7 @@ fn no_touch_descends_on_a_target_with_another_robot_beside_it() {
             assert_ne!(x.kind, maneuver_kind::TOP_TOUCH, "{x:?}");
         }
         if let Some(d) = o.decision {
-            pos = d.goal_position;
-            pos[2] = pos[2].max(home + 0.10);
-            vel = if d.goal_velocity[0].is_finite() {
-                [d.goal_velocity[0], d.goal_velocity[1], 0.0]
-            } else {
-                [0.0; 3]
-            };
+            (pos, vel) = teleport(&d, home);
         }
         let near = [[10.0f32, 12.0], [10.0, 12.7]]
             .iter()
