@@ -279,10 +279,10 @@ pub const MAX_CLEARANCE_MARGIN: f64 = 2.0;
 const ARC_POINTS: usize = 24;
 
 /// Where else on its circle (about `centre`, nominal `radius`, world ENU `[m]`) obstacle `o`
-/// may be: points every metre (or the arc over [`ARC_POINTS`]) of the arc from `arc_sigmas`
-/// σ of its angle ahead of its mean (clockwise, the way it drives) to as many σ plus the
-/// stop lag behind it, each a keep-clear obstacle moving along the circle with it, with a
-/// margin of half the spacing. Empty when the arc is under a metre (a track seen just now),
+/// may be: the arc from `arc_sigmas` σ of its angle ahead of its mean (clockwise, the way it
+/// drives) to as many σ plus the stop lag behind it, cut into pieces of at most a metre (at
+/// most [`ARC_POINTS`] of them), a keep-clear obstacle at the middle of each moving along the
+/// circle with it, with a margin of half a piece. Empty when the arc is under a metre (a track seen just now),
 /// with `arc_sigmas` 0, or for an obstacle not on a circle about `centre`.
 ///
 /// Why: a track unseen for a minute was 6–7 m off at a σ of 2 m (the obstacles stop while
@@ -328,13 +328,19 @@ pub fn plausible_arc(
     if !(length >= 1.0) {
         return Vec::new();
     }
+    // One point at the middle of each of n equal pieces of the arc, its margin half a
+    // piece: the points' discs cover the arc and end where it ends. (Points at the arc's
+    // ends with margins of half their spacing reached half a spacing past each end: a track
+    // unseen for 1–3 s, its arc 1–1.6 m long in two points, was kept clear of to 4 σ along
+    // its circle, and its 0.5–0.8 m margins ended 8 of 11 touch descents abandoned in
+    // detector-level seeds 1–4 with the nearest pole 1.65–3.5 m off.)
     let n = (length.ceil() as usize).clamp(2, ARC_POINTS);
-    let step = span / (n - 1) as f64;
+    let step = span / n as f64;
     let speed = o.velocity[0].hypot(o.velocity[1]);
     (0..n)
         .map(|k| {
             // From ahead (clockwise, smaller angles) to behind.
-            let a = theta - ahead + step * k as f64;
+            let a = theta - ahead + step * (k as f64 + 0.5);
             let heading = a - std::f64::consts::FRAC_PI_2;
             Obstacle {
                 position: [centre[0] + r * a.cos(), centre[1] + r * a.sin()],

@@ -380,7 +380,8 @@ fn an_obstacle_unseen_is_kept_clear_of_along_its_plausible_arc() {
     assert!(plausible_arc(&c, &at(0.3, 0.01, 0.0), centre, 5.0).is_empty());
     // σ 0.3 rad, 20 s unseen: from 2σ ahead (clockwise) to 2σ plus the 3 m stop lag behind,
     // on the circle (the mean of a spread angle lies inside it: exp(−σ²/2) of the radius),
-    // each point driving clockwise with it, spaced at most twice its margin.
+    // each point driving clockwise with it, spaced at most twice its margin, the end points'
+    // discs ending where the arc ends.
     let sa: f64 = 0.3;
     let shrunk = 5.0 * (-0.5 * sa * sa).exp();
     let mut o = at(0.0, sa, 20.0);
@@ -390,15 +391,27 @@ fn an_obstacle_unseen_is_kept_clear_of_along_its_plausible_arc() {
     let ang = |p: [f64; 2]| (p[1] - 10.0).atan2(p[0] - 10.0);
     assert!(pts.len() >= 9, "{}", pts.len());
     assert!(
-        (ang(pts[0].position) + 2.0 * sa).abs() < 1e-9,
+        (ang(pts[0].position) - pts[0].margin / r + 2.0 * sa).abs() < 1e-9,
         "{:?}",
         pts[0]
     );
     let last = pts.last().unwrap();
     assert!(
-        (ang(last.position) - (2.0 * sa + c.stop_lag / r)).abs() < 1e-9,
+        (ang(last.position) + last.margin / r - (2.0 * sa + c.stop_lag / r)).abs() < 1e-9,
         "{last:?}"
     );
+    // A track unseen a moment (an arc just over a metre): two points, and nothing kept clear
+    // of beyond 2 σ along the circle (their discs reached 4 σ when they sat at the ends).
+    let no_lag = PlannerConfig {
+        stop_lag: 0.0,
+        ..c.clone()
+    };
+    let short = plausible_arc(&no_lag, &at(0.0, 0.06, 1.5), centre, 5.0);
+    assert_eq!(short.len(), 2, "{short:?}");
+    for p in &short {
+        let reach = ang(p.position).abs() + p.margin / r;
+        assert!(reach <= 2.0 * 0.06 + 1e-9, "{reach} rad: {p:?}");
+    }
     for w in pts.windows(2) {
         let gap = (w[0].position[0] - w[1].position[0]).hypot(w[0].position[1] - w[1].position[1]);
         assert!(gap <= 2.0 * w[0].margin + 1e-9, "{gap} vs {}", w[0].margin);
