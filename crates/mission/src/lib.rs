@@ -261,6 +261,20 @@ pub const TOUCH_ENDS: [&str; 8] = [
     "keep_clear",
 ];
 
+/// Index of [`TOUCH_HOLDS`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Hold {
+    Far,
+    Moving,
+    Height,
+    Spinning,
+    Reversal,
+    Obstacle,
+    RobotBelow,
+    RobotBeside,
+    Descend,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 enum Herd {
     Select,
@@ -361,6 +375,9 @@ pub struct Mission {
     phase: Phase,
     status: Option<VehicleStatus>,
     local: Option<VehicleLocalPosition>,
+    /// Horizontal acceleration from the estimate's velocity (differenced, each sample at most
+    /// 10 m/s², low-passed over 0.05 s), world ENU `[m/s^2]`.
+    accel: [f64; 2],
     tracks: Option<Tracks>,
     range: Option<(u64, f32)>,
     imu: Option<Imu>,
@@ -483,32 +500,75 @@ fn without(sit: &Situation, id: u32) -> Situation {
     }
 }
 
-/// How long a drone at `vel` `[m/s]` takes to stop, at 2.5 m/s², at most 2 s `[s]`.
-fn stop_time(vel: [f64; 2]) -> f64 {
-    (vel[0].hypot(vel[1]) / 2.5).min(2.0)
+/// The horizontal deceleration a stop is assumed to reach `[m/s^2]`.
+const STOP_BRAKE: f64 = 2.5;
+/// How fast a stop's horizontal acceleration is assumed to change `[m/s^3]`: `traj`'s plans
+/// are jerk-limited, and from 3.7 m/s² toward a pole the escape's plans took 0.38 s to stop
+/// accelerating and 0.4 s more to brake at 2.5 m/s² (detector level, seed 137, 559 s).
+const STOP_JERK: f64 = 7.0;
+
+/// The step of [`stop_path`]'s positions `[s]`: fine enough that a drone at 5 m/s cannot pass
+/// a pole between two of them unseen.
+const STOP_PATH_STEP: f64 = 0.05;
+
+/// Where a drone at `here` `[m]` moving at `vel` `[m/s]` and accelerating at `acc` `[m/s^2]`
+/// (world ENU, horizontal) is at every [`STOP_PATH_STEP`] from now for `steps` steps if it
+/// starts stopping now: its acceleration turns, at [`STOP_JERK`], to a braking of
+/// [`STOP_BRAKE`] against its velocity until it stands `[m]`.
+fn stop_path(here: [f64; 2], vel: [f64; 2], acc: [f64; 2], steps: usize) -> Vec<[f64; 2]> {
+    const DT: f64 = 0.01;
+    let (mut p, mut v, mut a) = (here, vel, acc);
+    let mut out = Vec::with_capacity(steps + 1);
+    out.push(p);
+    for _ in 0..steps {
+        for _ in 0..5 {
+            let s = v[0].hypot(v[1]);
+            if s <= STOP_BRAKE * DT && a[0] * v[0] + a[1] * v[1] <= 0.0 {
+                v = [0.0; 2];
+                a = [0.0; 2];
+                continue;
+            }
+            let want = [-STOP_BRAKE * v[0] / s, -STOP_BRAKE * v[1] / s];
+            let da = [want[0] - a[0], want[1] - a[1]];
+            let n = da[0].hypot(da[1]);
+            let k = if n > STOP_JERK * DT {
+                STOP_JERK * DT / n
+            } else {
+                1.0
+            };
+            a = [a[0] + da[0] * k, a[1] + da[1] * k];
+            p = [
+                p[0] + (v[0] + 0.5 * a[0] * DT) * DT,
+                p[1] + (v[1] + 0.5 * a[1] * DT) * DT,
+            ];
+            v = [v[0] + a[0] * DT, v[1] + a[1] * DT];
+        }
+        out.push(p);
+    }
+    out
 }
 
-/// The nearest obstacle that comes within `c` `[m]` (plus its margin) of a drone at `here`
-/// `[m]` moving at `vel` `[m/s]` until `stop` `[s]`, over the next `steps` quarter seconds
-/// (each obstacle at its own velocity): its distance less its margin `[m]`, its position and
-/// its margin. What [`Mission::keep_clear`] escapes from.
-fn threat(
-    sit: &Situation,
-    here: [f64; 2],
-    vel: [f64; 2],
-    stop: f64,
-    steps: usize,
-    c: f64,
-) -> Option<(f64, [f64; 2], f64)> {
+/// The nearest obstacle that comes within `c` `[m]` (plus its margin) of a drone on `path`
+/// (its positions every [`STOP_PATH_STEP`] from now, [`stop_path`]; each obstacle at its own
+/// velocity): its distance less its margin `[m]`, its position and its margin. What
+/// [`Mission::keep_clear`] escapes from.
+fn threat(sit: &Situation, path: &[[f64; 2]], c: f64) -> Option<(f64, [f64; 2], f64)> {
+    let start = path.first().copied().unwrap_or_default();
+    let reach = path.iter().map(|q| hyp(*q, start)).fold(0.0, f64::max);
+    let horizon = path.len().saturating_sub(1) as f64 * STOP_PATH_STEP;
     sit.obstacles
         .iter()
+        // Those that cannot come within `c` whatever the path does left out first (the same
+        // answer with less work: with the plausible arcs a situation can hold ~100).
+        .filter(|o| {
+            let drives = o.velocity[0].hypot(o.velocity[1]) * horizon;
+            hyp(o.position, start) - o.margin - reach - drives < c + 0.01
+        })
         .map(|o| {
-            let d = (0..=steps)
-                .map(|k| {
-                    let tau = k as f64 * 0.25;
-                    let dt = tau.min(stop);
-                    hyp(o.at(tau), [here[0] + vel[0] * dt, here[1] + vel[1] * dt])
-                })
+            let d = path
+                .iter()
+                .enumerate()
+                .map(|(k, q)| hyp(o.at(k as f64 * STOP_PATH_STEP), *q))
                 .fold(f64::INFINITY, f64::min);
             (d - o.margin, o.position, o.margin)
         })
@@ -530,6 +590,7 @@ impl Mission {
             phase: Phase::WaitLink,
             status: None,
             local: None,
+            accel: [0.0; 2],
             tracks: None,
             range: None,
             imu: None,
@@ -573,6 +634,27 @@ impl Mission {
     /// The newest autopilot estimate.
     pub fn on_local(&mut self, l: &VehicleLocalPosition) {
         if l.position.iter().chain(&l.velocity).all(|x| x.is_finite()) {
+            self.accel = match self.local {
+                Some(o) if l.header.stamp_ns > o.header.stamp_ns => {
+                    let dt = (l.header.stamp_ns - o.header.stamp_ns) as f64 * 1e-9;
+                    if dt <= 0.2 {
+                        let w = dt / (dt + 0.05);
+                        // Each sample at most 10 m/s² (twice what the autopilot commands): a
+                        // reset estimate's jump is not an acceleration.
+                        let raw = [0, 1].map(|k| f64::from(l.velocity[k] - o.velocity[k]) / dt);
+                        let n = raw[0].hypot(raw[1]);
+                        let k = if n > 10.0 { 10.0 / n } else { 1.0 };
+                        [
+                            self.accel[0] + w * (raw[0] * k - self.accel[0]),
+                            self.accel[1] + w * (raw[1] * k - self.accel[1]),
+                        ]
+                    } else {
+                        [0.0; 2]
+                    }
+                }
+                Some(o) if l.header.stamp_ns == o.header.stamp_ns => self.accel,
+                _ => [0.0; 2],
+            };
             self.local = Some(*l);
         }
     }
@@ -871,10 +953,12 @@ impl Mission {
         });
         let c = self.cfg.planner.clearance;
         let z_cruise = self.z_of(self.cfg.cruise_height);
-        // Both move: the obstacle at its velocity for 2 s, the drone at its own until it can
-        // have stopped (2.5 m/s², at most 2 s).
-        let stop = stop_time(vel);
-        let threat = threat(&sit, here, vel, stop, 8, c);
+        // Both move: the obstacle at its velocity for 2 s, the drone as it would if it began
+        // to stop now (its acceleration carries it on while the plan turns it round: from
+        // its velocity alone, a drone accelerating at 3.7 m/s² toward a pole was thought to
+        // stop 0.3 m on, and went 1.7 m into it).
+        let path = stop_path(here, vel, self.accel, 40);
+        let threat = threat(&sit, &path, c);
         let Some((d, at, margin)) = threat else {
             self.clear_high = false;
             self.escape_radius = None;
@@ -1314,26 +1398,26 @@ impl Mission {
                         // The descent and the climb after the touch.
                         let descent_window = pc.touch_descent_time + pc.touch_climb_time;
                         let hold = if over >= cfg.arrival_radius {
-                            0
+                            Hold::Far
                         } else if rel >= 0.3 {
-                            1
+                            Hold::Moving
                         } else if (p[2] - z_hover).abs() >= 0.25 {
-                            2
+                            Hold::Height
                         } else if tg.spin_remaining > 0.0 {
-                            3
+                            Hold::Spinning
                         } else if to_rev <= cfg.touch_timeout.min(2.5) {
-                            4
+                            Hold::Reversal
                         } else if self.obstacle_near(&sit, tg.position, pc.clearance) {
-                            5
+                            Hold::Obstacle
                         } else if self.robot_below(&others, here, now, 0.3, side) {
-                            6
+                            Hold::RobotBelow
                         } else if self.robot_beside(&sit, &tg, descent_window) {
-                            7
+                            Hold::RobotBeside
                         } else {
-                            8
+                            Hold::Descend
                         };
-                        self.report.touch_holds[hold] += 1;
-                        if hold == 8 {
+                        self.report.touch_holds[hold as usize] += 1;
+                        if hold == Hold::Descend {
                             self.set_phase(Phase::Herd(Herd::Descend {
                                 target: tg.id,
                                 since: now,

@@ -533,6 +533,27 @@ fn a_high_transit_climbs_where_it_began_and_crosses_once_the_climb_has_settled()
     );
 }
 
+/// Tracks at `t` `[ns]`: a target at (16, 4) m driving west and an obstacle stopped at
+/// `pole` `[m]`, both seen just now.
+fn target_and_pole(t: u64, pole: [f32; 2]) -> Tracks {
+    let mut probs = [0.0; robot_mode::COUNT];
+    probs[robot_mode::STOPPED as usize] = 1.0;
+    let mut tr = one_target(t, [16.0, 4.0], std::f32::consts::PI);
+    tr.count = 2;
+    tr.tracks[1] = RobotTrack {
+        id: 11,
+        kind: robot_kind::OBSTACLE,
+        position: pole,
+        heading: 0.0,
+        speed: 0.0,
+        covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
+        mode_probabilities: probs,
+        last_seen_ns: t,
+        ..Default::default()
+    };
+    tr
+}
+
 #[test]
 fn an_escape_from_a_pole_the_drone_closes_on_brakes_at_once_holding_the_yaw() {
     // Seeds 13 and 22 (perfect information, low transits of 6 m): a drone at the hover height
@@ -540,24 +561,7 @@ fn an_escape_from_a_pole_the_drone_closes_on_brakes_at_once_holding_the_yaw() {
     // turn): the plan went on accelerating and overshot into the pole. The escape's point is
     // now never nearer the pole than the drone already is, and it is flown holding the yaw.
     let pole = [10.0f32, 10.0];
-    let tracks = |t: u64| {
-        let mut probs = [0.0; robot_mode::COUNT];
-        probs[robot_mode::STOPPED as usize] = 1.0;
-        let mut tr = one_target(t, [16.0, 4.0], std::f32::consts::PI);
-        tr.count = 2;
-        tr.tracks[1] = RobotTrack {
-            id: 11,
-            kind: robot_kind::OBSTACLE,
-            position: pole,
-            heading: 0.0,
-            speed: 0.0,
-            covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
-            mode_probabilities: probs,
-            last_seen_ns: t,
-            ..Default::default()
-        };
-        tr
-    };
+    let tracks = |t: u64| target_and_pole(t, pole);
     let mut m = airborne();
     let cruise = 0.15 + MissionConfig::default().cruise_height as f32;
     let hover = 0.15 + MissionConfig::default().hover_height as f32;
@@ -582,6 +586,63 @@ fn an_escape_from_a_pole_the_drone_closes_on_brakes_at_once_holding_the_yaw() {
         "the escape aims {dist:.2} m from the pole, nearer than the drone's 5 m: {d:?}"
     );
     assert!(d.goal_yaw.is_nan(), "the yaw held: {d:?}");
+}
+
+#[test]
+fn a_drone_accelerating_toward_a_pole_escapes_before_its_velocity_alone_says_so() {
+    // Detector level, seed 137, 559 s: 2.5 m from a pole, moving toward it at 0.9 m/s and
+    // accelerating at 3.7 m/s², the drone was thought to stop 0.3 m on (from its velocity
+    // alone); its plans took 0.4 s to stop accelerating and it hit the pole. Here: the same
+    // drone 2 m from a stopped pole, at 0.8 m/s toward it, accelerating at 3.7 m/s² (its
+    // estimate's velocity changing so) is sent away; at a steady 0.8 m/s it is not.
+    let pole = [10.0f32, 10.0];
+    let tracks = |t: u64| target_and_pole(t, pole);
+    let cruise = 0.15 + MissionConfig::default().cruise_height as f32;
+    let hover = 0.15 + MissionConfig::default().hover_height as f32;
+    // Up at the cruise height (the take-off done), then 40 estimates 20 ms apart ending 2 m north of the pole at 0.8 m/s south; with `accel`,
+    // the last 0.2 s of them accelerating at 3.7 m/s² from 0.06 m/s.
+    let escapes = |accel: bool| -> bool {
+        let n = 40;
+        let dt = 0.02f32;
+        let v = |k: usize| -> f32 {
+            let tau = (k as f32 - n as f32) * dt;
+            if !accel {
+                -0.8
+            } else if tau <= -0.2 {
+                -0.06
+            } else {
+                -0.06 - 3.7 * (tau + 0.2)
+            }
+        };
+        let mut m = airborne();
+        let mut t = 900 * MS;
+        for _ in 0..10 {
+            t += 100 * MS;
+            m.on_tracks(&tracks(t));
+            let mut l = local(t, [10.0, 16.0, cruise]);
+            l.velocity = [0.0, v(1), 0.0];
+            m.on_local(&l);
+            m.tick(t);
+        }
+        let travel: f32 = (1..=n).map(|k| v(k) * dt).sum();
+        let mut y = 12.0 - travel;
+        let mut escaped = false;
+        for k in 1..=n {
+            t += 20 * MS;
+            y += v(k) * dt;
+            m.on_tracks(&tracks(t));
+            let mut l = local(t, [10.0, y, hover]);
+            l.velocity = [0.0, v(k), 0.0];
+            m.on_local(&l);
+            if let Some(d) = m.tick(t).decision {
+                escaped |= d.action == action::GOTO;
+            }
+        }
+        assert!((y - 12.0).abs() < 1e-3, "{y}");
+        escaped
+    };
+    assert!(escapes(true), "accelerating toward the pole: no escape");
+    assert!(!escapes(false), "a steady 0.8 m/s, 2 m off: an escape");
 }
 
 #[test]
