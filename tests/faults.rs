@@ -234,3 +234,56 @@ fn a_realtime_timer_wakes_the_stage_without_inputs() {
     // 40 at 100 Hz; a loaded 2-core machine may stretch some sleeps.
     assert!((15..=45).contains(&n), "{n} timer steps in 0.4 s");
 }
+
+/// A realtime sink that sleeps in its first step, so its input queue overflows behind it.
+struct Slow {
+    slept: bool,
+}
+impl Stage for Slow {
+    fn name(&self) -> String {
+        "slow".into()
+    }
+    fn inputs(&self) -> Vec<&'static TopicInfo> {
+        vec![IMU.info]
+    }
+    fn outputs(&self) -> Vec<&'static TopicInfo> {
+        Vec::new()
+    }
+    fn step(&mut self, _: &Inbox, _: &mut Outbox) -> Result<(), StageError> {
+        if !self.slept {
+            self.slept = true;
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        Ok(())
+    }
+    fn is_sink(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn a_realtime_stage_that_falls_behind_counts_what_its_full_queue_overwrote() {
+    let clock = Arc::new(MonotonicClock::new());
+    let mut g = Graph::new(
+        &format!("missed-rt-{}", std::process::id()),
+        Mode::Realtime,
+        clock,
+    )
+    .unwrap();
+    g.spawn(Box::new(Slow { slept: false })).unwrap();
+    let mut src = g.source("sim", &[IMU.info], &[]).unwrap();
+    // One to wake it into its sleep, then 1000 while it sleeps: more than its queue holds.
+    src.outbox().publish(IMU, &imu(0)).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    for k in 1..=1000u64 {
+        src.outbox().publish(IMU, &imu(k)).unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let reports = g.shutdown().unwrap();
+    drop(src);
+    let slow = reports.iter().find(|r| r.name == "slow").unwrap();
+    let missed = slow.missed.get("imu").copied().unwrap_or(0);
+    assert!(missed > 0, "{slow:?}");
+    assert_eq!(slow.received + missed, 1001, "{slow:?}");
+    assert_eq!(slow.to_json()["missed"]["imu"], missed);
+}

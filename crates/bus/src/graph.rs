@@ -7,6 +7,7 @@ use iceoryx2::prelude::*;
 use msgs::{FrameHeader, ImageTopic, Message, Topic, TopicInfo, TopicVisitor};
 use serde_json::Value;
 use std::any::Any;
+use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
@@ -102,18 +103,24 @@ pub struct StageReport {
     pub received: u64,
     /// Messages published.
     pub published: u64,
+    /// Messages that were published on an input but overwritten in this stage's full queue
+    /// before it took them, per topic (realtime stages and the source; from the gaps in each
+    /// publisher's `seq`). A recorder's count here is what its log lacks.
+    pub missed: BTreeMap<&'static str, u64>,
     /// The stage's own report ([`Stage::report`]).
     pub detail: Value,
 }
 
 impl StageReport {
-    /// The report as JSON (`name`, `steps`, `received`, `published`, and `detail` when set).
+    /// The report as JSON (`name`, `steps`, `received`, `published`, `missed` (per topic, the
+    /// topics that missed any), and `detail` when set).
     pub fn to_json(&self) -> Value {
         let mut v = serde_json::json!({
             "name": self.name,
             "steps": self.steps,
             "received": self.received,
             "published": self.published,
+            "missed": self.missed,
         });
         if !self.detail.is_null() {
             v["detail"] = self.detail.clone();
@@ -311,6 +318,11 @@ struct Inputs {
     index: Vec<usize>,
     /// Messages received so far on each input (lockstep bookkeeping).
     consumed: Vec<u64>,
+    /// The `seq` of the last message taken from each input (cells: a realtime stage's wait set
+    /// holds the inputs borrowed while it drains them).
+    last_seq: Vec<Cell<Option<u32>>>,
+    /// Messages each input missed: gaps in its publisher's `seq` (realtime bookkeeping).
+    missed: Vec<Cell<u64>>,
     owner: String,
 }
 
@@ -326,22 +338,47 @@ impl Inputs {
             .collect();
         Ok(Inputs {
             consumed: vec![0; subs.len()],
+            last_seq: vec![Cell::new(None); subs.len()],
+            missed: vec![Cell::new(0); subs.len()],
             subs,
             index,
             owner: owner.to_string(),
         })
     }
 
-    /// Everything waiting (realtime stages and the source; no lockstep bookkeeping).
+    /// Everything waiting (realtime stages and the source; no lockstep bookkeeping). A gap in
+    /// an input's `seq` is what its full queue overwrote: counted, and said once per input.
     fn drain(&self, inbox: &mut Inbox) -> Result<usize, BusError> {
         let mut n = 0;
-        for s in &self.subs {
+        for (i, s) in self.subs.iter().enumerate() {
             while let Some(r) = s.receive_erased()? {
+                let gap = seq_gap(self.last_seq[i].replace(Some(r.seq)), r.seq);
+                if gap > 0 {
+                    if self.missed[i].get() == 0 {
+                        tracing::warn!(
+                            stage = %self.owner,
+                            topic = s.info().name,
+                            missed = gap,
+                            "messages overwritten in a full input queue before this stage took them (counted in its report's `missed`)"
+                        );
+                    }
+                    self.missed[i].set(self.missed[i].get() + gap);
+                }
                 inbox.push(r);
                 n += 1;
             }
         }
         Ok(n)
+    }
+
+    /// The inputs that missed messages, with how many.
+    fn missed(&self) -> BTreeMap<&'static str, u64> {
+        self.subs
+            .iter()
+            .zip(&self.missed)
+            .filter(|(_, m)| m.get() > 0)
+            .map(|(s, m)| (s.info().name, m.get()))
+            .collect()
     }
 
     /// Whether any input has messages published before `snapshot` that are not consumed yet.
@@ -468,6 +505,22 @@ impl Member {
             Ok(r) => r.map_err(|e| in_stage(&self.report.name, e)),
             Err(_) => Err(StageError::Panicked(self.report.name.clone())),
         }
+    }
+}
+
+/// Messages missed between a publisher's `seq` `last` and the next one taken, `seq`: none for
+/// the first, and none when `seq` went back (a publisher that started again).
+fn seq_gap(last: Option<u32>, seq: u32) -> u64 {
+    match last {
+        Some(l) => {
+            let d = seq.wrapping_sub(l);
+            if d == 0 || d > u32::MAX / 2 {
+                0
+            } else {
+                u64::from(d - 1)
+            }
+        }
+        None => 0,
     }
 }
 
@@ -948,8 +1001,26 @@ fn run_worker(
     }
     let finish = stage.finish(&mut outbox);
     report.published = outbox.published();
+    report.missed = inputs.missed();
     report.detail = stage.report();
     result?;
     finish.map_err(|e| in_stage(&name, e))?;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::seq_gap;
+
+    #[test]
+    fn seq_gaps_count_what_was_skipped_across_the_wrap_and_not_a_restart() {
+        assert_eq!(seq_gap(None, 7), 0);
+        assert_eq!(seq_gap(Some(6), 7), 0);
+        assert_eq!(seq_gap(Some(6), 10), 3);
+        assert_eq!(seq_gap(Some(u32::MAX), 0), 0);
+        assert_eq!(seq_gap(Some(u32::MAX - 1), 1), 2);
+        // A publisher that started again.
+        assert_eq!(seq_gap(Some(500), 0), 0);
+        assert_eq!(seq_gap(Some(5), 5), 0);
+    }
 }

@@ -196,6 +196,16 @@ impl Health {
         if !due {
             return None;
         }
+        Some(self.report(now_ns))
+    }
+
+    /// A `camera_status` at `now_ns` whether or not one is due (the last one of a run, with the
+    /// final counts). Rate and latency are over the frames since the previous status.
+    pub fn final_status(&mut self, now_ns: u64) -> CameraStatus {
+        self.report(now_ns)
+    }
+
+    fn report(&mut self, now_ns: u64) -> CameraStatus {
         let span = self.last_status_ns.map_or(0, |t| now_ns.saturating_sub(t));
         let rate = if span > 0 {
             self.period_frames as f64 / (span as f64 * 1e-9)
@@ -211,7 +221,7 @@ impl Health {
         self.period_latency_ns = 0.0;
         self.last_status_ns = Some(now_ns);
         self.reported_state = Some(self.state);
-        Some(CameraStatus {
+        CameraStatus {
             header: Header {
                 stamp_ns: now_ns,
                 ..Default::default()
@@ -228,7 +238,7 @@ impl Health {
             last_frame_ns: self.last_stamp_ns,
             rate: rate as f32,
             latency: latency as f32,
-        })
+        }
     }
 }
 
@@ -325,5 +335,14 @@ mod tests {
         assert_eq!(s.frames, 30);
         assert!((s.rate - 29.0).abs() < 0.1, "{}", s.rate);
         assert!((s.latency - 0.003).abs() < 1e-6, "{}", s.latency);
+        // The run's last status, not due: its rate is over the time since the one before (it
+        // was over a second more, half the true rate, when it was forced by a later clock).
+        for k in 30..45u64 {
+            h.on_frame(Some(k), k * 33 * MS + 3 * MS, k * 33 * MS);
+        }
+        assert!(h.status(1503 * MS, 1000 * MS).is_none());
+        let s = h.final_status(1503 * MS);
+        assert_eq!((s.frames, s.header.stamp_ns), (45, 1503 * MS));
+        assert!((s.rate - 30.0).abs() < 0.1, "{}", s.rate);
     }
 }

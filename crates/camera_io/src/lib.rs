@@ -694,6 +694,11 @@ impl Source {
         self.health.status(now_ns, 1_000_000_000)
     }
 
+    /// The run's last `camera_status`, at `now_ns`, due or not.
+    pub fn final_status(&mut self, now_ns: u64) -> CameraStatus {
+        self.health.final_status(now_ns)
+    }
+
     /// The counters: frames, lost, incomplete, stalls, reconnections.
     pub fn counts(&self) -> (u64, u64, u64, u32, u32) {
         self.health.counts()

@@ -158,14 +158,8 @@ impl Stage for CameraStage {
         // A last status with the final counts.
         let t = self.clock.now_ns();
         for cam in &mut self.cameras {
-            if let Some(mut st) = cam
-                .source
-                .status(t)
-                .or_else(|| cam.source.status(t + 1_000_000_000))
-            {
-                st.header.stamp_ns = t;
-                out.publish(CAMERA_STATUS, &st)?;
-            }
+            let st = cam.source.final_status(t);
+            out.publish(CAMERA_STATUS, &st)?;
         }
         Ok(())
     }
