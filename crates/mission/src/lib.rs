@@ -1092,6 +1092,17 @@ impl Mission {
         })
     }
 
+    /// Whether a target spinning now is within the box's corner reach (plus 0.1 m) of the
+    /// drone at `at` `[m]`, or of where its velocity `v` `[m/s]` takes it in 0.3 s: a box coming
+    /// down there meets the robot's side.
+    fn robot_spinning_near(&self, sit: &Situation, at: [f64; 2], v: [f64; 3]) -> bool {
+        let r = mdp::corner_reach(&self.cfg.planner) + 0.1;
+        let ahead = [at[0] + v[0] * 0.3, at[1] + v[1] * 0.3];
+        sit.targets.iter().any(|tg| {
+            tg.spin_remaining > 0.0 && (hyp(tg.position, at) < r || hyp(tg.position, ahead) < r)
+        })
+    }
+
     /// Whether another target comes within the box's corner reach of `tg` (plus
     /// 0.1 m) along both mean paths over the next `window` `[s]`, sampled every 0.25 s: a
     /// touch's drone is low over `tg` there, and a robot beside it meets the box's side (seed
@@ -1602,9 +1613,15 @@ impl Mission {
                 let landed = self.status.is_some_and(|s| s.landed != 0) || self.height() < 0.03;
                 // A robot under the box while it comes down would be a side contact (a rules
                 // violation) or an accidental top touch: give up unless already standing.
+                // So would a robot spinning within the box's corner reach of where the drone is
+                // coming down (seed 28 at perfect information: the descent, begun at 0.87 m/s,
+                // swung back past its point and landed 0.63 m from its target in its timer
+                // reversal; now given up at 0.41 m. Seed 86's like descent lands before it
+                // comes within reach: the planner's margin, SIDE_MARGIN, is what holds that).
                 if !landed
                     && let Some(sit) = self.situation(now, Some(target))
-                    && self.robot_below(&sit, land, now, 0.6, cfg.planner.contact_distance + 0.1)
+                    && (self.robot_below(&sit, land, now, 0.6, cfg.planner.contact_distance + 0.1)
+                        || self.robot_spinning_near(&sit, here, v))
                 {
                     tracing::debug!(
                         t = format!("{t:.2}"),
@@ -1647,9 +1664,15 @@ impl Mission {
                 let settled = now.saturating_sub(since) > 300_000_000;
                 // The IMU's bump (`on_imu`), felt while standing here.
                 let jolt = settled && self.bump.felt_since(since, now);
-                let near = tg
-                    .as_ref()
-                    .is_some_and(|tg| hyp(tg.position, here) < cfg.planner.contact_distance + 0.08);
+                // Its centre at the box's face, or spinning within its corner reach: a bump at
+                // the corner turns it with no jolt the IMU feels (seed 47 at perfect information:
+                // bumped at 0.61 m, the drone waited out the timeout, and the timer reversal
+                // that followed met the box's side as it took off).
+                let near = tg.as_ref().is_some_and(|tg| {
+                    let d = hyp(tg.position, here);
+                    d < cfg.planner.contact_distance + 0.08
+                        || (tg.spin_remaining > 0.0 && d < mdp::corner_reach(&cfg.planner))
+                });
                 if jolt || near {
                     self.report.blocks += 1;
                     let tp = tg.as_ref().map_or(here, |t| t.position);

@@ -838,3 +838,103 @@ fn a_target_whose_track_takes_a_new_id_stays_the_one_worked_on() {
     assert!(first.is_some(), "no target chosen: {:?}", m.report());
     assert_eq!(last, Some(9), "the drone went for another target");
 }
+
+/// A target at `p` `[m]` heading `heading` `[rad]` in `mode`, `time_in_mode` `[s]` into it.
+fn target_in_mode(t: u64, p: [f32; 2], heading: f32, mode: u32, time_in_mode: f32) -> Tracks {
+    let mut tr = one_target(t, p, heading);
+    let mut probs = [0.0; robot_mode::COUNT];
+    probs[mode as usize] = 1.0;
+    tr.tracks[0].mode_probabilities = probs;
+    tr.tracks[0].time_in_mode = time_in_mode;
+    tr
+}
+
+/// Flies a block on a target driving south from (10, 12) at 0.33 m/s with a vehicle that
+/// teleports to the goals, until the drone stands on its landing point (or `descending`: is on
+/// its way down, held 0.3 m up). Returns the mission, the time `[ns]`, the drone's position,
+/// and the target's track position then.
+fn standing_for_a_block(descending: bool) -> (Mission, u64, [f32; 3], [f32; 2]) {
+    let mut m = airborne();
+    let home = 0.15f32;
+    let mut t = 900 * MS;
+    let (mut pos, mut vel) = ([0.5f32, 0.5, home], [0.0f32; 3]);
+    let heading = -std::f32::consts::FRAC_PI_2;
+    for _ in 0..5000 {
+        t += 20 * MS;
+        let s = (t as f64 * 1e-9 - 0.9) as f32;
+        let tp = [10.0, 12.0 - 0.33 * s];
+        m.on_tracks(&one_target(t, tp, heading));
+        let mut l = local(t, pos);
+        l.velocity = vel;
+        m.on_local(&l);
+        m.on_range(&range(t, pos[2] - home));
+        let o = m.tick(t);
+        if let Some(d) = o.decision {
+            (pos, vel) = teleport(&d, home);
+            if d.action == action::BLOCK && d.phase == msgs::mission_phase::BLOCK_DESCENT {
+                if descending {
+                    pos[2] = home + 0.3;
+                    return (m, t, pos, tp);
+                }
+                pos[2] = home;
+            }
+            if d.action == action::BLOCK && d.phase == msgs::mission_phase::BLOCK_WAIT {
+                return (m, t, pos, tp);
+            }
+        }
+    }
+    panic!("no block flown: {:?}", m.report());
+}
+
+#[test]
+fn a_target_that_bumps_the_box_at_its_corner_ends_the_block_without_a_jolt() {
+    // Seed 47 at perfect information: the target bumped the standing box at its corner, 0.61 m
+    // centre to centre, and turned; no jolt, and its track not within 0.60 m, the drone waited
+    // out the timeout, and the timer reversal that followed met the box's side as it took off.
+    let (mut m, mut t, pos, _) = standing_for_a_block(false);
+    let blocks = m.report().blocks;
+    let at = [pos[0] + 0.61 * 0.6, pos[1] + 0.61 * 0.8];
+    let mut ended = None;
+    for k in 0..50 {
+        t += 20 * MS;
+        let tim = 0.1 + 0.02 * k as f32;
+        m.on_tracks(&target_in_mode(t, at, 1.0, robot_mode::SPIN_BUMP, tim));
+        m.on_local(&local(t, pos));
+        m.on_range(&range(t, 0.0));
+        let o = m.tick(t);
+        if let Some(x) = o.maneuver {
+            assert_eq!(x.kind, maneuver_kind::BLOCK);
+            assert_eq!(x.evidence, msgs::maneuver_evidence::TRACK_CONTACT);
+            ended = Some(k);
+            break;
+        }
+    }
+    assert!(ended.is_some(), "no block reported: {:?}", m.report());
+    assert_eq!(m.report().blocks, blocks + 1);
+}
+
+#[test]
+fn a_block_descent_gives_up_over_a_target_spinning_within_the_box_corner_reach() {
+    // Seed 86 at perfect information: the drone came down 0.65 m from its target spinning in
+    // its timer reversal, and the box met its side.
+    let (mut m, mut t, pos, _) = standing_for_a_block(true);
+    let misses = m.report().block_misses;
+    let at = [pos[0] + 0.65 * 0.6, pos[1] + 0.65 * 0.8];
+    let mut up = false;
+    for k in 0..10 {
+        t += 20 * MS;
+        let tim = 0.1 + 0.02 * k as f32;
+        m.on_tracks(&target_in_mode(t, at, 1.0, robot_mode::SPIN_TIMER, tim));
+        m.on_local(&local(t, pos));
+        m.on_range(&range(t, 0.3));
+        let o = m.tick(t);
+        if o.decision
+            .is_some_and(|d| d.goal_position[2] > pos[2] + 0.2)
+        {
+            up = true;
+            break;
+        }
+    }
+    assert!(up, "still coming down: {:?}", m.report());
+    assert_eq!(m.report().block_misses, misses + 1);
+}
